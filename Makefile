@@ -1,0 +1,37 @@
+# `make test` builds .venv from nothing, installs the project (the CPU build of torch first
+# where this machine has one on disk) and runs the linter and the tests.
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+TORCH_CPU := torch==2.13.0
+
+.PHONY: venv test lint format bench clean
+
+$(BIN)/python:
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+
+venv: $(BIN)/.installed
+
+$(BIN)/.installed: $(BIN)/python pyproject.toml
+	# The local CPU wheel (seconds, no network); elsewhere fall back to the normal resolver.
+	$(BIN)/pip install --quiet $(TORCH_CPU) || echo "no local $(TORCH_CPU); torch comes from the index"
+	$(BIN)/pip install --quiet -e ".[dev]"
+	touch $@
+
+lint: venv
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+format: venv
+	$(BIN)/ruff format .
+	$(BIN)/ruff check --fix .
+
+test: lint
+	$(BIN)/python -m pytest -q
+
+bench: venv
+	$(BIN)/python -m benchmarks.planner_latency
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache

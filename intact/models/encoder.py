@@ -1,0 +1,80 @@
+"""Image encoder (a plain ViT with a CLS token) and the BatchNorm MLP projector of LeWM."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from intact.models.attention import Attention, FeedForward
+
+# ImageNet statistics: the paper normalises images with them even though the encoder is
+# trained from scratch, so the same constants are used at every scale.
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+class ViTBlock(nn.Module):
+    def __init__(self, dim: int, heads: int, mlp_ratio: float) -> None:
+        super().__init__()
+        self.norm1 = nn.LayerNorm(dim, eps=1e-6)
+        self.attn = Attention(dim, heads, dim // heads)
+        self.norm2 = nn.LayerNorm(dim, eps=1e-6)
+        self.mlp = FeedForward(dim, int(dim * mlp_ratio))
+
+    def forward(self, x: Tensor) -> Tensor:
+        x = x + self.attn(self.norm1(x))
+        return x + self.mlp(self.norm2(x))
+
+
+class ViTEncoder(nn.Module):
+    """ViT whose embedding is the final CLS token (ViT-Tiny/14 in the paper preset)."""
+
+    def __init__(
+        self,
+        image_size: int,
+        patch: int,
+        width: int,
+        depth: int,
+        heads: int,
+        mlp_ratio: float = 4.0,
+    ) -> None:
+        super().__init__()
+        if image_size % patch:
+            raise ValueError(f"image_size {image_size} is not a multiple of patch {patch}")
+        self.image_size = image_size
+        n_patches = (image_size // patch) ** 2
+        self.patch_embed = nn.Conv2d(3, width, kernel_size=patch, stride=patch)
+        self.cls = nn.Parameter(torch.zeros(1, 1, width))
+        self.pos = nn.Parameter(torch.zeros(1, n_patches + 1, width))
+        self.blocks = nn.ModuleList(ViTBlock(width, heads, mlp_ratio) for _ in range(depth))
+        self.norm = nn.LayerNorm(width, eps=1e-6)
+        nn.init.trunc_normal_(self.pos, std=0.02)
+        nn.init.trunc_normal_(self.cls, std=0.02)
+        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+
+    def forward(self, pixels: Tensor) -> Tensor:
+        """pixels: uint8 (B, H, W, 3) -> CLS embedding (B, width)."""
+        x = pixels.permute(0, 3, 1, 2).float().div(255.0)
+        x = (x - self.mean) / self.std
+        x = self.patch_embed(x).flatten(2).transpose(1, 2)
+        x = torch.cat([self.cls.expand(x.shape[0], -1, -1), x], dim=1) + self.pos
+        for block in self.blocks:
+            x = block(x)
+        return self.norm(x[:, 0])
+
+
+class Projector(nn.Module):
+    """MLP in -> hidden (BatchNorm1d, GELU) -> out, applied to any leading shape."""
+
+    def __init__(self, dim_in: int, hidden: int, dim_out: int) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(dim_in, hidden)
+        self.bn = nn.BatchNorm1d(hidden)
+        self.act = nn.GELU()
+        self.fc2 = nn.Linear(hidden, dim_out)
+
+    def forward(self, x: Tensor) -> Tensor:
+        lead = x.shape[:-1]
+        h = self.act(self.bn(self.fc1(x.reshape(-1, x.shape[-1]))))
+        return self.fc2(h).reshape(*lead, -1)

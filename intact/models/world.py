@@ -1,0 +1,166 @@
+"""The LeWM world model with the optional INTACT Predictor, and its configuration."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+import torch
+from torch import Tensor, nn
+
+from intact.models.action import ActionEmbedder
+from intact.models.actor import IntactPredictor
+from intact.models.encoder import Projector, ViTEncoder
+from intact.models.predictor import ForwardPredictor
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Every architectural choice; the paper preset is ViT-Tiny/14 at 224."""
+
+    image_size: int = 224
+    patch: int = 14
+    enc_width: int = 192
+    enc_depth: int = 12
+    enc_heads: int = 3
+    latent_dim: int = 192
+    proj_hidden: int = 2048
+    history: int = 3
+    pred_depth: int = 6
+    pred_heads: int = 16
+    pred_dim_head: int = 64
+    pred_mlp: int = 2048
+    pred_dropout: float = 0.1
+    action_dim: int = 2
+    action_block: int = 5
+    actor_width: int = 1024
+    actor_layers: int = 3
+    has_actor: bool = True
+
+    @property
+    def block_dim(self) -> int:
+        return self.action_dim * self.action_block
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ModelConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(
+                f"unknown model config keys {sorted(unknown)}; allowed {sorted(known)}"
+            )
+        return cls(**d)
+
+
+class WorldModel(nn.Module):
+    """Encoder + projector, action embedder, Forward Predictor + prediction projector, and
+    (unless the objective has no actor, as in LeWM) the INTACT Predictor.
+
+    Actions inside the model are z-scored action blocks of size action_block * action_dim;
+    the training-split statistics travel with the checkpoint as buffers so a planner can
+    convert its plan back to raw environment actions.
+    """
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        d = cfg.latent_dim
+        self.encoder = ViTEncoder(
+            cfg.image_size, cfg.patch, cfg.enc_width, cfg.enc_depth, cfg.enc_heads
+        )
+        self.projector = Projector(cfg.enc_width, cfg.proj_hidden, d)
+        self.action_embedder = ActionEmbedder(cfg.block_dim, d)
+        self.predictor = ForwardPredictor(
+            d,
+            cfg.history,
+            cfg.pred_depth,
+            cfg.pred_heads,
+            cfg.pred_dim_head,
+            cfg.pred_mlp,
+            cfg.pred_dropout,
+        )
+        self.pred_projector = Projector(d, cfg.proj_hidden, d)
+        self.actor: IntactPredictor | None = (
+            IntactPredictor(d, cfg.block_dim, cfg.actor_width, cfg.actor_layers)
+            if cfg.has_actor
+            else None
+        )
+        self.register_buffer("action_mean", torch.zeros(cfg.action_dim))
+        self.register_buffer("action_std", torch.ones(cfg.action_dim))
+
+    # -- parameter bookkeeping -------------------------------------------------------------
+    def backbone_parameters(self) -> int:
+        """Trainable parameters of everything but the actor (the paper's 'backbone')."""
+        mods = [
+            self.encoder,
+            self.projector,
+            self.action_embedder,
+            self.predictor,
+            self.pred_projector,
+        ]
+        return sum(p.numel() for m in mods for p in m.parameters() if p.requires_grad)
+
+    def actor_parameters(self) -> int:
+        return 0 if self.actor is None else sum(p.numel() for p in self.actor.parameters())
+
+    # -- action scaling --------------------------------------------------------------------
+    def set_action_stats(self, mean: Tensor, std: Tensor) -> None:
+        self.action_mean.copy_(mean.to(self.action_mean))
+        self.action_std.copy_(std.to(self.action_std))
+
+    def normalize_block(self, raw: Tensor) -> Tensor:
+        """raw (..., action_block, action_dim) -> z-scored flat block (..., block_dim)."""
+        z = (raw - self.action_mean) / self.action_std
+        return z.flatten(-2)
+
+    def denormalize_block(self, block: Tensor) -> Tensor:
+        """z-scored flat block (..., block_dim) -> raw (..., action_block, action_dim)."""
+        raw = block.unflatten(-1, (self.cfg.action_block, self.cfg.action_dim))
+        return raw * self.action_std + self.action_mean
+
+    def zero_action_block(self, batch: int) -> Tensor:
+        """The previous action at an episode start: raw zeros, then z-scored."""
+        raw = torch.zeros(
+            batch, self.cfg.action_block, self.cfg.action_dim, device=self.action_mean.device
+        )
+        return self.normalize_block(raw)
+
+    # -- the three calls -------------------------------------------------------------------
+    def encode(self, pixels: Tensor) -> Tensor:
+        """uint8 (..., H, W, 3) -> latents (..., d)."""
+        lead = pixels.shape[:-3]
+        z = self.projector(self.encoder(pixels.reshape(-1, *pixels.shape[-3:])))
+        return z.reshape(*lead, -1)
+
+    def predict(self, z: Tensor, a: Tensor) -> Tensor:
+        """Teacher-forced next latents: z, a of shape (B, n, .) with n <= history -> (B, n, d)."""
+        return self.pred_projector(self.predictor(z, self.action_embedder(a)))
+
+    def predict_next(self, z_hist: Tensor, a_hist: Tensor) -> Tensor:
+        """Next latent after the last of (B, n, d) latents and (B, n, block) aligned actions,
+        using at most the last `history` of them."""
+        h = self.cfg.history
+        return self.predict(z_hist[:, -h:], a_hist[:, -h:])[:, -1]
+
+    def rollout(self, z_hist: Tensor, a_hist: Tensor, actions: Tensor) -> Tensor:
+        """Imagine (B, H, block) planned actions from a real history.
+
+        z_hist (B, n, d) ends with the current latent; a_hist (B, n-1, block) are the blocks
+        executed between them. Returns the predicted latents (B, H, d)."""
+        zs, acts, out = z_hist, a_hist, []
+        for k in range(actions.shape[1]):
+            acts = torch.cat([acts, actions[:, k : k + 1]], dim=1)
+            z_next = self.predict_next(zs, acts)
+            out.append(z_next)
+            zs = torch.cat([zs, z_next.unsqueeze(1)], dim=1)[:, -self.cfg.history :]
+            acts = acts[:, -(self.cfg.history - 1) :] if self.cfg.history > 1 else acts[:, :0]
+        return torch.stack(out, dim=1)
+
+    def act(self, z: Tensor, m: Tensor, a_prev: Tensor) -> tuple[Tensor, Tensor]:
+        if self.actor is None:
+            raise RuntimeError(
+                "this model was trained without an INTACT Predictor (objective lewm)"
+            )
+        return self.actor(z, m, a_prev)

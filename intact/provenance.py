@@ -1,0 +1,42 @@
+"""Code fingerprint recorded with every checkpoint and episode record."""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import subprocess
+from importlib import metadata
+from pathlib import Path
+
+_ROOT = Path(__file__).resolve().parent.parent
+
+
+def _git(*args: str) -> str | None:
+    try:
+        out = subprocess.run(
+            ["git", *args], cwd=_ROOT, capture_output=True, check=True, timeout=10
+        ).stdout
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.decode("utf-8", "replace").strip()
+
+
+@functools.cache
+def code_version() -> str:
+    """`<commit>` or `<commit>+dirty.<sha256 of the diff>[:12]`; the package version
+    outside a git checkout. A dirty tree gets a hash of its diff, so two different
+    uncommitted states never share a fingerprint."""
+    head = _git("rev-parse", "HEAD")
+    if head is None:
+        try:
+            return "pkg-" + metadata.version("intact-matrix")
+        except metadata.PackageNotFoundError:
+            return "unknown"
+    diff = _git("diff", "HEAD", "--", "intact", "orchestrator", "results") or ""
+    if diff:
+        return f"{head}+dirty.{hashlib.sha256(diff.encode()).hexdigest()[:12]}"
+    return head
+
+
+def sha256_bytes(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()

@@ -1,0 +1,1 @@
+"""Execution: matrix language, job graph, identity, Ray scheduling, store, tracking (next issue)."""

@@ -1,0 +1,1 @@
+"""Analysis: queries, statistics, tables and plots over the per-episode store (next issue)."""

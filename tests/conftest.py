@@ -1,0 +1,32 @@
+"""Shared fixtures: a tiny model configuration that trains in seconds on a CPU."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
+
+from intact.models.world import ModelConfig  # noqa: E402
+
+
+@pytest.fixture
+def tiny_cfg() -> ModelConfig:
+    return ModelConfig(
+        image_size=32,
+        patch=16,
+        enc_width=32,
+        enc_depth=1,
+        enc_heads=2,
+        latent_dim=16,
+        proj_hidden=32,
+        pred_depth=1,
+        pred_heads=2,
+        pred_dim_head=8,
+        pred_mlp=32,
+        pred_dropout=0.0,
+        actor_width=32,
+        actor_layers=2,
+    )
