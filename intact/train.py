@@ -226,11 +226,12 @@ def train(
             grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip)
             opt.step()
             step += 1
-            if on_metrics and (step % train_cfg.log_every == 0 or i == steps_per_epoch - 1):
+            if step % train_cfg.log_every == 0 or i == steps_per_epoch - 1:
                 last = {k: float(v.detach()) for k, v in losses.terms.items()}
                 last["grad_norm"] = float(grad_norm)
                 last["lr"] = opt.param_groups[0]["lr"]
-                on_metrics(step, epoch, last)
+                if on_metrics:
+                    on_metrics(step, epoch, last)
         model.eval()
         path = out / f"epoch_{epoch}.pt"
         digest = save_checkpoint(path, model, {**meta_base, "epoch": epoch, "step": step})

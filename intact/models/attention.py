@@ -25,13 +25,12 @@ class Attention(nn.Module):
         self.dim_head = dim_head
         self.qkv = nn.Linear(dim, inner * 3, bias=qkv_bias)
         self.out = nn.Linear(inner, dim)
-        self.drop = nn.Dropout(dropout)
+        self.drop = maybe_dropout(dropout)
 
     def forward(self, x: Tensor, mask: Tensor | None = None) -> Tensor:
         b, n, _ = x.shape
-        qkv = self.qkv(x).view(b, n, 3, self.heads, self.dim_head).permute(2, 0, 3, 1, 4)
-        q, k, v = qkv[0], qkv[1], qkv[2]
-        scores = (q @ k.transpose(-2, -1)) / math.sqrt(self.dim_head)
+        q, k, v = self.qkv(x).view(b, n, 3, self.heads, self.dim_head).permute(2, 0, 3, 1, 4)
+        scores = (q @ k.transpose(-2, -1)) * (1.0 / math.sqrt(self.dim_head))
         if mask is not None:
             scores = scores.masked_fill(~mask, float("-inf"))
         attn = self.drop(scores.softmax(dim=-1))
@@ -42,16 +41,21 @@ class Attention(nn.Module):
 class FeedForward(nn.Module):
     def __init__(self, dim: int, hidden: int, dropout: float = 0.0) -> None:
         super().__init__()
-        self.net = nn.Sequential(
-            nn.Linear(dim, hidden),
-            nn.GELU(),
-            nn.Dropout(dropout),
-            nn.Linear(hidden, dim),
-            nn.Dropout(dropout),
-        )
+        layers: list[nn.Module] = [nn.Linear(dim, hidden), nn.GELU()]
+        if dropout > 0:
+            layers.append(nn.Dropout(dropout))
+        layers.append(nn.Linear(hidden, dim))
+        if dropout > 0:
+            layers.append(nn.Dropout(dropout))
+        self.net = nn.Sequential(*layers)
 
     def forward(self, x: Tensor) -> Tensor:
         return self.net(x)
+
+
+def maybe_dropout(p: float) -> nn.Module:
+    """Dropout, or a no-op module when p == 0 (saves a call per layer on the planning path)."""
+    return nn.Dropout(p) if p > 0 else nn.Identity()
 
 
 def causal_mask(n: int, device: torch.device | None = None) -> Tensor:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from intact.models.attention import Attention, FeedForward, causal_mask
+from intact.models.attention import Attention, FeedForward, causal_mask, maybe_dropout
 
 
 def _modulate(x: Tensor, shift: Tensor, scale: Tensor) -> Tensor:
@@ -48,7 +48,8 @@ class ForwardPredictor(nn.Module):
         self.history = history
         self.pos = nn.Parameter(torch.zeros(1, history, dim))
         nn.init.trunc_normal_(self.pos, std=0.02)
-        self.drop = nn.Dropout(dropout)
+        self.drop = maybe_dropout(dropout)
+        self.register_buffer("mask", causal_mask(history), persistent=False)
         self.blocks = nn.ModuleList(
             AdaLNBlock(dim, heads, dim_head, mlp, dropout) for _ in range(depth)
         )
@@ -60,7 +61,7 @@ class ForwardPredictor(nn.Module):
         if n > self.history:
             raise ValueError(f"window of {n} latents exceeds the predictor history {self.history}")
         x = self.drop(z + self.pos[:, :n])
-        mask = causal_mask(n, z.device)
+        mask = self.mask[:n, :n]
         for block in self.blocks:
             x = block(x, a_emb, mask)
         return self.norm(x)

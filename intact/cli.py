@@ -1,0 +1,79 @@
+"""The `intact` command. The matrix commands (run, plan, status, results) arrive with the
+orchestrator; today it runs the TwoRoom science spine end to end."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+app = typer.Typer(add_completion=False, no_args_is_help=True)
+console = Console()
+
+
+@app.callback()
+def main() -> None:
+    """INTACT world-model experiments, reproducibly, from a laptop to a cluster."""
+
+
+def _seeds(option: str, text: str) -> tuple[int, ...]:
+    try:
+        seeds = tuple(int(s) for s in text.split(","))
+    except ValueError:
+        console.print(f"[red]{option}: expected comma-separated integers, got {text!r}")
+        raise typer.Exit(2) from None
+    if not seeds:
+        console.print(f"[red]{option}: give at least one seed")
+        raise typer.Exit(2)
+    return seeds
+
+
+@app.command()
+def tworoom(
+    out: Annotated[Path, typer.Option(help="Directory for data, checkpoints, records.")] = Path(
+        "runs/tworoom"
+    ),
+    preset: Annotated[str, typer.Option(help="Model/data preset: laptop or paper.")] = "laptop",
+    train_seeds: Annotated[str, typer.Option(help="Comma-separated training seeds.")] = "0,42",
+    eval_seeds: Annotated[str, typer.Option(help="Comma-separated evaluation seeds.")] = "0,1,42",
+    episodes: Annotated[int, typer.Option(help="Episodes per evaluation seed.")] = 50,
+) -> None:
+    """Generate TwoRoom data, train LeWM and goal-INTACT, evaluate Direct / CEM / random."""
+    from intact.presets import PRESETS
+
+    if preset not in PRESETS:
+        console.print(f"[red]--preset: unknown preset {preset!r}; allowed: {sorted(PRESETS)}")
+        raise typer.Exit(2)
+    if episodes < 1:
+        console.print(f"[red]--episodes: must be >= 1, got {episodes}")
+        raise typer.Exit(2)
+    ts, es = _seeds("--train-seeds", train_seeds), _seeds("--eval-seeds", eval_seeds)
+
+    import torch
+
+    from intact.spine import run_spine
+
+    torch.set_num_threads(os.cpu_count() or 1)
+    res = run_spine(
+        out, preset=preset, train_seeds=ts, eval_seeds=es, episodes=episodes, log=console.print
+    )
+    table = Table(title=f"TwoRoom official success (%), preset {preset}")
+    for col in ("objective", "planner", "success (mean ± std over training seeds)", "per seed"):
+        table.add_column(col)
+    for row in res.table:
+        table.add_row(
+            row["objective"],
+            row["planner"],
+            f"{row['success_mean']:.2f} ± {row['success_std']:.2f}",
+            ", ".join(f"{v:.1f}" for v in row["per_seed"]),
+        )
+    console.print(table)
+    console.print({k: round(v, 1) for k, v in res.timings.items()})
+
+
+if __name__ == "__main__":
+    app()

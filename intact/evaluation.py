@@ -1,0 +1,237 @@
+"""Closed-loop evaluation of one checkpoint with one planner, protocol and evaluation seed.
+
+All episodes of the call run in lockstep so each planner call is batched over the episodes
+still running; an episode stops at its first success (the official "first hit" rule) or
+when its step budget is spent. One record per episode carries the fields of the record
+contract (`RECORD_FIELDS`) that the orchestrator and `results` rely on.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from intact.data.hdf5 import EpisodeDataset
+from intact.data.manifest import load_manifest, sha256_file
+from intact.planners import PlanningContext, PlanTrace, make_planner
+from intact.provenance import code_version
+from intact.tasks import TASKS
+from intact.train import load_checkpoint
+
+# The contract: every record has at least these keys (more may follow).
+RECORD_FIELDS: tuple[str, ...] = (
+    "task",
+    "objective",
+    "train_seed",
+    "epoch",
+    "planner",
+    "protocol",
+    "eval_seed",
+    "episode",
+    "start_id",
+    "goal_id",
+    "success",
+    "steps",
+    "final_distance",
+    "planning_ms",
+    "candidates",
+    "cost_calls",
+    "checkpoint_sha256",
+    "dataset_sha256",
+    "manifest_sha256",
+    "code_version",
+)
+
+# Bumped whenever a protocol's predicate or pair rule changes, so old records never pool
+# silently with new ones.
+EVALUATOR_VERSIONS: dict[str, str] = {"official": "official/1"}
+
+
+def evaluate(
+    *,
+    checkpoint: str | Path,
+    dataset: str | Path,
+    manifest: str | Path,
+    planner: str,
+    planner_params: dict[str, Any] | None = None,
+    protocol: str = "official",
+    eval_seed: int = 0,
+    episodes: int | None = None,
+    device: str = "cpu",
+    threads: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Runs the manifest's pairs of `protocol` for `eval_seed` and returns one record each."""
+    if threads:
+        torch.set_num_threads(threads)
+    if protocol not in EVALUATOR_VERSIONS:
+        raise ValueError(f"unknown protocol {protocol!r}; allowed: {sorted(EVALUATOR_VERSIONS)}")
+    ckpt_path, manifest_path = Path(checkpoint), Path(manifest)
+    man = load_manifest(manifest_path)
+    try:
+        pairs = [(int(s), int(g)) for s, g in man.pairs(protocol, int(eval_seed))]
+    except KeyError as exc:
+        raise ValueError(str(exc.args[0])) from None
+    if episodes is not None:
+        if episodes > len(pairs):
+            raise ValueError(
+                f"{manifest_path}: asked {episodes} episodes, manifest has {len(pairs)}"
+            )
+        pairs = pairs[:episodes]
+    budget = man.eval_pairs[protocol].budget
+
+    model, meta = load_checkpoint(ckpt_path, device)
+    plan_obj = make_planner(planner, **(planner_params or {}))
+    task = man.task
+    env_cls = TASKS[task]
+    states = EpisodeDataset(dataset)["state"]
+
+    n = len(pairs)
+    envs = [env_cls(resolution=model.cfg.image_size, protocol=protocol) for _ in range(n)]
+    obs = []
+    for env, (s, g) in zip(envs, pairs, strict=True):
+        o, _ = env.reset(options={"state": states[s], "goal_state": states[g]})
+        obs.append(o["pixels"])
+    goal_px = np.stack(
+        [env.render_state(states[g]) for env, (_, g) in zip(envs, pairs, strict=True)]
+    )
+    low = torch.as_tensor(envs[0].action_space.low, dtype=torch.float32, device=device)
+    high = torch.as_tensor(envs[0].action_space.high, dtype=torch.float32, device=device)
+    gen = torch.Generator(device=device).manual_seed(int(eval_seed))
+
+    cfg = model.cfg
+    with torch.no_grad():
+        z_goal = model.encode(torch.from_numpy(goal_px).to(device))
+    z_hist: list[list[torch.Tensor]] = [[] for _ in range(n)]
+    a_hist: list[list[torch.Tensor]] = [[] for _ in range(n)]
+    zero_block = model.zero_action_block(1)[0]
+    a_prev = [zero_block for _ in range(n)]
+    traces = [PlanTrace() for _ in range(n)]
+    steps = np.zeros(n, dtype=np.int64)
+    success = np.zeros(n, dtype=bool)
+    distance = np.full(n, np.nan)
+    active = np.ones(n, dtype=bool)
+    pending: dict[int, list[torch.Tensor]] = {}
+
+    def encode_current(ids: list[int]) -> None:
+        with torch.no_grad():
+            z = model.encode(torch.from_numpy(np.stack([obs[i] for i in ids])).to(device))
+        for j, i in enumerate(ids):
+            z_hist[i] = (z_hist[i] + [z[j]])[-cfg.history :]
+
+    encode_current(list(range(n)))
+    while active.any():
+        ids = [i for i in np.flatnonzero(active) if not pending.get(i)]
+        if ids:
+            ctx = PlanningContext(
+                model=model,
+                z_hist=torch.stack([torch.stack(z_hist[i]) for i in ids]),
+                a_hist=_stack_actions(
+                    [a_hist[i] for i in ids], len(z_hist[ids[0]]) - 1, cfg.block_dim, device
+                ),
+                a_prev=torch.stack([a_prev[i] for i in ids]),
+                z_goal=z_goal[ids],
+                generator=gen,
+                action_low=low,
+                action_high=high,
+            )
+            plan = plan_obj.plan(ctx)
+            share = PlanTrace(
+                planner_calls=ctx.trace.planner_calls,
+                candidates=ctx.trace.candidates,
+                cost_calls=ctx.trace.cost_calls,
+                ms=ctx.trace.ms / len(ids),
+            )
+            for j, i in enumerate(ids):
+                traces[i].add(share)
+                pending[i] = list(plan[j, : plan_obj.execute_blocks])
+        # Execute one block for every active episode.
+        run = [int(i) for i in np.flatnonzero(active)]
+        for i in run:
+            block = pending[i].pop(0)
+            raw = model.denormalize_block(block).clamp(low, high)
+            for u in raw.cpu().numpy():
+                o, _, _, _, info = envs[i].step(u)
+                obs[i] = o["pixels"]
+                steps[i] += 1
+                distance[i] = info["distance"]
+                if info["success"]:
+                    success[i] = True
+                    break
+                if steps[i] >= budget:
+                    break
+            executed = model.normalize_block(raw)
+            a_prev[i] = executed
+            a_hist[i] = (a_hist[i] + [executed])[-(cfg.history - 1) :] if cfg.history > 1 else []
+            if success[i] or steps[i] >= budget:
+                active[i] = False
+        still = [i for i in run if active[i]]
+        if still:
+            encode_current(still)
+        if progress:
+            progress(int((~active).sum()), n)
+
+    ckpt_sha = sha256_file(ckpt_path)
+    man_sha = sha256_file(manifest_path)
+    common = {
+        "task": task,
+        "objective": meta["objective"]["name"],
+        "train_seed": int(meta["seed"]),
+        "epoch": int(meta["epoch"]),
+        "planner": planner,
+        "planner_params": json.dumps(plan_obj.params(), sort_keys=True),
+        "protocol": protocol,
+        "evaluator_version": EVALUATOR_VERSIONS[protocol],
+        "eval_seed": int(eval_seed),
+        "budget": budget,
+        "checkpoint_sha256": ckpt_sha,
+        "dataset_sha256": man.dataset_sha256,
+        "manifest_sha256": man_sha,
+        "code_version": code_version(),
+        "preset": meta.get("preset", ""),
+        "device": device,
+    }
+    records = []
+    for i, (s, g) in enumerate(pairs):
+        t = traces[i]
+        records.append(
+            {
+                **common,
+                "episode": i,
+                "start_id": int(s),
+                "goal_id": int(g),
+                "success": bool(success[i]),
+                "steps": int(steps[i]),
+                "final_distance": float(distance[i]),
+                "planning_ms": float(t.ms),
+                "planner_calls": int(t.planner_calls),
+                "candidates": int(t.candidates),
+                "cost_calls": int(t.cost_calls),
+            }
+        )
+    return records
+
+
+def _stack_actions(rows: list[list[torch.Tensor]], n: int, block: int, device: str) -> torch.Tensor:
+    """Histories of one call all have the same length (they advance in lockstep)."""
+    if n <= 0:
+        return torch.zeros(len(rows), 0, block, device=device)
+    return torch.stack([torch.stack(r[-n:]) for r in rows])
+
+
+def summarize(records: list[dict[str, Any]]) -> dict[str, float]:
+    """Success rate and mean budget figures of a list of records (for logs and notes)."""
+    if not records:
+        return {"episodes": 0}
+    return {
+        "episodes": len(records),
+        "success": float(np.mean([r["success"] for r in records])),
+        "planning_ms": float(np.mean([r["planning_ms"] for r in records])),
+        "candidates": float(np.mean([r["candidates"] for r in records])),
+        "cost_calls": float(np.mean([r["cost_calls"] for r in records])),
+    }

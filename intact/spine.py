@@ -1,0 +1,121 @@
+"""The science spine end to end on TwoRoom: data, training of the cells, evaluation with
+Direct / pure CEM / random, and the success table (mean +- sample std over training seeds
+of per-checkpoint means over evaluation seeds).
+
+This is the in-process path the orchestrator will later fan out on Ray; it is also the
+`intact tworoom` command and the acceptance benchmark of the laptop preset.
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from intact.jobs import dataset_job, evaluate_job, train_job
+
+Log = Callable[[str], None]
+
+DEFAULT_RUNS: tuple[tuple[str, str, dict[str, Any]], ...] = (
+    ("goal_intact", "direct", {}),
+    ("lewm", "pure_cem", {"samples": 300, "iterations": 30, "elites": 30}),
+    ("goal_intact", "random", {}),
+)
+
+
+@dataclass
+class SpineResult:
+    timings: dict[str, float] = field(default_factory=dict)
+    records: list[dict[str, Any]] = field(default_factory=list)
+    table: list[dict[str, Any]] = field(default_factory=list)
+
+
+def success_table(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per (objective, planner): mean over eval seeds within each checkpoint, then mean and
+    sample std over training seeds."""
+    per_ckpt: dict[tuple[str, str], dict[int, dict[int, list[bool]]]] = {}
+    for r in records:
+        key = (r["objective"], r["planner"])
+        per_ckpt.setdefault(key, {}).setdefault(r["train_seed"], {}).setdefault(
+            r["eval_seed"], []
+        ).append(bool(r["success"]))
+    rows = []
+    for (obj, planner), seeds in sorted(per_ckpt.items()):
+        ckpt_means = [
+            statistics.fmean(statistics.fmean(v) for v in evals.values())
+            for evals in seeds.values()
+        ]
+        rows.append(
+            {
+                "objective": obj,
+                "planner": planner,
+                "train_seeds": sorted(seeds),
+                "success_mean": 100 * statistics.fmean(ckpt_means),
+                "success_std": 100 * statistics.stdev(ckpt_means) if len(ckpt_means) > 1 else 0.0,
+                "per_seed": [round(100 * m, 2) for m in ckpt_means],
+            }
+        )
+    return rows
+
+
+def run_spine(
+    out_dir: str | Path,
+    *,
+    preset: str = "laptop",
+    train_seeds: tuple[int, ...] = (0, 42),
+    eval_seeds: tuple[int, ...] = (0, 1, 42),
+    episodes: int = 50,
+    data_seed: int = 0,
+    runs: tuple[tuple[str, str, dict[str, Any]], ...] = DEFAULT_RUNS,
+    log: Log | None = None,
+) -> SpineResult:
+    out = Path(out_dir)
+    say = log or (lambda _msg: None)
+    res = SpineResult()
+
+    t0 = time.perf_counter()
+    data = dataset_job(out / "data", preset=preset, seed=data_seed)
+    res.timings["data_s"] = time.perf_counter() - t0
+    say(f"data: {data.dataset_path} ({res.timings['data_s']:.1f} s)")
+
+    checkpoints: dict[tuple[str, int], Path] = {}
+    for objective in sorted({r[0] for r in runs}):
+        for seed in train_seeds:
+            t0 = time.perf_counter()
+            tr = train_job(
+                dataset_dir=out / "data",
+                out_dir=out / "train" / f"{objective}-s{seed}",
+                preset=preset,
+                objective=objective,
+                seed=seed,
+            )
+            dt = time.perf_counter() - t0
+            res.timings[f"train_{objective}_s{seed}_s"] = dt
+            checkpoints[(objective, seed)] = tr.checkpoints[-1].path
+            say(f"train {objective} seed {seed}: {tr.steps} steps, {dt:.1f} s, {tr.final_metrics}")
+
+    for objective, planner, params in runs:
+        t0 = time.perf_counter()
+        for seed in train_seeds:
+            for es in eval_seeds:
+                res.records += evaluate_job(
+                    checkpoint=checkpoints[(objective, seed)],
+                    dataset_dir=out / "data",
+                    planner=planner,
+                    planner_params=params,
+                    eval_seed=es,
+                    episodes=episodes,
+                )
+        dt = time.perf_counter() - t0
+        res.timings[f"eval_{objective}_{planner}_s"] = dt
+        say(f"eval {objective} {planner}: {dt:.1f} s for {len(train_seeds)} checkpoints")
+    res.table = success_table(res.records)
+    (out / "spine_records.jsonl").write_text("".join(json.dumps(r) + "\n" for r in res.records))
+    (out / "spine_summary.json").write_text(
+        json.dumps({"timings": res.timings, "table": res.table}, indent=2)
+    )
+    return res

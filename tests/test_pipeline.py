@@ -1,0 +1,134 @@
+"""The science spine in-process at toy scale: data -> train -> evaluate with every planner,
+and the record contract the orchestrator and `results` rely on."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from intact.evaluation import RECORD_FIELDS
+from intact.jobs import dataset_job, evaluate_job, train_job
+from intact.presets import LAPTOP, Preset
+from intact.spine import success_table
+
+
+@pytest.fixture(scope="module")
+def toy(tmp_path_factory, request) -> tuple[Preset, object, dict]:
+    from intact.models.world import ModelConfig
+
+    tiny = ModelConfig(
+        image_size=32,
+        patch=16,
+        enc_width=32,
+        enc_depth=1,
+        enc_heads=2,
+        latent_dim=16,
+        proj_hidden=32,
+        pred_depth=1,
+        pred_heads=2,
+        pred_dim_head=8,
+        pred_mlp=32,
+        pred_dropout=0.0,
+        actor_width=32,
+        actor_layers=2,
+    )
+    preset = replace(
+        LAPTOP,
+        name="toy",
+        model=tiny,
+        train=replace(LAPTOP.train, epochs=2, batch_size=16, max_steps_per_epoch=3),
+        data=replace(LAPTOP.data, episodes=24, resolution=32, pairs_per_seed=6),
+    )
+    root = tmp_path_factory.mktemp("spine")
+    data = dataset_job(root / "data", preset=preset, seed=0)
+    ckpts = {}
+    for obj in ("goal_intact", "lewm"):
+        res = train_job(
+            dataset_dir=root / "data", out_dir=root / obj, preset=preset, objective=obj, seed=0
+        )
+        ckpts[obj] = res.checkpoints
+    return preset, data, {"root": root, "ckpts": ckpts}
+
+
+def test_records_carry_the_contract(toy):
+    _, data, ctx = toy
+    ckpt = ctx["ckpts"]["goal_intact"][-1]
+    recs = evaluate_job(
+        checkpoint=ckpt.path, dataset_dir=ctx["root"] / "data", planner="direct", eval_seed=1
+    )
+    assert len(recs) == 6
+    for r in recs:
+        assert set(RECORD_FIELDS) <= set(r)
+        assert r["checkpoint_sha256"] == ckpt.sha256
+        assert r["dataset_sha256"] == data.dataset_sha256
+        assert r["manifest_sha256"] == data.manifest_sha256
+        assert (r["task"], r["objective"], r["train_seed"], r["epoch"]) == (
+            "tworoom",
+            "goal_intact",
+            0,
+            2,
+        )
+        assert r["candidates"] == 0 and r["cost_calls"] == 0 and r["planner_calls"] >= 1
+        assert 1 <= r["steps"] <= 50 and r["goal_id"] - r["start_id"] == 25
+        assert r["success"] == (r["final_distance"] < 16) or r["steps"] < 50
+    assert [r["episode"] for r in recs] == list(range(6))
+
+
+def test_evaluation_is_deterministic_and_seeded(toy):
+    _, _, ctx = toy
+    kw = dict(
+        checkpoint=ctx["ckpts"]["lewm"][-1].path,
+        dataset_dir=ctx["root"] / "data",
+        planner="pure_cem",
+        planner_params={"samples": 16, "iterations": 2, "elites": 4},
+        episodes=3,
+    )
+    a, b = evaluate_job(**kw, eval_seed=0), evaluate_job(**kw, eval_seed=0)
+    strip = lambda rs: [{k: v for k, v in r.items() if k != "planning_ms"} for r in rs]  # noqa: E731
+    assert strip(a) == strip(b)
+    assert all(r["candidates"] == 16 * 2 * r["planner_calls"] for r in a)
+    assert all(r["cost_calls"] == 2 * r["planner_calls"] for r in a)
+
+
+def test_direct_refuses_the_lewm_cell(toy):
+    from intact.planners import InferenceIdentityError
+
+    _, _, ctx = toy
+    with pytest.raises(InferenceIdentityError, match="actor"):
+        evaluate_job(
+            checkpoint=ctx["ckpts"]["lewm"][-1].path,
+            dataset_dir=ctx["root"] / "data",
+            planner="direct",
+            episodes=1,
+        )
+
+
+def test_random_floor_and_table(toy):
+    _, _, ctx = toy
+    recs = []
+    for es in (0, 1):
+        recs += evaluate_job(
+            checkpoint=ctx["ckpts"]["goal_intact"][-1].path,
+            dataset_dir=ctx["root"] / "data",
+            planner="random",
+            eval_seed=es,
+        )
+    rows = success_table(recs)
+    assert len(rows) == 1 and rows[0]["planner"] == "random"
+    expected = 100 * np.mean([r["success"] for r in recs])  # balanced: equal to pooled
+    assert rows[0]["success_mean"] == pytest.approx(expected)
+
+
+def test_unknown_protocol_and_missing_seed_are_clear(toy):
+    _, _, ctx = toy
+    kw = dict(
+        checkpoint=ctx["ckpts"]["goal_intact"][-1].path,
+        dataset_dir=ctx["root"] / "data",
+        planner="direct",
+    )
+    with pytest.raises(ValueError, match="allowed"):
+        evaluate_job(**kw, protocol="nope")
+    with pytest.raises(ValueError, match="seed 7"):
+        evaluate_job(**kw, eval_seed=7)
