@@ -31,7 +31,7 @@ test: lint
 	$(BIN)/python -m pytest -q
 
 bench: venv
-	$(BIN)/python -m benchmarks.planner_latency
+	$(BIN)/python -m benchmarks.planner_latency --presets laptop,paper
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -93,10 +93,11 @@ def evaluate(
 
     n = len(pairs)
     envs = [env_cls(resolution=model.cfg.image_size, protocol=protocol) for _ in range(n)]
-    obs = []
+    obs, start_info = [], []
     for env, (s, g) in zip(envs, pairs, strict=True):
-        o, _ = env.reset(options={"state": states[s], "goal_state": states[g]})
+        o, info = env.reset(options={"state": states[s], "goal_state": states[g]})
         obs.append(o["pixels"])
+        start_info.append(info)
     goal_px = np.stack(
         [env.render_state(states[g]) for env, (_, g) in zip(envs, pairs, strict=True)]
     )
@@ -113,9 +114,11 @@ def evaluate(
     a_prev = [zero_block for _ in range(n)]
     traces = [PlanTrace() for _ in range(n)]
     steps = np.zeros(n, dtype=np.int64)
-    success = np.zeros(n, dtype=bool)
-    distance = np.full(n, np.nan)
-    active = np.ones(n, dtype=bool)
+    # First hit at any step, the start included: the official protocol keeps pairs that are
+    # solved before acting (a known defect the corrected protocols remove).
+    success = np.array([bool(i["success"]) for i in start_info])
+    distance = np.array([float(i["distance"]) for i in start_info])
+    active = ~success
     pending: dict[int, list[torch.Tensor]] = {}
 
     def encode_current(ids: list[int]) -> None:
@@ -124,7 +127,8 @@ def evaluate(
         for j, i in enumerate(ids):
             z_hist[i] = (z_hist[i] + [z[j]])[-cfg.history :]
 
-    encode_current(list(range(n)))
+    if active.any():
+        encode_current(list(range(n)))
     while active.any():
         ids = [i for i in np.flatnonzero(active) if not pending.get(i)]
         if ids:
@@ -195,6 +199,8 @@ def evaluate(
         "code_version": code_version(),
         "preset": meta.get("preset", ""),
         "device": device,
+        "torch_version": torch.__version__,
+        "train_code_version": meta.get("code_version", ""),
     }
     records = []
     for i, (s, g) in enumerate(pairs):

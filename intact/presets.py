@@ -40,12 +40,18 @@ PAPER = Preset(
     data=DataConfig(episodes=10_000, resolution=224),
 )
 
+# Chosen by measurement on 2 cores (goal_intact, Direct, official, 3 x 50 episodes, mean of
+# training seeds 0 and 42; the README has the table): 32 px frames with 8 px patches (16
+# tokens) make the encoder the only real cost (~90 ms per step of 64 windows x 6 frames);
+# width 48 trained as well as 64 and is faster; depth 2 lost ~40 points on seed 0; 64 px
+# with 16 px patches cost 131 against 84 ms per step and was no better at 4 epochs; success
+# climbs steadily with epochs, and 8 epochs (2,456 steps) fit the five-minute budget.
 LAPTOP = Preset(
     name="laptop",
     model=ModelConfig(
-        image_size=64,
-        patch=16,
-        enc_width=64,
+        image_size=32,
+        patch=8,
+        enc_width=48,
         enc_depth=3,
         enc_heads=4,
         latent_dim=64,
@@ -59,14 +65,14 @@ LAPTOP = Preset(
         actor_layers=3,
     ),
     train=TrainConfig(
-        epochs=2,
+        epochs=8,
         batch_size=64,
         lr=1e-3,
         weight_decay=1e-3,
         sigreg_projections=128,
         log_every=20,
     ),
-    data=DataConfig(episodes=300, resolution=64),
+    data=DataConfig(episodes=1000, resolution=32),
 )
 
 PRESETS: dict[str, Preset] = {p.name: p for p in (PAPER, LAPTOP)}

@@ -96,11 +96,12 @@ def run_spine(
             dt = time.perf_counter() - t0
             res.timings[f"train_{objective}_s{seed}_s"] = dt
             checkpoints[(objective, seed)] = tr.checkpoints[-1].path
-            say(f"train {objective} seed {seed}: {tr.steps} steps, {dt:.1f} s, {tr.final_metrics}")
+            losses = ", ".join(f"{k} {v:.3g}" for k, v in tr.final_metrics.items() if k != "lr")
+            say(f"train {objective} seed {seed}: {tr.steps} steps, {dt:.1f} s ({losses})")
 
     for objective, planner, params in runs:
-        t0 = time.perf_counter()
         for seed in train_seeds:
+            t0 = time.perf_counter()
             for es in eval_seeds:
                 res.records += evaluate_job(
                     checkpoint=checkpoints[(objective, seed)],
@@ -110,9 +111,12 @@ def run_spine(
                     eval_seed=es,
                     episodes=episodes,
                 )
-        dt = time.perf_counter() - t0
-        res.timings[f"eval_{objective}_{planner}_s"] = dt
-        say(f"eval {objective} {planner}: {dt:.1f} s for {len(train_seeds)} checkpoints")
+            dt = time.perf_counter() - t0
+            res.timings[f"eval_{objective}_{planner}_s{seed}_s"] = dt
+            say(
+                f"eval {objective} seed {seed} {planner}: {len(eval_seeds)} x {episodes} "
+                f"episodes in {dt:.1f} s"
+            )
     res.table = success_table(res.records)
     (out / "spine_records.jsonl").write_text("".join(json.dumps(r) + "\n" for r in res.records))
     (out / "spine_summary.json").write_text(

@@ -15,13 +15,14 @@ import os
 import random
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from intact.configs import from_dict
 from intact.data.windows import action_stats, build_windows, gather_window
 from intact.models.world import ModelConfig, WorldModel
 from intact.objectives import Objective, compute_losses
@@ -53,11 +54,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> TrainConfig:
-        known = {f.name for f in fields(cls)}
-        bad = set(d) - known
-        if bad:
-            raise ValueError(f"unknown train config keys {sorted(bad)}; allowed {sorted(known)}")
-        return cls(**d)
+        return from_dict(cls, d)
 
 
 @dataclass(frozen=True)

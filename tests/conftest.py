@@ -12,7 +12,7 @@ os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 from intact.models.world import ModelConfig  # noqa: E402
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def tiny_cfg() -> ModelConfig:
     return ModelConfig(
         image_size=32,

@@ -15,29 +15,11 @@ from intact.spine import success_table
 
 
 @pytest.fixture(scope="module")
-def toy(tmp_path_factory, request) -> tuple[Preset, object, dict]:
-    from intact.models.world import ModelConfig
-
-    tiny = ModelConfig(
-        image_size=32,
-        patch=16,
-        enc_width=32,
-        enc_depth=1,
-        enc_heads=2,
-        latent_dim=16,
-        proj_hidden=32,
-        pred_depth=1,
-        pred_heads=2,
-        pred_dim_head=8,
-        pred_mlp=32,
-        pred_dropout=0.0,
-        actor_width=32,
-        actor_layers=2,
-    )
+def toy(tmp_path_factory, tiny_cfg) -> tuple[Preset, object, dict]:
     preset = replace(
         LAPTOP,
         name="toy",
-        model=tiny,
+        model=tiny_cfg,
         train=replace(LAPTOP.train, epochs=2, batch_size=16, max_steps_per_epoch=3),
         data=replace(LAPTOP.data, episodes=24, resolution=32, pairs_per_seed=6),
     )
@@ -71,8 +53,11 @@ def test_records_carry_the_contract(toy):
             2,
         )
         assert r["candidates"] == 0 and r["cost_calls"] == 0 and r["planner_calls"] >= 1
-        assert 1 <= r["steps"] <= 50 and r["goal_id"] - r["start_id"] == 25
-        assert r["success"] == (r["final_distance"] < 16) or r["steps"] < 50
+        assert 0 <= r["steps"] <= 50 and r["goal_id"] - r["start_id"] == 25
+        if r["success"]:  # first hit: the episode stops at the step the predicate holds
+            assert r["final_distance"] < 16
+        else:
+            assert r["steps"] == 50 and r["final_distance"] >= 16
     assert [r["episode"] for r in recs] == list(range(6))
 
 

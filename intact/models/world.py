@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import torch
 from torch import Tensor, nn
 
+from intact.configs import from_dict
 from intact.models.action import ActionEmbedder
 from intact.models.actor import IntactPredictor
 from intact.models.encoder import Projector, ViTEncoder
@@ -45,13 +46,7 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> ModelConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(
-                f"unknown model config keys {sorted(unknown)}; allowed {sorted(known)}"
-            )
-        return cls(**d)
+        return from_dict(cls, d)
 
 
 class WorldModel(nn.Module):

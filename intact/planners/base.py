@@ -100,7 +100,7 @@ class Planner:
     def check_trace(self, trace: PlanTrace) -> None:
         """Override to assert the planner's inference identity from its trace."""
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def plan(self, ctx: PlanningContext) -> Tensor:
         if self.needs_actor and ctx.model.actor is None:
             raise InferenceIdentityError(
