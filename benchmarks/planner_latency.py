@@ -36,26 +36,29 @@ def _ctx(model: WorldModel, seed: int) -> PlanningContext:
     )
 
 
-def time_planner(model: WorldModel, name: str, params: dict, repeats: int) -> list[float]:
-    planner = make_planner(name, **params)
-    planner.plan(_ctx(model, 0))  # warm-up
-    out = []
-    for i in range(repeats):
-        ctx = _ctx(model, i + 1)
-        t0 = time.perf_counter()
-        planner.plan(ctx)
-        out.append((time.perf_counter() - t0) * 1000)
-    return out
+def _timed(planner, ctx: PlanningContext) -> float:
+    t0 = time.perf_counter()
+    planner.plan(ctx)
+    return (time.perf_counter() - t0) * 1000
 
 
 def compare(label: str, model: WorldModel, repeats: int, cem_repeats: int) -> None:
+    """Interleaves the two planners (one CEM solve after every repeats/cem_repeats Direct
+    solves) so both see the same machine conditions; reports both medians."""
     model.eval()
-    direct = time_planner(model, "direct", {}, repeats)
-    cem = time_planner(model, "pure_cem", {"samples": 300, "iterations": 30}, cem_repeats)
-    md, mc = statistics.median(direct), statistics.median(cem)
+    direct = make_planner("direct")
+    cem = make_planner("pure_cem", samples=300, iterations=30)
+    _timed(direct, _ctx(model, 0)), _timed(cem, _ctx(model, 0))  # warm-up
+    every = max(1, repeats // cem_repeats)
+    d_ms, c_ms = [], []
+    for i in range(repeats):
+        d_ms.append(_timed(direct, _ctx(model, i + 1)))
+        if i % every == 0 and len(c_ms) < cem_repeats:
+            c_ms.append(_timed(cem, _ctx(model, i + 1)))
+    md, mc = statistics.median(d_ms), statistics.median(c_ms)
     print(
         f"{label:<34} direct {md:8.2f} ms   pure_cem 300x30 {mc:10.1f} ms   "
-        f"ratio {mc / md:7.0f}x   (n={repeats}/{cem_repeats})"
+        f"ratio {mc / md:7.0f}x   (n={len(d_ms)}/{len(c_ms)})"
     )
 
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from intact.data.manifest import write_text_atomic
 from intact.jobs import dataset_job, evaluate_job, train_job
 
 Log = Callable[[str], None]
@@ -118,8 +119,11 @@ def run_spine(
                 f"episodes in {dt:.1f} s"
             )
     res.table = success_table(res.records)
-    (out / "spine_records.jsonl").write_text("".join(json.dumps(r) + "\n" for r in res.records))
-    (out / "spine_summary.json").write_text(
-        json.dumps({"timings": res.timings, "table": res.table}, indent=2)
+    write_text_atomic(
+        out / "spine_records.jsonl", "".join(json.dumps(r) + "\n" for r in res.records)
+    )
+    write_text_atomic(
+        out / "spine_summary.json",
+        json.dumps({"timings": res.timings, "table": res.table}, indent=2),
     )
     return res

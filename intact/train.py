@@ -23,6 +23,8 @@ import numpy as np
 import torch
 
 from intact.configs import from_dict
+from intact.data.hdf5 import atomic_target
+from intact.data.manifest import write_text_atomic
 from intact.data.windows import action_stats, build_windows, gather_window
 from intact.models.world import ModelConfig, WorldModel
 from intact.objectives import Objective, compute_losses
@@ -108,12 +110,10 @@ def save_checkpoint(path: Path, model: WorldModel, meta: dict[str, Any]) -> str:
         buf,
     )
     data = buf.getvalue()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    with atomic_target(path) as tmp:
+        tmp.write_bytes(data)
     digest = sha256_bytes(data)
-    path.with_name(path.name + ".sha256").write_text(f"{digest}  {path.name}\n")
+    write_text_atomic(path.with_name(path.name + ".sha256"), f"{digest}  {path.name}\n")
     return digest
 
 
