@@ -244,6 +244,15 @@ def _check_names(spec: MatrixSpec, file: str, lines: dict[tuple[str | int, ...],
         fail(
             ("train", "preset"), f"unknown preset {spec.train.preset!r}", ", ".join(sorted(PRESETS))
         )
+    else:
+        from intact.train import TrainConfig
+
+        try:
+            TrainConfig.from_dict(
+                {**PRESETS[spec.train.preset].train.to_dict(), **spec.train.overrides}
+            )
+        except (TypeError, ValueError) as exc:
+            fail(("train", "overrides"), str(exc))
     names(("train", "axes", "objective"), spec.train.axes.objective, CELLS)
     names(("train", "axes", "seed"), spec.train.axes.seed, None)
     names(("eval", "eval_seed"), spec.eval.eval_seed, None)

@@ -112,3 +112,10 @@ def test_missing_section_and_bad_yaml(tmp_path):
 def test_nothing_is_evaluated(tmp_path):
     err = _error(tmp_path, GOOD.replace("name: t", "name: !!python/object/apply:os.system [echo]"))
     assert err.key == "<yaml>"
+
+
+def test_unknown_train_override(tmp_path):
+    err = _error(
+        tmp_path, GOOD.replace("  preset: laptop\n", "  preset: laptop\n  overrides: {epoch: 3}\n")
+    )
+    assert err.key == "train.overrides" and "epochs" in err.problem

@@ -1,0 +1,80 @@
+"""Job graph expansion and identity: counts, except rules, and ids that survive adding axis
+values or spelling out defaults."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from orchestrator.graph import expand
+from orchestrator.spec import load_matrix
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _load(tmp_path: Path, text: str):
+    p = tmp_path / f"m{abs(hash(text))}.yaml"
+    p.write_text(text)
+    return load_matrix(p).spec
+
+
+BASE = (ROOT / "matrices" / "laptop.yaml").read_text()
+
+
+def test_laptop_matrix_expands_to_the_expected_jobs():
+    g = expand(load_matrix(ROOT / "matrices" / "laptop.yaml").spec, code="c0")
+    assert g.counts() == {"dataset": 1, "train": 4, "evaluate": 2 * 3 * 3 + 2 * 2 * 3}
+    assert not [
+        e for e in g.evals if e.axes["objective"] == "lewm" and e.axes["planner"] == "direct"
+    ]
+    assert {e.epoch for e in g.evals} == {8}  # 'last' = the preset's final epoch
+    assert len({j.id for j in g.trains}) == 4 and len({j.id for j in g.datasets}) == 1
+
+
+def test_adding_axis_values_keeps_existing_ids(tmp_path):
+    a = expand(_load(tmp_path, BASE), code="c0")
+    bigger = BASE.replace("eval_seed: [0, 1, 42]", "eval_seed: [0, 1, 42, 7]").replace(
+        "seed: [0, 42]", "seed: [0, 42, 3072]"
+    )
+    b = expand(_load(tmp_path, bigger), code="c0")
+    assert {j.id for j in a.trains} < {j.id for j in b.trains}
+    sha = "ab" * 32
+    ids_a = {e.job(sha, "c0").id for e in a.evals}
+    ids_b = {e.job(sha, "c0").id for e in b.evals}
+    assert ids_a < ids_b
+
+
+def test_spelled_out_defaults_do_not_change_ids(tmp_path):
+    a = expand(_load(tmp_path, BASE), code="c0")
+    explicit = BASE.replace(
+        "pure_cem: {samples: 300, iterations: 30, elites: 30}",
+        "pure_cem: {samples: 300, iterations: 30, elites: 30, horizon: 5, init_std: 1.0}",
+    ).replace("direct: {}", "direct: {horizon: 5, execute_blocks: 1}")
+    explicit = explicit.replace(
+        "  preset: laptop\n", "  preset: laptop\n  overrides: {epochs: 8}\n"
+    )
+    b = expand(_load(tmp_path, explicit), code="c0")
+    assert [j.id for j in a.trains] == [j.id for j in b.trains]
+    assert [e.job("00" * 32, "c0").id for e in a.evals] == [
+        e.job("00" * 32, "c0").id for e in b.evals
+    ]
+
+
+def test_ids_depend_on_code_inputs_and_config(tmp_path):
+    spec = _load(tmp_path, BASE)
+    a, b = expand(spec, code="c0"), expand(spec, code="c1")
+    assert {j.id for j in a.trains}.isdisjoint({j.id for j in b.trains})
+    slot = a.evals[0]
+    assert slot.job("00" * 32, "c0").id != slot.job("11" * 32, "c0").id
+    other = expand(_load(tmp_path, BASE.replace("episodes: 50", "episodes: 60")), code="c0")
+    assert slot.job("00" * 32, "c0").id != other.evals[0].job("00" * 32, "c0").id
+
+
+def test_only_rules_and_epoch_lists(tmp_path):
+    text = BASE.replace("epochs: last", "epochs: [4, 8]").replace(
+        "  except:\n", "  only:\n    - {planner: [direct, random]}\n  except:\n"
+    )
+    g = expand(_load(tmp_path, text), code="c0")
+    assert {e.axes["planner"] for e in g.evals} == {"direct", "random"}
+    assert {e.epoch for e in g.evals} == {4, 8}
+    # goal_intact: 2 seeds x 2 epochs x 2 planners x 3; lewm: random only
+    assert len(g.evals) == 2 * 2 * 2 * 3 + 2 * 2 * 1 * 3
