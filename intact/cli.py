@@ -75,5 +75,26 @@ def tworoom(
     console.print({k: round(v, 1) for k, v in res.timings.items()})
 
 
+@app.command()
+def plan(matrix: Annotated[Path, typer.Argument(help="The matrix YAML file.")]) -> None:
+    """Validate a matrix and show the jobs it expands to, per kind."""
+    from intact.provenance import code_version
+    from orchestrator.graph import expand
+    from orchestrator.spec import MatrixError, load_matrix
+
+    try:
+        loaded = load_matrix(matrix)
+    except MatrixError as exc:
+        console.print(f"[red]{exc}", highlight=False, soft_wrap=True)
+        raise typer.Exit(2) from None
+    graph = expand(loaded.spec, code_version())
+    table = Table(title=f"{matrix}: matrix {loaded.spec.name!r}", title_justify="left")
+    table.add_column("kind")
+    table.add_column("jobs", justify="right")
+    for kind, n in graph.counts().items():
+        table.add_row(kind, str(n))
+    console.print(table)
+
+
 if __name__ == "__main__":
     app()

@@ -20,3 +20,21 @@ def test_bad_seeds_exit_2(tmp_path):
     res = runner.invoke(app, ["tworoom", "--out", str(out), "--episodes", "0"])
     assert res.exit_code == 2 and "--episodes" in res.output
     assert not out.exists()
+
+
+def test_plan_counts_the_laptop_matrix():
+    res = runner.invoke(app, ["plan", "matrices/laptop.yaml"])
+    assert res.exit_code == 0, res.output
+    assert "evaluate" in res.output and "30" in res.output
+
+
+def test_plan_rejects_a_malformed_matrix_with_exit_2(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(
+        "name: x\n"
+        "train: {axes: {seed: [0], objective: [nope]}}\n"
+        "eval: {eval_seed: [0], planners: {direct: {}}}\n"
+    )
+    res = runner.invoke(app, ["plan", str(bad)])
+    assert res.exit_code == 2
+    assert "bad.yaml:2: train.axes.objective[0]: unknown name 'nope'" in res.output
