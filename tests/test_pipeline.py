@@ -117,3 +117,23 @@ def test_unknown_protocol_and_missing_seed_are_clear(toy):
         evaluate_job(**kw, protocol="nope")
     with pytest.raises(ValueError, match="seed 7"):
         evaluate_job(**kw, eval_seed=7)
+
+
+def test_a_pair_solved_at_the_start_is_a_first_hit_at_step_zero(toy, tmp_path):
+    """Official semantics: the predicate is checked before acting too."""
+    import json
+    import shutil
+
+    _, _, ctx = toy
+    data = tmp_path / "data"
+    shutil.copytree(ctx["root"] / "data", data)
+    man = json.loads((data / "manifest.json").read_text())
+    start, goal = man["eval_pairs"]["official"]["seeds"]["0"][0]
+    man["eval_pairs"]["official"]["seeds"]["0"] = [[start, start], [start, goal]]
+    (data / "manifest.json").write_text(json.dumps(man))
+    recs = evaluate_job(
+        checkpoint=ctx["ckpts"]["goal_intact"][-1].path, dataset_dir=data, planner="direct"
+    )
+    assert (recs[0]["success"], recs[0]["steps"], recs[0]["planner_calls"]) == (True, 0, 0)
+    assert recs[0]["final_distance"] == 0.0
+    assert recs[1]["planner_calls"] >= 1
