@@ -75,18 +75,74 @@ def tworoom(
     console.print({k: round(v, 1) for k, v in res.timings.items()})
 
 
-@app.command()
-def plan(matrix: Annotated[Path, typer.Argument(help="The matrix YAML file.")]) -> None:
-    """Validate a matrix and show the jobs it expands to, per kind."""
-    from intact.provenance import code_version
-    from orchestrator.graph import expand
+results_app = typer.Typer(no_args_is_help=True, help="Tables from a matrix's records.")
+app.add_typer(results_app, name="results")
+
+MatrixArg = Annotated[Path, typer.Argument(help="The matrix YAML file.")]
+StoreOpt = Annotated[Path | None, typer.Option(help="Store directory (default: the matrix's).")]
+
+
+def _load(matrix: Path):  # noqa: ANN202 - LoadedMatrix, imported lazily
     from orchestrator.spec import MatrixError, load_matrix
 
     try:
-        loaded = load_matrix(matrix)
+        return load_matrix(matrix)
     except MatrixError as exc:
         console.print(f"[red]{exc}", highlight=False, soft_wrap=True)
         raise typer.Exit(2) from None
+
+
+@app.command()
+def run(matrix: MatrixArg, store: StoreOpt = None) -> None:
+    """Run what the store does not hold yet (serial in-process executor; Ray comes next)."""
+    from intact.provenance import code_version
+    from orchestrator.local import run_matrix
+    from orchestrator.store import Store
+
+    loaded = _load(matrix)
+    st = Store(store or loaded.spec.store_path)
+    rep = run_matrix(loaded, st, code_version(), log=console.print)
+    console.print(
+        f"ran {dict(rep.ran)}, already done {dict(rep.skipped)}, failed {len(rep.failed)}"
+    )
+    _print_table(st, "text")
+    if rep.failed:
+        raise typer.Exit(1)
+
+
+def _print_table(st, fmt: str) -> None:  # noqa: ANN001
+    from results.table import render, success_table
+
+    rows = st.read_records().to_pylist()
+    if not rows:
+        console.print("no records yet")
+        return
+    console.print(render(success_table(rows), fmt), highlight=False, markup=False, end="")
+
+
+@results_app.command("table")
+def results_table(
+    matrix: MatrixArg,
+    store: StoreOpt = None,
+    format: Annotated[str, typer.Option(help="text, markdown, csv or latex.")] = "text",
+) -> None:
+    """The success table (mean ± sample std over training seeds of per-checkpoint means)."""
+    from orchestrator.store import Store
+
+    if format not in ("text", "markdown", "csv", "latex"):
+        console.print(f"[red]--format: unknown {format!r}; allowed: csv, latex, markdown, text")
+        raise typer.Exit(2)
+    loaded = _load(matrix)
+    _print_table(Store(store or loaded.spec.store_path), format)
+
+
+@app.command()
+def plan(matrix: MatrixArg) -> None:
+    """Validate a matrix and show the jobs it expands to, per kind."""
+    from intact.provenance import code_version
+    from orchestrator.graph import expand
+
+    loaded = _load(matrix)
     graph = expand(loaded.spec, code_version())
     table = Table(title=f"{matrix}: matrix {loaded.spec.name!r}", title_justify="left")
     table.add_column("kind")

@@ -1,0 +1,111 @@
+"""A small matrix end to end through the serial executor: store-decided completion, resume
+with zero jobs, one failing job that does not stop the rest."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+
+from intact.presets import LAPTOP, PRESETS
+from orchestrator.local import run_matrix
+from orchestrator.spec import load_matrix
+from orchestrator.store import Store
+from results.table import success_table
+
+MATRIX = """\
+name: toy
+tasks: [tworoom]
+train:
+  preset: toy
+  axes: {seed: [0], objective: [lewm, goal_intact]}
+eval:
+  epochs: all
+  eval_seed: [0, 1]
+  episodes: 3
+  planners:
+    direct: {}
+    random: {}
+  except:
+    - {objective: lewm, planner: direct}
+"""
+
+
+@pytest.fixture
+def toy_matrix(tmp_path, tiny_cfg, monkeypatch):
+    toy = replace(
+        LAPTOP,
+        name="toy",
+        model=tiny_cfg,
+        train=replace(LAPTOP.train, epochs=2, batch_size=16, max_steps_per_epoch=2),
+        data=replace(LAPTOP.data, episodes=20, resolution=32, pairs_per_seed=4),
+    )
+    monkeypatch.setitem(PRESETS, "toy", toy)
+    path = tmp_path / "toy.yaml"
+    path.write_text(MATRIX)
+    return load_matrix(path), Store(tmp_path / "store")
+
+
+def test_run_then_resume_with_zero_jobs(toy_matrix):
+    loaded, store = toy_matrix
+    first = run_matrix(loaded, store, code="c0")
+    # 2 epochs x (goal_intact: 2 planners + lewm: 1 planner) x 2 eval seeds
+    assert first.ran == {"dataset": 1, "train": 2, "evaluate": 12} and not first.failed
+    rows = store.read_records().to_pylist()
+    assert len(rows) == 12 * 3
+    assert len({(r["job_id"], r["episode"]) for r in rows}) == len(rows)
+    again = run_matrix(loaded, store, code="c0")
+    assert sum(again.ran.values()) == 0
+    assert again.skipped == {"dataset": 1, "train": 2, "evaluate": 12}
+    assert store.read_records().num_rows == len(rows)
+    table = success_table(rows)
+    assert {r for r in table.rows} == {
+        ("goal_intact", "direct"),
+        ("goal_intact", "random"),
+        ("lewm", "random"),
+    }
+
+
+def test_a_failing_job_is_recorded_and_the_rest_goes_on(toy_matrix, monkeypatch):
+    import intact.jobs
+
+    loaded, store = toy_matrix
+    real = intact.jobs.evaluate_job
+
+    def flaky(**kw):
+        if kw["planner"] == "random" and kw["eval_seed"] == 1:
+            raise RuntimeError("simulated evaluator bug")
+        return real(**kw)
+
+    monkeypatch.setattr(intact.jobs, "evaluate_job", flaky)
+    rep = run_matrix(loaded, store, code="c0")
+    assert len(rep.failed) == 4 and rep.ran["evaluate"] == 8  # 2 epochs x 2 cells
+    f = store.failure(rep.failed[0])
+    assert f.attempts == 1 and "simulated evaluator bug" in f.error and "Traceback" in f.traceback
+
+    monkeypatch.setattr(intact.jobs, "evaluate_job", real)
+    fixed = run_matrix(loaded, store, code="c0")
+    assert fixed.ran == {"evaluate": 4} and not fixed.failed
+    assert store.failure(rep.failed[0]) is None
+    assert store.read_records().num_rows == 12 * 3
+
+
+def test_cli_run_resume_and_results_table(toy_matrix):
+    from typer.testing import CliRunner
+
+    from intact.cli import app
+
+    loaded, store = toy_matrix
+    runner = CliRunner()
+    args = ["run", str(loaded.path), "--store", store.root]
+    first = runner.invoke(app, args)
+    assert first.exit_code == 0, first.output
+    assert "'evaluate': 12" in first.output and "goal_intact" in first.output
+    second = runner.invoke(app, args)
+    assert second.exit_code == 0 and "ran {}" in second.output
+    md = runner.invoke(
+        app, ["results", "table", str(loaded.path), "--store", store.root, "--format", "markdown"]
+    )
+    assert md.exit_code == 0 and "| objective | planner | tworoom | macro |" in md.output
+    bad = runner.invoke(app, ["results", "table", str(loaded.path), "--format", "html"])
+    assert bad.exit_code == 2
