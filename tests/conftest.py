@@ -30,3 +30,19 @@ def tiny_cfg() -> ModelConfig:
         actor_width=32,
         actor_layers=2,
     )
+
+
+@pytest.fixture(scope="session")
+def toy_preset(tiny_cfg):
+    """The laptop preset shrunk to seconds: tiny model, 24 episodes at 32 px, 2 x 3 steps."""
+    from dataclasses import replace
+
+    from intact.presets import LAPTOP
+
+    return replace(
+        LAPTOP,
+        name="toy",
+        model=tiny_cfg,
+        train=replace(LAPTOP.train, epochs=2, batch_size=16, max_steps_per_epoch=3),
+        data=replace(LAPTOP.data, episodes=24, resolution=32, pairs_per_seed=6),
+    )

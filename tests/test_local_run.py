@@ -3,11 +3,9 @@ with zero jobs, one failing job that does not stop the rest."""
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import pytest
 
-from intact.presets import LAPTOP, PRESETS
+from intact.presets import PRESETS
 from orchestrator.local import run_matrix
 from orchestrator.spec import load_matrix
 from orchestrator.store import Store
@@ -32,15 +30,8 @@ eval:
 
 
 @pytest.fixture
-def toy_matrix(tmp_path, tiny_cfg, monkeypatch):
-    toy = replace(
-        LAPTOP,
-        name="toy",
-        model=tiny_cfg,
-        train=replace(LAPTOP.train, epochs=2, batch_size=16, max_steps_per_epoch=2),
-        data=replace(LAPTOP.data, episodes=20, resolution=32, pairs_per_seed=4),
-    )
-    monkeypatch.setitem(PRESETS, "toy", toy)
+def toy_matrix(tmp_path, toy_preset, monkeypatch):
+    monkeypatch.setitem(PRESETS, "toy", toy_preset)
     path = tmp_path / "toy.yaml"
     path.write_text(MATRIX)
     return load_matrix(path), Store(tmp_path / "store")

@@ -3,26 +3,18 @@ and the record contract the orchestrator and `results` rely on."""
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
 from intact.evaluation import RECORD_FIELDS
 from intact.jobs import dataset_job, evaluate_job, train_job
-from intact.presets import LAPTOP, Preset
+from intact.presets import Preset
 from intact.spine import success_table
 
 
 @pytest.fixture(scope="module")
-def toy(tmp_path_factory, tiny_cfg) -> tuple[Preset, object, dict]:
-    preset = replace(
-        LAPTOP,
-        name="toy",
-        model=tiny_cfg,
-        train=replace(LAPTOP.train, epochs=2, batch_size=16, max_steps_per_epoch=3),
-        data=replace(LAPTOP.data, episodes=24, resolution=32, pairs_per_seed=6),
-    )
+def toy(tmp_path_factory, toy_preset) -> tuple[Preset, object, dict]:
+    preset = toy_preset
     root = tmp_path_factory.mktemp("spine")
     data = dataset_job(root / "data", preset=preset, seed=0)
     ckpts = {}
