@@ -185,6 +185,8 @@ def evaluate(
     common = {
         "task": task,
         "objective": meta["objective"]["name"],
+        # the cell's weights and intent kind: an overridden cell keeps its name
+        "objective_config": json.dumps(meta["objective"], sort_keys=True),
         "train_seed": int(meta["seed"]),
         "epoch": int(meta["epoch"]),
         "planner": planner,

@@ -129,3 +129,21 @@ def test_a_pair_solved_at_the_start_is_a_first_hit_at_step_zero(toy, tmp_path):
     assert (recs[0]["success"], recs[0]["steps"], recs[0]["planner_calls"]) == (True, 0, 0)
     assert recs[0]["final_distance"] == 0.0
     assert recs[1]["planner_calls"] >= 1
+
+
+def test_records_carry_the_objective_weights(toy):
+    import json
+
+    _, _, ctx = toy
+    (r,) = evaluate_job(
+        checkpoint=ctx["ckpts"]["goal_intact"][-1].path,
+        dataset_dir=ctx["root"] / "data",
+        planner="random",
+        episodes=1,
+    )
+    cfg = json.loads(r["objective_config"])
+    assert (cfg["local_weight"], cfg["goal_weight"], cfg["goal_intent"]) == (
+        0.1,
+        0.05,
+        "displacement",
+    )
