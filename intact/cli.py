@@ -93,14 +93,28 @@ def _load(matrix: Path):  # noqa: ANN202 - LoadedMatrix, imported lazily
 
 
 @app.command()
-def run(matrix: MatrixArg, store: StoreOpt = None) -> None:
-    """Run what the store does not hold yet (serial in-process executor; Ray comes next)."""
+def run(
+    matrix: MatrixArg,
+    store: StoreOpt = None,
+    address: Annotated[
+        str | None, typer.Option(help="Ray cluster address (default: the matrix's executor).")
+    ] = None,
+    local: Annotated[bool, typer.Option(help="Serial in-process executor, no Ray.")] = False,
+) -> None:
+    """Run what the store does not hold yet: on Ray (a local one on 127.0.0.1 unless an
+    address is given), or serially in-process with --local."""
     from intact.provenance import code_version
-    from orchestrator.local import run_matrix
     from orchestrator.store import Store
 
     loaded = _load(matrix)
     st = Store(store or loaded.spec.store_path)
+    if local:
+        from orchestrator.local import run_matrix
+    else:
+        addr = address or loaded.spec.executor.ray.address
+        if addr:
+            os.environ["RAY_ADDRESS"] = addr  # read by orchestrator.ray_exec at import
+        from orchestrator.ray_exec import run_matrix_ray as run_matrix
     rep = run_matrix(loaded, st, code_version(), log=console.print)
     console.print(
         f"ran {dict(rep.ran)}, already done {dict(rep.skipped)}, failed {len(rep.failed)}"

@@ -88,7 +88,7 @@ def test_cli_run_resume_and_results_table(toy_matrix):
 
     loaded, store = toy_matrix
     runner = CliRunner()
-    args = ["run", str(loaded.path), "--store", store.root]
+    args = ["run", str(loaded.path), "--store", store.root, "--local"]
     first = runner.invoke(app, args)
     assert first.exit_code == 0, first.output
     assert "'evaluate': 12" in first.output and "goal_intact" in first.output
