@@ -51,6 +51,17 @@ class EvalSlot:
     resources: Resources
     axes: dict[str, Any]
 
+    def evaluate_kwargs(self) -> dict[str, Any]:
+        """The keyword arguments of `intact.jobs.evaluate_job` this slot stands for."""
+        c = self.config
+        return {
+            "planner": c["planner"],
+            "planner_params": c.get("planner_params"),
+            "protocol": c["protocol"],
+            "eval_seed": c["eval_seed"],
+            "episodes": c["episodes"],
+        }
+
     def job(self, checkpoint_sha256: str, code: str) -> Job:
         inputs = {"checkpoint_sha256": checkpoint_sha256, "train": self.train_id}
         return Job(

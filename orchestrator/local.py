@@ -121,14 +121,7 @@ def _evaluate(
     dataset_dir: Any,
     evaluate_job: Callable,
 ) -> None:
-    cfg = slot.config
-    recs = evaluate_job(
-        checkpoint=checkpoint,
-        dataset_dir=dataset_dir,
-        planner=cfg["planner"],
-        planner_params=cfg.get("planner_params"),
-        protocol=cfg["protocol"],
-        eval_seed=cfg["eval_seed"],
-        episodes=cfg["episodes"],
+    recs = evaluate_job(checkpoint=checkpoint, dataset_dir=dataset_dir, **slot.evaluate_kwargs())
+    store.write_records(
+        job.id, recs, {"train_job": slot.train_id, "config": slot.config, **job.inputs}
     )
-    store.write_records(job.id, recs, {"train_job": slot.train_id, "config": cfg, **job.inputs})

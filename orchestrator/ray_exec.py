@@ -159,11 +159,7 @@ def run_matrix_ray(
                 {"train_job": slot.train_id, "config": cfg, **job.inputs},
                 checkpoint=str(ck[0]),
                 dataset_dir=str(ds_dir[train.inputs["dataset"]]),
-                planner=cfg["planner"],
-                planner_params=cfg.get("planner_params"),
-                protocol=cfg["protocol"],
-                eval_seed=cfg["eval_seed"],
-                episodes=cfg["episodes"],
+                **slot.evaluate_kwargs(),
             )
             pending[ref] = ("evaluate", job.id, None)
 
