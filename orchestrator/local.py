@@ -12,6 +12,7 @@ import traceback
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from orchestrator.graph import EvalSlot, Job, JobGraph, expand
@@ -29,13 +30,65 @@ class RunReport:
     blocked: int = 0  # evaluations whose checkpoint could not be produced
 
 
-def train_epochs_needed(graph: JobGraph, train: Job) -> set[int]:
-    return {s.epoch for s in graph.evals if s.train_id == train.id}
+def train_done(graph: JobGraph, train: Job, store: Store) -> bool:
+    """Done when the store holds every epoch checkpoint an evaluation of it needs."""
+    needed = {s.epoch for s in graph.evals if s.train_id == train.id}
+    return bool(needed) and all(store.checkpoint(train.id, e) for e in needed)
+
+
+def dataset_kwargs(ds: Job) -> dict[str, Any]:
+    """`intact.jobs.dataset_job` arguments, the preset resolved here (workers look up nothing)."""
+    from intact.presets import get_preset
+
+    cfg = ds.config
+    return {
+        "preset": get_preset(cfg["preset"]),
+        "seed": cfg["seed"],
+        "episodes": cfg.get("episodes"),
+    }
+
+
+def train_kwargs(train: Job, dataset_dir: Path, store: Store) -> dict[str, Any]:
+    """`intact.jobs.train_job` arguments with the preset and objective resolved."""
+    from intact.objectives import get_objective
+    from intact.presets import get_preset
+
+    cfg = train.config
+    return {
+        "dataset_dir": str(dataset_dir),
+        "out_dir": str(store.local_dir("checkpoints", train.id)),
+        "preset": get_preset(cfg["preset"]),
+        "objective": get_objective(cfg["objective"]).with_overrides(
+            **cfg.get("objective_overrides", {})
+        ),
+        "seed": cfg["seed"],
+        "train_overrides": cfg.get("train_overrides"),
+    }
+
+
+def ready_evaluation(
+    slot: EvalSlot, store: Store, code: str, done: set[str], report: RunReport
+) -> tuple[Job, Path] | None:
+    """The evaluation job of a slot and its checkpoint, if it is still to run; counts the
+    slot as blocked (no checkpoint) or skipped (its records are in the store) otherwise."""
+    ck = store.checkpoint(slot.train_id, slot.epoch)
+    if ck is None:
+        report.blocked += 1
+        return None
+    job = slot.job(ck[1], code)
+    if job.id in done:
+        report.skipped["evaluate"] += 1
+        return None
+    return job, ck[0]
+
+
+def records_meta(slot: EvalSlot, job: Job) -> dict[str, Any]:
+    """What an evaluation's Parquet file records about the job that wrote it."""
+    return {"train_job": slot.train_id, "config": slot.config, **job.inputs}
 
 
 def run_matrix(loaded: LoadedMatrix, store: Store, code: str, log: Log | None = None) -> RunReport:
     from intact.jobs import dataset_job, evaluate_job, train_job
-    from intact.objectives import get_objective
 
     say = log or (lambda _m: None)
     spec = loaded.spec
@@ -60,68 +113,29 @@ def run_matrix(loaded: LoadedMatrix, store: Store, code: str, log: Log | None = 
         if store.dataset_done(ds.id):
             report.skipped["dataset"] += 1
             continue
-        cfg = ds.config
-        attempt(
-            ds.id,
-            "dataset",
-            lambda cfg=cfg, ds=ds: dataset_job(
-                ds_dir[ds.id], preset=cfg["preset"], seed=cfg["seed"], episodes=cfg.get("episodes")
-            ),
-        )
+        attempt(ds.id, "dataset", lambda ds=ds: dataset_job(ds_dir[ds.id], **dataset_kwargs(ds)))
 
     for tr in graph.trains:
-        needed = train_epochs_needed(graph, tr)
-        if needed and all(store.checkpoint(tr.id, e) for e in needed):
+        if train_done(graph, tr, store):
             report.skipped["train"] += 1
             continue
-        cfg = tr.config
-        objective = get_objective(cfg["objective"]).with_overrides(
-            **cfg.get("objective_overrides", {})
-        )
-        attempt(
-            tr.id,
-            "train",
-            lambda cfg=cfg, tr=tr, objective=objective: train_job(
-                dataset_dir=ds_dir[tr.inputs["dataset"]],
-                out_dir=store.local_dir("checkpoints", tr.id),
-                preset=cfg["preset"],
-                objective=objective,
-                seed=cfg["seed"],
-                train_overrides=cfg.get("train_overrides"),
-            ),
-        )
+        kw = train_kwargs(tr, ds_dir[tr.inputs["dataset"]], store)
+        attempt(tr.id, "train", lambda kw=kw: train_job(**kw))
 
     done = store.done_evals()
     train_by_id = {t.id: t for t in graph.trains}
     for slot in graph.evals:
-        ck = store.checkpoint(slot.train_id, slot.epoch)
-        if ck is None:
-            report.blocked += 1
+        ready = ready_evaluation(slot, store, code, done, report)
+        if ready is None:
             continue
-        job = slot.job(ck[1], code)
-        if job.id in done:
-            report.skipped["evaluate"] += 1
-            continue
-        ds_id = train_by_id[slot.train_id].inputs["dataset"]
-        attempt(
-            job.id,
-            "evaluate",
-            lambda slot=slot, job=job, ck=ck, ds_id=ds_id: _evaluate(
-                store, slot, job, ck[0], ds_dir[ds_id], evaluate_job
-            ),
-        )
+        job, checkpoint = ready
+        ds = ds_dir[train_by_id[slot.train_id].inputs["dataset"]]
+
+        def evaluate(
+            slot: EvalSlot = slot, job: Job = job, ck: Path = checkpoint, ds: Path = ds
+        ) -> None:
+            recs = evaluate_job(checkpoint=ck, dataset_dir=ds, **slot.evaluate_kwargs())
+            store.write_records(job.id, recs, records_meta(slot, job))
+
+        attempt(job.id, "evaluate", evaluate)
     return report
-
-
-def _evaluate(
-    store: Store,
-    slot: EvalSlot,
-    job: Job,
-    checkpoint: Any,
-    dataset_dir: Any,
-    evaluate_job: Callable,
-) -> None:
-    recs = evaluate_job(checkpoint=checkpoint, dataset_dir=dataset_dir, **slot.evaluate_kwargs())
-    store.write_records(
-        job.id, recs, {"train_job": slot.train_id, "config": slot.config, **job.inputs}
-    )

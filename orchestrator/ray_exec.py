@@ -24,7 +24,14 @@ os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 import ray  # noqa: E402
 
 from orchestrator.graph import EvalSlot, Job, expand  # noqa: E402
-from orchestrator.local import RunReport, train_epochs_needed  # noqa: E402
+from orchestrator.local import (  # noqa: E402
+    RunReport,
+    dataset_kwargs,
+    ready_evaluation,
+    records_meta,
+    train_done,
+    train_kwargs,
+)
 from orchestrator.spec import LoadedMatrix, Resources  # noqa: E402
 from orchestrator.store import Store  # noqa: E402
 
@@ -54,13 +61,13 @@ def _threads(res: Resources) -> int:
 
 
 @ray.remote
-def _dataset_task(threads: int, out_dir: str, preset: Any, seed: int, episodes: int | None) -> str:
+def _dataset_task(threads: int, out_dir: str, **kwargs: Any) -> str:
     import torch
 
     from intact.jobs import dataset_job
 
     torch.set_num_threads(threads)
-    return dataset_job(out_dir, preset=preset, seed=seed, episodes=episodes).manifest_sha256
+    return dataset_job(out_dir, **kwargs).manifest_sha256
 
 
 @ray.remote(max_restarts=TRAIN_RESTARTS, max_task_retries=TRAIN_RESTARTS)
@@ -93,9 +100,6 @@ def _eval_task(threads: int, store_root: str, job_id: str, meta: dict, **kwargs:
 def run_matrix_ray(
     loaded: LoadedMatrix, store: Store, code: str, log: Log | None = None
 ) -> RunReport:
-    from intact.objectives import get_objective
-    from intact.presets import get_preset
-
     say = log or (lambda _m: None)
     spec = loaded.spec
     start_ray(spec.executor.ray.address, spec.executor.ray.num_cpus)
@@ -116,16 +120,10 @@ def run_matrix_ray(
         if store.dataset_done(ds.id):
             report.skipped["dataset"] += 1
             continue
-        cfg = ds.config
-        refs[
-            _dataset_task.options(num_cpus=ds.resources.cpus).remote(
-                _threads(ds.resources),
-                str(ds_dir[ds.id]),
-                get_preset(cfg["preset"]),
-                cfg["seed"],
-                cfg.get("episodes"),
-            )
-        ] = ds
+        ref = _dataset_task.options(num_cpus=ds.resources.cpus).remote(
+            _threads(ds.resources), str(ds_dir[ds.id]), **dataset_kwargs(ds)
+        )
+        refs[ref] = ds
     for ref, ds in refs.items():
         try:
             ray.get(ref)
@@ -141,23 +139,18 @@ def run_matrix_ray(
 
     def submit_evals(train: Job) -> None:
         for slot in slots_of.get(train.id, []):
-            ck = store.checkpoint(slot.train_id, slot.epoch)
-            if ck is None:
-                report.blocked += 1
+            ready = ready_evaluation(slot, store, code, done_evals, report)
+            if ready is None:
                 continue
-            job = slot.job(ck[1], code)
-            if job.id in done_evals:
-                report.skipped["evaluate"] += 1
-                continue
-            cfg = slot.config
+            job, checkpoint = ready
             ref = _eval_task.options(
                 num_cpus=slot.resources.cpus, num_gpus=slot.resources.gpus
             ).remote(
                 _threads(slot.resources),
                 store.root,
                 job.id,
-                {"train_job": slot.train_id, "config": cfg, **job.inputs},
-                checkpoint=str(ck[0]),
+                records_meta(slot, job),
+                checkpoint=str(checkpoint),
                 dataset_dir=str(ds_dir[train.inputs["dataset"]]),
                 **slot.evaluate_kwargs(),
             )
@@ -167,25 +160,14 @@ def run_matrix_ray(
     for tr in graph.trains:
         if tr.inputs["dataset"] in report.failed:
             continue
-        needed = train_epochs_needed(graph, tr)
-        if needed and all(store.checkpoint(tr.id, e) for e in needed):
+        if train_done(graph, tr, store):
             report.skipped["train"] += 1
             submit_evals(tr)
             continue
-        cfg = tr.config
         actor = TrainActor.options(num_cpus=tr.resources.cpus, num_gpus=tr.resources.gpus).remote(
             _threads(tr.resources)
         )
-        ref = actor.train.remote(
-            dataset_dir=str(ds_dir[tr.inputs["dataset"]]),
-            out_dir=str(store.local_dir("checkpoints", tr.id)),
-            preset=get_preset(cfg["preset"]),
-            objective=get_objective(cfg["objective"]).with_overrides(
-                **cfg.get("objective_overrides", {})
-            ),
-            seed=cfg["seed"],
-            train_overrides=cfg.get("train_overrides"),
-        )
+        ref = actor.train.remote(**train_kwargs(tr, ds_dir[tr.inputs["dataset"]], store))
         pending[ref] = ("train", tr.id, (tr, actor))
 
     # 3. drain: as each job lands, count it and release what it unblocks
