@@ -61,17 +61,16 @@ def tworoom(
     res = run_spine(
         out, preset=preset, train_seeds=ts, eval_seeds=es, episodes=episodes, log=console.print
     )
-    table = Table(title=f"TwoRoom official success (%), preset {preset}")
-    for col in ("objective", "planner", "success (mean ± std over training seeds)", "per seed"):
-        table.add_column(col)
-    for row in res.table:
-        table.add_row(
-            row["objective"],
-            row["planner"],
-            f"{row['success_mean']:.2f} ± {row['success_std']:.2f}",
-            ", ".join(f"{v:.1f}" for v in row["per_seed"]),
+    from results.table import render, success_table
+
+    t = success_table(res.records)
+    console.print(f"TwoRoom official success (%), preset {preset}")
+    console.print(render(t, "text"), highlight=False, markup=False, end="")
+    for (row, task), cell in sorted(t.cells.items()):
+        per_seed = ", ".join(
+            f"seed {s}: {v:.2f}" for s, v in zip(cell.seeds, cell.values, strict=True)
         )
-    console.print(table)
+        console.print(f"  {row[0]}/{row[1]}/{task}: {per_seed}", highlight=False)
     console.print({k: round(v, 1) for k, v in res.timings.items()})
 
 

@@ -1,6 +1,7 @@
-"""The science spine end to end on TwoRoom: data, training of the cells, evaluation with
-Direct / pure CEM / random, and the success table (mean +- sample std over training seeds
-of per-checkpoint means over evaluation seeds).
+"""The science spine end to end on TwoRoom: data, training of the cells, and evaluation
+with Direct / pure CEM / random, returning the per-episode records (the `intact tworoom`
+command renders them with `results.table`, the one implementation of the reporting
+contract).
 
 This is the in-process path the orchestrator will later fan out on Ray; it is also the
 `intact tworoom` command and the acceptance benchmark of the laptop preset.
@@ -9,7 +10,6 @@ This is the in-process path the orchestrator will later fan out on Ray; it is al
 from __future__ import annotations
 
 import json
-import statistics
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -32,35 +32,6 @@ DEFAULT_RUNS: tuple[tuple[str, str, dict[str, Any]], ...] = (
 class SpineResult:
     timings: dict[str, float] = field(default_factory=dict)
     records: list[dict[str, Any]] = field(default_factory=list)
-    table: list[dict[str, Any]] = field(default_factory=list)
-
-
-def success_table(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Per (objective, planner): mean over eval seeds within each checkpoint, then mean and
-    sample std over training seeds."""
-    per_ckpt: dict[tuple[str, str], dict[int, dict[int, list[bool]]]] = {}
-    for r in records:
-        key = (r["objective"], r["planner"])
-        per_ckpt.setdefault(key, {}).setdefault(r["train_seed"], {}).setdefault(
-            r["eval_seed"], []
-        ).append(bool(r["success"]))
-    rows = []
-    for (obj, planner), seeds in sorted(per_ckpt.items()):
-        ckpt_means = [
-            statistics.fmean(statistics.fmean(v) for v in evals.values())
-            for evals in seeds.values()
-        ]
-        rows.append(
-            {
-                "objective": obj,
-                "planner": planner,
-                "train_seeds": sorted(seeds),
-                "success_mean": 100 * statistics.fmean(ckpt_means),
-                "success_std": 100 * statistics.stdev(ckpt_means) if len(ckpt_means) > 1 else 0.0,
-                "per_seed": [round(100 * m, 2) for m in ckpt_means],
-            }
-        )
-    return rows
 
 
 def run_spine(
@@ -118,12 +89,11 @@ def run_spine(
                 f"eval {objective} seed {seed} {planner}: {len(eval_seeds)} x {episodes} "
                 f"episodes in {dt:.1f} s"
             )
-    res.table = success_table(res.records)
     write_text_atomic(
         out / "spine_records.jsonl", "".join(json.dumps(r) + "\n" for r in res.records)
     )
     write_text_atomic(
         out / "spine_summary.json",
-        json.dumps({"timings": res.timings, "table": res.table}, indent=2),
+        json.dumps({"timings": res.timings}, indent=2),
     )
     return res

@@ -26,6 +26,7 @@ class Cell:
     mean: float
     std: float | None  # None with a single training seed
     seeds: tuple[int, ...]
+    values: tuple[float, ...]  # the per-training-seed means, in the order of `seeds`
 
 
 @dataclass
@@ -90,12 +91,10 @@ def success_table(
             for s, e in seeds.items()
         }
         per_seed[key] = means
-        vals = list(means.values())
-        cells[key] = Cell(
-            statistics.fmean(vals),
-            statistics.stdev(vals) if len(vals) > 1 else None,
-            tuple(sorted(means)),
-        )
+        order = tuple(sorted(means))
+        vals = tuple(means[k] for k in order)
+        std = statistics.stdev(vals) if len(vals) > 1 else None
+        cells[key] = Cell(statistics.fmean(vals), std, order, vals)
 
     rows = sorted({k[0] for k in groups})
     tasks = sorted({k[1] for k in groups})
@@ -120,6 +119,7 @@ def success_table(
             statistics.fmean(seed_macro),
             statistics.stdev(seed_macro) if len(seed_macro) > 1 else None,
             tuple(sorted(common)),
+            tuple(seed_macro),
         )
     return SuccessTable(
         protocols.pop() if protocols else (protocol or ""), rows, tasks, cells, macro, warnings

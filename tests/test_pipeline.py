@@ -9,7 +9,7 @@ import pytest
 from intact.evaluation import RECORD_FIELDS
 from intact.jobs import dataset_job, evaluate_job, train_job
 from intact.presets import Preset
-from intact.spine import success_table
+from results.table import success_table
 
 
 @pytest.fixture(scope="module")
@@ -92,10 +92,10 @@ def test_random_floor_and_table(toy):
             planner="random",
             eval_seed=es,
         )
-    rows = success_table(recs)
-    assert len(rows) == 1 and rows[0]["planner"] == "random"
+    t = success_table(recs)
+    assert t.rows == [("goal_intact", "random")]
     expected = 100 * np.mean([r["success"] for r in recs])  # balanced: equal to pooled
-    assert rows[0]["success_mean"] == pytest.approx(expected)
+    assert t.cells[(("goal_intact", "random"), "tworoom")].mean == pytest.approx(expected)
 
 
 def test_unknown_protocol_and_missing_seed_are_clear(toy):

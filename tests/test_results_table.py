@@ -23,6 +23,7 @@ def test_eval_seeds_then_training_seeds_not_pooled():
     t = success_table(recs)
     c = t.cells[(("g", "direct"), "tworoom")]
     assert c.mean == pytest.approx(75.0) and c.std == pytest.approx(35.35534, rel=1e-5)
+    assert (c.seeds, c.values) == ((0, 1), (50.0, 100.0))
     assert any("unequal episode counts" in w for w in t.warnings)
 
 
