@@ -86,3 +86,34 @@ def test_action_block_normalisation_round_trips(tiny_cfg):
     assert torch.allclose(model.denormalize_block(model.normalize_block(raw)), raw, atol=1e-6)
     zero = model.zero_action_block(1)
     assert torch.allclose(model.denormalize_block(zero), torch.zeros(1, 5, 2), atol=1e-6)
+
+
+def _naive_rollout(model, z_hist, a_hist, actions):
+    """The definition: predict_next on the sliding window of the last `history` latents."""
+    h = model.cfg.history
+    zs, acts, out = z_hist, a_hist, []
+    for k in range(actions.shape[1]):
+        acts = torch.cat([acts, actions[:, k : k + 1]], dim=1)
+        z_next = model.predict_next(zs, acts)
+        out.append(z_next)
+        zs = torch.cat([zs, z_next.unsqueeze(1)], dim=1)[:, -h:]
+        acts = acts[:, -(h - 1) :]
+    return torch.stack(out, dim=1)
+
+
+@pytest.mark.parametrize("n_hist", [1, 2, 3, 5])
+def test_batched_imagination_equals_the_sliding_window_definition(tiny_cfg, n_hist):
+    torch.manual_seed(0)
+    model = WorldModel(tiny_cfg).eval()
+    with torch.no_grad():  # leave the AdaLN-zero start, so actions matter
+        for p in model.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    b, k, horizon, d, blk = 2, 4, 5, tiny_cfg.latent_dim, tiny_cfg.block_dim
+    z_hist, a_hist = torch.randn(b, n_hist, d), torch.randn(b, n_hist - 1, blk)
+    cand = torch.randn(b, k, horizon, blk)
+    with torch.no_grad():
+        fast = model.imagine(z_hist, a_hist, cand)
+        for j in range(k):
+            slow = _naive_rollout(model, z_hist, a_hist, cand[:, j])
+            assert torch.allclose(fast[:, j], slow, atol=1e-5, rtol=1e-4)
+        assert fast.std() > 0.01

@@ -72,9 +72,9 @@ class _QuadraticWorld:
 
     actor = None
 
-    def rollout(self, z_hist, a_hist, actions):
-        flat = actions.flatten(1)
-        return flat.unsqueeze(1).expand(-1, actions.shape[1], -1)
+    def imagine(self, z_hist, a_hist, candidates):
+        flat = candidates.flatten(2)
+        return flat.unsqueeze(2).expand(-1, -1, candidates.shape[2], -1)
 
 
 def test_cem_finds_the_minimum_of_a_known_quadratic():

@@ -37,6 +37,17 @@ class Attention(nn.Module):
         y = (attn @ v).transpose(1, 2).reshape(b, n, self.heads * self.dim_head)
         return self.drop(self.out(y))
 
+    def last_query(self, x: Tensor) -> Tensor:
+        """Attention output of the last position only, (B, n, dim) -> (B, 1, dim).
+
+        Under a causal mask the last query may attend to every key, so no mask is needed."""
+        b, n, _ = x.shape
+        q, k, v = self.qkv(x).view(b, n, 3, self.heads, self.dim_head).permute(2, 0, 3, 1, 4)
+        scores = (q[:, :, -1:] @ k.transpose(-2, -1)) * (1.0 / math.sqrt(self.dim_head))
+        attn = self.drop(scores.softmax(dim=-1))
+        y = (attn @ v).transpose(1, 2).reshape(b, 1, self.heads * self.dim_head)
+        return self.drop(self.out(y))
+
 
 class FeedForward(nn.Module):
     def __init__(self, dim: int, hidden: int, dropout: float = 0.0) -> None:

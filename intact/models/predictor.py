@@ -26,8 +26,24 @@ class AdaLNBlock(nn.Module):
         nn.init.zeros_(self.modulation[1].bias)
 
     def forward(self, x: Tensor, c: Tensor, mask: Tensor) -> Tensor:
-        s1, sc1, g1, s2, sc2, g2 = self.modulation(c).chunk(6, dim=-1)
-        x = x + g1 * self.attn(_modulate(self.norm1(x), s1, sc1), mask)
+        return self.forward_modulated(x, self.modulation(c), mask)
+
+    def forward_modulated(
+        self, x: Tensor, mod: Tensor, mask: Tensor, last_only: bool = False
+    ) -> Tensor:
+        """The block given its per-token modulation `mod` (..., 6 * dim).
+
+        The modulation is a per-token function of the action embedding, so a rollout can
+        compute it once per action instead of once per window the action appears in. With
+        `last_only` only the last position is returned: under the causal mask it needs the
+        keys and values of all positions but the query, residual and MLP of one."""
+        s1, sc1, g1, s2, sc2, g2 = mod.chunk(6, dim=-1)
+        h = _modulate(self.norm1(x), s1, sc1)
+        if last_only:
+            x, s2, sc2, g1, g2 = x[:, -1:], s2[:, -1:], sc2[:, -1:], g1[:, -1:], g2[:, -1:]
+            x = x + g1 * self.attn.last_query(h)
+        else:
+            x = x + g1 * self.attn(h, mask)
         return x + g2 * self.mlp(_modulate(self.norm2(x), s2, sc2))
 
 
@@ -65,3 +81,21 @@ class ForwardPredictor(nn.Module):
         for block in self.blocks:
             x = block(x, a_emb, mask)
         return self.norm(x)
+
+    def modulations(self, a_emb: Tensor) -> list[Tensor]:
+        """Every block's AdaLN modulation of (..., dim) action embeddings: (..., 6 * dim)."""
+        return [block.modulation(a_emb) for block in self.blocks]
+
+    def forward_last(self, z: Tensor, mods: list[Tensor]) -> Tensor:
+        """Features of the last position only: z (N, n, dim) and per-block modulations
+        (N, n, 6 * dim) -> (N, dim). Equal to `forward(...)[:, -1]` (the causal mask means
+        the last position sees everything), with the work of the other outputs skipped."""
+        n = z.shape[1]
+        if n > self.history:
+            raise ValueError(f"window of {n} latents exceeds the predictor history {self.history}")
+        x = self.drop(z + self.pos[:, :n])
+        mask = self.mask[:n, :n]
+        last = len(self.blocks) - 1
+        for i, (block, mod) in enumerate(zip(self.blocks, mods, strict=True)):
+            x = block.forward_modulated(x, mod, mask, last_only=i == last)
+        return self.norm(x[:, -1])

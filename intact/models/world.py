@@ -144,14 +144,44 @@ class WorldModel(nn.Module):
 
         z_hist (B, n, d) ends with the current latent; a_hist (B, n-1, block) are the blocks
         executed between them. Returns the predicted latents (B, H, d)."""
-        zs, acts, out = z_hist, a_hist, []
-        for k in range(actions.shape[1]):
-            acts = torch.cat([acts, actions[:, k : k + 1]], dim=1)
-            z_next = self.predict_next(zs, acts)
+        return self.imagine(z_hist, a_hist, actions.unsqueeze(1))[:, 0]
+
+    def imagine(self, z_hist: Tensor, a_hist: Tensor, candidates: Tensor) -> Tensor:
+        """Roll out K candidate sequences (B, K, H, block) from each episode's shared history
+        in one batched call per step -> predicted latents (B, K, H, d).
+
+        The same arithmetic as calling `predict_next` on a sliding window, minus the work it
+        would repeat: action embeddings and their AdaLN modulations are per-token, so each is
+        computed once (the history's once per episode, not per candidate) rather than once per
+        window it falls in, and only the last position of the last block is evaluated."""
+        b, k, horizon, blk = candidates.shape
+        h = self.cfg.history
+        n = min(z_hist.shape[1], h)
+        z_hist, a_hist = z_hist[:, -n:], a_hist[:, a_hist.shape[1] - (n - 1) :]
+        pred = self.predictor
+        cand_mods = pred.modulations(
+            self.action_embedder(candidates.reshape(b * k, horizon, blk))
+        )  # (B*K, H, 6d) per block
+        if n > 1:  # (B, n-1, 6d) per block, then shared by the episode's K candidates
+            hist_mods = pred.modulations(self.action_embedder(a_hist))
+            mods = [
+                torch.cat([hm.repeat_interleave(k, dim=0), cm], dim=1)
+                for hm, cm in zip(hist_mods, cand_mods, strict=True)
+            ]  # (B*K, n-1+H, 6d): the modulation of every action in sequence order
+        else:
+            mods = cand_mods
+        latents = list(z_hist.repeat_interleave(k, dim=0).unbind(1))
+        out = []
+        for step in range(horizon):
+            end = n + step  # latents known so far; the window is the last h of them
+            start = max(0, end - h)
+            window = torch.stack(latents[start:end], dim=1)
+            z_next = self.pred_projector(
+                pred.forward_last(window, [m[:, start:end] for m in mods])
+            )
+            latents.append(z_next)
             out.append(z_next)
-            zs = torch.cat([zs, z_next.unsqueeze(1)], dim=1)[:, -self.cfg.history :]
-            acts = acts[:, -(self.cfg.history - 1) :] if self.cfg.history > 1 else acts[:, :0]
-        return torch.stack(out, dim=1)
+        return torch.stack(out, dim=1).view(b, k, horizon, -1)
 
     def act(self, z: Tensor, m: Tensor, a_prev: Tensor) -> tuple[Tensor, Tensor]:
         if self.actor is None:

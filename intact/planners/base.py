@@ -63,13 +63,9 @@ class PlanningContext:
     def score(self, candidates: Tensor) -> Tensor:
         """LeWM cost of (B, K, H, block) candidates: ||z_hat_H - z_goal||^2 on the last
         predicted step only. Counts K candidates per episode and one cost call."""
-        b, k, h, blk = candidates.shape
-        rep = lambda t: t.repeat_interleave(k, dim=0)  # noqa: E731
-        z_pred = self.model.rollout(
-            rep(self.z_hist), rep(self.a_hist), candidates.reshape(b * k, h, blk)
-        )
-        goal = rep(self.z_goal)
-        cost = (z_pred[:, -1] - goal).pow(2).sum(dim=-1).view(b, k)
+        b, k = candidates.shape[:2]
+        z_pred = self.model.imagine(self.z_hist, self.a_hist, candidates)
+        cost = (z_pred[:, :, -1] - self.z_goal.unsqueeze(1)).pow(2).sum(dim=-1)
         self.trace.candidates += k
         self.trace.cost_calls += 1
         return cost
