@@ -99,38 +99,69 @@ def run(
         str | None, typer.Option(help="Ray cluster address (default: the matrix's executor).")
     ] = None,
     local: Annotated[bool, typer.Option(help="Serial in-process executor, no Ray.")] = False,
+    progress: Annotated[bool, typer.Option(help="Progress bars per stage with an ETA.")] = True,
 ) -> None:
     """Run what the store does not hold yet: on Ray (a local one on 127.0.0.1 unless an
-    address is given), or serially in-process with --local."""
+    address is given), or serially in-process with --local. Interrupt at any time: what
+    finished is kept and a re-run resumes."""
+    import time
+
     from intact.provenance import code_version
+    from orchestrator.monitor import RunProgress
     from orchestrator.store import Store
+    from orchestrator.tracking import Tracker
 
     loaded = _load(matrix)
-    st = Store(store or loaded.spec.store_path)
+    spec = loaded.spec
+    st = Store(store or spec.store_path)
     if local:
         from orchestrator.local import run_matrix
     else:
-        addr = address or loaded.spec.executor.ray.address
+        addr = address or spec.executor.ray.address
         if addr:
             os.environ["RAY_ADDRESS"] = addr  # read by orchestrator.ray_exec at import
         from orchestrator.ray_exec import run_matrix_ray as run_matrix
-    rep = run_matrix(loaded, st, code_version(), log=console.print)
+    prog = RunProgress(console, enabled=progress)
+    tracker = Tracker(
+        st.root, spec.name, uri=spec.tracking.uri, log=prog.log, enabled=spec.tracking.enabled
+    )
+    code = code_version()
+    t0 = time.perf_counter()
+    try:
+        with prog.running():
+            rep = run_matrix(loaded, st, code, progress=prog, tracker=tracker)
+    except KeyboardInterrupt:
+        console.print(
+            "[yellow]interrupted[/]: finished jobs are in the store; run the same command "
+            "again to resume"
+        )
+        raise typer.Exit(130) from None
     console.print(
         f"ran {dict(rep.ran)}, already done {dict(rep.skipped)}, failed {len(rep.failed)}"
+        f"{f', blocked {rep.blocked}' if rep.blocked else ''} "
+        f"in {time.perf_counter() - t0:.1f} s"
     )
-    _print_table(st, "text")
+    _print_table(loaded, st, code, "text")
     if rep.failed:
+        console.print(f"failures are listed by `intact status {matrix}`")
         raise typer.Exit(1)
 
 
-def _print_table(st, fmt: str) -> None:  # noqa: ANN001
+def _print_table(loaded, st, code: str, fmt: str) -> None:  # noqa: ANN001
+    from orchestrator.graph import expand
+    from orchestrator.local import matrix_eval_ids
     from results.table import render, success_table
 
-    rows = st.read_records().to_pylist()
+    ids = matrix_eval_ids(expand(loaded.spec, code), st, code) & st.done_evals()
+    rows = st.read_records(ids).to_pylist()
     if not rows:
         console.print("no records yet")
         return
-    console.print(render(success_table(rows), fmt), highlight=False, markup=False, end="")
+    table = success_table(rows)
+    console.print(render(table, fmt), highlight=False, markup=False, end="")
+    if fmt == "text":
+        for w in table.warnings:
+            console.print(f"[yellow]warning[/]: {w}", highlight=False)
 
 
 @results_app.command("table")
@@ -140,29 +171,80 @@ def results_table(
     format: Annotated[str, typer.Option(help="text, markdown, csv or latex.")] = "text",
 ) -> None:
     """The success table (mean ± sample std over training seeds of per-checkpoint means)."""
+    from intact.provenance import code_version
     from orchestrator.store import Store
 
     if format not in ("text", "markdown", "csv", "latex"):
         console.print(f"[red]--format: unknown {format!r}; allowed: csv, latex, markdown, text")
         raise typer.Exit(2)
     loaded = _load(matrix)
-    _print_table(Store(store or loaded.spec.store_path), format)
+    _print_table(loaded, Store(store or loaded.spec.store_path), code_version(), format)
+
+
+def _state(matrix: Path, store: Path | None):  # noqa: ANN202
+    from dataclasses import replace
+
+    from intact.presets import get_preset
+    from intact.provenance import code_version
+    from orchestrator.graph import expand
+    from orchestrator.status import matrix_state
+    from orchestrator.store import Store
+
+    loaded = _load(matrix)
+    spec = loaded.spec
+    code = code_version()
+    graph = expand(spec, code)
+    preset = get_preset(spec.train.preset)
+    epochs = replace(preset.train, **spec.train.overrides).epochs
+    st = Store(store or spec.store_path)
+    return loaded, graph, matrix_state(graph, st, code, epochs), st
+
+
+def _kinds_table(title: str, state) -> Table:  # noqa: ANN001
+    table = Table(title=title, title_justify="left")
+    for col in ("kind", "jobs", "done", "failed", "to run"):
+        table.add_column(col, justify="left" if col == "kind" else "right")
+    for kind, k in state.kinds.items():
+        table.add_row(kind, str(k.total), str(k.done), str(k.failed), str(k.to_run))
+    return table
 
 
 @app.command()
-def plan(matrix: MatrixArg) -> None:
-    """Validate a matrix and show the jobs it expands to, per kind."""
-    from intact.provenance import code_version
-    from orchestrator.graph import expand
+def plan(matrix: MatrixArg, store: StoreOpt = None) -> None:
+    """Validate a matrix and show the jobs it expands to per kind: done, failed, to run."""
+    loaded, _graph, state, st = _state(matrix, store)
+    console.print(_kinds_table(f"{matrix}: matrix {loaded.spec.name!r}, store {st.root}", state))
+    if state.waiting:
+        console.print(
+            f"{state.waiting} evaluations wait for checkpoints that training will write",
+            highlight=False,
+        )
 
-    loaded = _load(matrix)
-    graph = expand(loaded.spec, code_version())
-    table = Table(title=f"{matrix}: matrix {loaded.spec.name!r}", title_justify="left")
-    table.add_column("kind")
-    table.add_column("jobs", justify="right")
-    for kind, n in graph.counts().items():
-        table.add_row(kind, str(n))
-    console.print(table)
+
+@app.command()
+def status(matrix: MatrixArg, store: StoreOpt = None) -> None:
+    """Where a matrix stands, from the store: jobs per kind, each training cell's progress,
+    and every failure with its error (the traceback is in the store's ledger)."""
+    loaded, _graph, state, st = _state(matrix, store)
+    console.print(_kinds_table(f"matrix {loaded.spec.name!r}, store {st.root}", state))
+    cells = Table(title="training cells", title_justify="left")
+    for col in ("cell", "epochs", "step", "state"):
+        cells.add_column(col)
+    for c in state.cells:
+        step = f"{c.step}/{c.total_steps}" if c.step is not None else "-"
+        cells.add_row(
+            c.name,
+            f"{c.epochs_done}/{c.epochs}",
+            step,
+            "done" if c.done else ("started" if c.step is not None else "not started"),
+        )
+    console.print(cells)
+    for f in state.failures:
+        console.print(
+            f"[red]failed[/] {f.job_id} ({f.attempts} attempt(s)): {f.error}", highlight=False
+        )
+    if state.failures:
+        console.print(f"tracebacks: {st.root}/ledger/<job-id>.json", highlight=False)
 
 
 if __name__ == "__main__":

@@ -6,6 +6,8 @@ together.
   parameter counts; meant for a GPU.
 - `laptop`: chosen by measurement on a 2-core CPU so that data generation plus training of
   one TwoRoom cell takes under five minutes (see README, "Choosing the laptop preset").
+- `smoke`: a tiny model on 24 episodes, 2 x 3 steps: seconds per cell. It learns nothing; it
+  checks that a matrix, an executor or a cluster works end to end before real runs.
 """
 
 from __future__ import annotations
@@ -75,7 +77,37 @@ LAPTOP = Preset(
     data=DataConfig(episodes=1000, resolution=32),
 )
 
-PRESETS: dict[str, Preset] = {p.name: p for p in (PAPER, LAPTOP)}
+SMOKE = Preset(
+    name="smoke",
+    model=ModelConfig(
+        image_size=32,
+        patch=16,
+        enc_width=32,
+        enc_depth=1,
+        enc_heads=2,
+        latent_dim=16,
+        proj_hidden=32,
+        pred_depth=1,
+        pred_heads=2,
+        pred_dim_head=8,
+        pred_mlp=32,
+        pred_dropout=0.0,
+        actor_width=32,
+        actor_layers=2,
+    ),
+    train=TrainConfig(
+        epochs=2,
+        batch_size=16,
+        lr=1e-3,
+        weight_decay=1e-3,
+        sigreg_projections=128,
+        log_every=1,
+        max_steps_per_epoch=3,
+    ),
+    data=DataConfig(episodes=24, resolution=32, pairs_per_seed=6),
+)
+
+PRESETS: dict[str, Preset] = {p.name: p for p in (PAPER, LAPTOP, SMOKE)}
 
 
 def get_preset(name: str) -> Preset:

@@ -2,8 +2,16 @@
 attention, AdamW with linear warmup then cosine decay, gradient clipping, and one
 checkpoint per epoch saved with its SHA-256 and its full resolved configuration.
 
-Losses are reported through a callback (the orchestrator forwards them to MLflow); this
-module never prints.
+Training resumes: beside every `epoch_{e}.pt` goes an `epoch_{e}.state.pt` holding what the
+checkpoint deliberately leaves out (optimizer state, global step, every random generator),
+so a process killed mid-run (a restarted Ray actor) continues from its last completed epoch
+and writes byte-identical checkpoints. The optimizer state stays out of the checkpoint
+because evaluation ids hash the checkpoint bytes; a checkpoint must not change when only
+the ability to resume is added.
+
+Losses are reported through a callback (the orchestrator forwards them to MLflow) and
+appended to `metrics.jsonl` in out_dir (one JSON row per report, for a tailing process);
+this module never prints.
 """
 
 from __future__ import annotations
@@ -13,6 +21,7 @@ import json
 import math
 import os
 import random
+import re
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -24,13 +33,16 @@ import torch
 
 from intact.configs import from_dict
 from intact.data.hdf5 import atomic_target
-from intact.data.manifest import write_text_atomic
+from intact.data.manifest import sha256_file, write_text_atomic
 from intact.data.windows import action_stats, build_windows, gather_window
 from intact.models.world import ModelConfig, WorldModel
 from intact.objectives import Objective, compute_losses
 from intact.provenance import code_version, sha256_bytes
 
 CHECKPOINT_FORMAT = "intact-checkpoint/1"
+STATE_FORMAT = "intact-train-state/1"
+METRICS_FILE = "metrics.jsonl"
+_STATE_NAME = re.compile(r"^epoch_(\d+)\.state\.pt$")
 
 MetricsCallback = Callable[[int, int, dict[str, float]], None]
 
@@ -70,8 +82,9 @@ class Checkpoint:
 class TrainResult:
     checkpoints: list[Checkpoint]
     seconds: float
-    steps: int
+    steps: int  # the global step reached, counted from the run's start even when resumed
     final_metrics: dict[str, float] = field(default_factory=dict)
+    resumed_from: int = 0  # the epoch whose state the run continued from; 0 from scratch
 
 
 def seed_everything(seed: int) -> None:
@@ -95,10 +108,12 @@ def lr_factor(step: int, total: int, warmup: int, schedule: str) -> float:
     return 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
 
 
-def save_checkpoint(path: Path, model: WorldModel, meta: dict[str, Any]) -> str:
-    """Writes atomically (temp + rename) and returns the file's SHA-256.
+def checkpoint_bytes(model: WorldModel, meta: dict[str, Any]) -> bytes:
+    """The checkpoint file's exact bytes.
 
-    Metadata is stored as one JSON string so `torch.load(weights_only=True)` can read it."""
+    Metadata is stored as one JSON string so `torch.load(weights_only=True)` can read it.
+    Separate from writing so the training loop knows the digest before the file exists and
+    can bind the training state (written first) to it."""
     buf = io.BytesIO()
     state = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
     torch.save(
@@ -109,12 +124,27 @@ def save_checkpoint(path: Path, model: WorldModel, meta: dict[str, Any]) -> str:
         },
         buf,
     )
-    data = buf.getvalue()
+    return buf.getvalue()
+
+
+def _sidecar(path: Path) -> Path:
+    return path.with_name(path.name + ".sha256")
+
+
+def write_checkpoint_bytes(path: Path, data: bytes) -> str:
+    """Writes the file, then its `.sha256` sidecar, both atomically; returns the digest.
+
+    The sidecar comes last, so a present, matching sidecar means the file is complete."""
     with atomic_target(path) as tmp:
         tmp.write_bytes(data)
     digest = sha256_bytes(data)
-    write_text_atomic(path.with_name(path.name + ".sha256"), f"{digest}  {path.name}\n")
+    write_text_atomic(_sidecar(path), f"{digest}  {path.name}\n")
     return digest
+
+
+def save_checkpoint(path: Path, model: WorldModel, meta: dict[str, Any]) -> str:
+    """Writes atomically (temp + rename) and returns the file's SHA-256."""
+    return write_checkpoint_bytes(path, checkpoint_bytes(model, meta))
 
 
 def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[WorldModel, dict[str, Any]]:
@@ -126,6 +156,194 @@ def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[WorldModel, 
     model = WorldModel(ModelConfig.from_dict(meta["model"]))
     model.load_state_dict(blob["state_dict"], strict=True)
     return model.to(device).eval(), meta
+
+
+def run_fingerprint(meta_base: dict[str, Any]) -> str:
+    """SHA-256 of the canonical JSON of everything a checkpoint's metadata holds besides
+    epoch and step: model, train config, objective, seed, window count, action statistics,
+    device, code and torch versions, dataset provenance.
+
+    Why all of it, not only the configs: a resumed run must write the bytes an uninterrupted
+    run would, and any difference in these fields would show up in the checkpoint (or in
+    its weights), so a state file from any other run must never be picked up."""
+    text = json.dumps(meta_base, sort_keys=True, separators=(",", ":"))
+    return sha256_bytes(text.encode("utf-8"))
+
+
+def state_path(out_dir: str | Path, epoch: int) -> Path:
+    return Path(out_dir) / f"epoch_{epoch}.state.pt"
+
+
+def save_train_state(
+    path: Path,
+    *,
+    epoch: int,
+    step: int,
+    fingerprint: str,
+    checkpoints: dict[int, str],
+    final_metrics: dict[str, float],
+    opt: torch.optim.Optimizer,
+    rng: np.random.Generator,
+    sig_gen: torch.Generator,
+    device: str,
+) -> None:
+    """Writes what resuming after `epoch` needs, atomically.
+
+    Everything is a tensor, a plain container or a JSON string, so `torch.load` with
+    `weights_only=True` reads it (no pickled objects to trust). `checkpoints` maps every
+    epoch so far to its checkpoint digest; it binds this state to exactly those files."""
+    blob: dict[str, Any] = {
+        "format": STATE_FORMAT,
+        "epoch": epoch,
+        "step": step,
+        "fingerprint": fingerprint,
+        "checkpoints": json.dumps({str(e): d for e, d in sorted(checkpoints.items())}),
+        "final_metrics": json.dumps(final_metrics, sort_keys=True),
+        "optimizer": opt.state_dict(),
+        "numpy_rng": json.dumps(rng.bit_generator.state, sort_keys=True),
+        "sigreg_rng": sig_gen.get_state(),
+        "torch_rng": torch.get_rng_state(),
+        "python_random": json.dumps(random.getstate()),
+    }
+    if device.startswith("cuda"):
+        blob["cuda_rng"] = torch.cuda.get_rng_state(device)
+    buf = io.BytesIO()
+    torch.save(blob, buf)
+    with atomic_target(path) as tmp:
+        tmp.write_bytes(buf.getvalue())
+
+
+@dataclass
+class _ResumePoint:
+    epoch: int
+    step: int
+    checkpoints: dict[int, str]
+    final_metrics: dict[str, float]
+    model_state: dict[str, torch.Tensor]
+    state: dict[str, Any]
+
+
+def _read_sidecar(path: Path) -> str | None:
+    try:
+        return _sidecar(path).read_text(encoding="utf-8").split()[0]
+    except (OSError, UnicodeDecodeError, IndexError):
+        return None
+
+
+def _read_resume_point(out: Path, epoch: int, fingerprint: str) -> _ResumePoint:
+    """Reads and checks the state and checkpoints of `epoch`; raises if anything is off.
+
+    Checked: the state's format, fingerprint and epoch; every checkpoint 1..epoch hashes to
+    the digest the state recorded and to its sidecar (so the returned list is usable by
+    callers); the latest checkpoint's format, epoch and step. Nothing is mutated here."""
+    state = torch.load(state_path(out, epoch), map_location="cpu", weights_only=True)
+    if state.get("format") != STATE_FORMAT or state.get("fingerprint") != fingerprint:
+        raise ValueError("other format or other run")
+    if int(state["epoch"]) != epoch:
+        raise ValueError("epoch mismatch")
+    digests = {int(e): str(d) for e, d in json.loads(state["checkpoints"]).items()}
+    if sorted(digests) != list(range(1, epoch + 1)):
+        raise ValueError("incomplete checkpoint list")
+    for e in range(1, epoch):
+        path = out / f"epoch_{e}.pt"
+        if not (sha256_file(path) == digests[e] == _read_sidecar(path)):
+            raise ValueError(f"{path.name} does not match")
+    path = out / f"epoch_{epoch}.pt"
+    data = path.read_bytes()
+    if not (sha256_bytes(data) == digests[epoch] == _read_sidecar(path)):
+        raise ValueError(f"{path.name} does not match")
+    blob = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    meta = json.loads(blob["meta"])
+    if blob.get("format") != CHECKPOINT_FORMAT or meta.get("epoch") != epoch:
+        raise ValueError(f"{path.name}: not this epoch's checkpoint")
+    if meta.get("step") != int(state["step"]):
+        raise ValueError(f"{path.name}: step mismatch")
+    return _ResumePoint(
+        epoch=epoch,
+        step=int(state["step"]),
+        checkpoints=digests,
+        final_metrics=json.loads(state["final_metrics"]),
+        model_state=blob["state_dict"],
+        state=state,
+    )
+
+
+def _restore(
+    point: _ResumePoint,
+    model: WorldModel,
+    opt: torch.optim.Optimizer,
+    rng: np.random.Generator,
+    sig_gen: torch.Generator,
+    device: str,
+) -> None:
+    """Puts weights, optimizer and all generators where they were after `point.epoch`."""
+    st = point.state
+    model.load_state_dict(point.model_state, strict=True)
+    opt.load_state_dict(st["optimizer"])
+    rng.bit_generator.state = json.loads(st["numpy_rng"])
+    sig_gen.set_state(st["sigreg_rng"])
+    torch.set_rng_state(st["torch_rng"])
+    if device.startswith("cuda"):
+        torch.cuda.set_rng_state(st["cuda_rng"], device)
+    version, internal, gauss = json.loads(st["python_random"])
+    random.setstate((version, tuple(internal), gauss))
+
+
+def _state_epochs(out: Path, max_epoch: int) -> list[int]:
+    """Epochs with a state file, newest first; temp files of atomic writes do not match."""
+    if not out.is_dir():
+        return []
+    found = (_STATE_NAME.match(p.name) for p in out.iterdir())
+    return sorted((int(m[1]) for m in found if m and 1 <= int(m[1]) <= max_epoch), reverse=True)
+
+
+_Parts = tuple[WorldModel, torch.optim.Optimizer, np.random.Generator, torch.Generator]
+
+
+def _resume(
+    out: Path, fingerprint: str, epochs: int, fresh: Callable[[], _Parts], device: str
+) -> tuple[_ResumePoint | None, _Parts]:
+    """The newest usable resume point with model, optimizer and generators restored to it,
+    or (None, a fresh start).
+
+    Each try starts from `fresh()` (which reseeds), so a restore that fails half-way leaves
+    nothing behind. Any exception while reading or restoring only means "not this epoch":
+    a killed process can leave any kind of garbage, and the fallback is always correct."""
+    for epoch in _state_epochs(out, epochs):
+        parts = fresh()
+        try:
+            point = _read_resume_point(out, epoch, fingerprint)
+            _restore(point, *parts, device)
+        except Exception:  # noqa: BLE001
+            continue
+        return point, parts
+    return None, fresh()
+
+
+def trim_metrics(path: Path, max_step: int) -> None:
+    """Keeps only the rows of `path` with step <= max_step, rewriting it atomically.
+
+    Why: rows a killed attempt logged after its last checkpoint are logged again by the
+    resumed run; a half-written last line of a killed process is dropped the same way.
+    From scratch (max_step 0) this empties the file."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        text = ""
+    except (OSError, UnicodeDecodeError):
+        text = None  # unreadable: rewrite from nothing
+    kept = []
+    for line in (text or "").splitlines():
+        try:
+            row = json.loads(line)
+            keep = isinstance(row, dict) and int(row["step"]) <= max_step
+        except (ValueError, KeyError, TypeError):
+            keep = False
+        if keep:
+            kept.append(line + "\n")
+    new = "".join(kept)
+    if new != text:
+        write_text_atomic(path, new)
 
 
 def train(
@@ -146,13 +364,18 @@ def train(
     device: str = "cpu",
     threads: int | None = None,
 ) -> TrainResult:
-    """Trains one cell from scratch and writes `epoch_{e}.pt` under out_dir for every epoch."""
+    """Trains one cell and writes `epoch_{e}.pt` (+ `.sha256`, + `.state.pt`) for every epoch.
+
+    Resumes from the newest epoch in out_dir whose checkpoint, sidecar and state file are
+    intact and belong to this very run (see `run_fingerprint`); anything else there is
+    ignored, falling back to an older epoch or to scratch. Checkpoints of epochs already
+    done are returned too, but `on_checkpoint` hears only of new ones. The result is the
+    same, byte for byte, as one uninterrupted run."""
     t0 = time.perf_counter()
     if threads:
         torch.set_num_threads(threads)
     if model_cfg.has_actor != objective.has_actor:
         model_cfg = ModelConfig.from_dict({**model_cfg.to_dict(), "has_actor": objective.has_actor})
-    seed_everything(seed)
     out = Path(out_dir)
     block = model_cfg.action_block
     index = build_windows(
@@ -163,14 +386,17 @@ def train(
     )
     a_mean, a_std = action_stats(actions, train_rows)
 
-    model = WorldModel(model_cfg).to(device)
-    model.set_action_stats(torch.from_numpy(a_mean), torch.from_numpy(a_std))
-    model.train()
-    opt = torch.optim.AdamW(
-        model.parameters(), lr=train_cfg.lr, weight_decay=train_cfg.weight_decay
-    )
-    sig_gen = torch.Generator(device=device).manual_seed(seed + 1)
-    rng = np.random.default_rng(seed)
+    def fresh() -> _Parts:
+        """A from-scratch start; reseeds first, so a failed restore leaves no trace."""
+        seed_everything(seed)
+        model = WorldModel(model_cfg).to(device)
+        model.set_action_stats(torch.from_numpy(a_mean), torch.from_numpy(a_std))
+        model.train()
+        opt = torch.optim.AdamW(
+            model.parameters(), lr=train_cfg.lr, weight_decay=train_cfg.weight_decay
+        )
+        sig_gen = torch.Generator(device=device).manual_seed(seed + 1)
+        return model, opt, np.random.default_rng(seed), sig_gen
 
     n_windows = len(index.starts)
     steps_per_epoch = max(1, n_windows // train_cfg.batch_size)
@@ -196,45 +422,79 @@ def train(
         "steps_per_epoch": steps_per_epoch,
         **(provenance or {}),
     }
-    checkpoints: list[Checkpoint] = []
-    step = 0
-    last: dict[str, float] = {}
-    for epoch in range(1, train_cfg.epochs + 1):
-        order = rng.permutation(n_windows)
-        for i in range(steps_per_epoch):
-            which = order[i * train_cfg.batch_size : (i + 1) * train_cfg.batch_size]
-            frames, acts, prev = gather_window(
-                pixels, actions, index, which, train_cfg.frames, block
-            )
-            px = torch.from_numpy(frames).to(device)
-            a = model.normalize_block(torch.from_numpy(acts).to(device))
-            a_prev = model.normalize_block(torch.from_numpy(prev).to(device))
-            for g in opt.param_groups:
-                g["lr"] = train_cfg.lr * lr_factor(step, total, warmup, train_cfg.schedule)
-            with torch.autocast(
-                device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=autocast
-            ):
-                z = model.encode(px)
-                losses = compute_losses(
-                    model, objective, z.float(), a, a_prev, sig_gen, train_cfg.sigreg_projections
+    fingerprint = run_fingerprint(meta_base)
+    point, (model, opt, rng, sig_gen) = _resume(out, fingerprint, train_cfg.epochs, fresh, device)
+    digests = dict(point.checkpoints) if point else {}
+    checkpoints = [Checkpoint(out / f"epoch_{e}.pt", d, e) for e, d in sorted(digests.items())]
+    step = point.step if point else 0
+    last: dict[str, float] = dict(point.final_metrics) if point else {}
+    resumed_from = point.epoch if point else 0
+
+    out.mkdir(parents=True, exist_ok=True)
+    metrics_path = out / METRICS_FILE
+    trim_metrics(metrics_path, step)
+    if resumed_from >= train_cfg.epochs:
+        return TrainResult(checkpoints, time.perf_counter() - t0, step, last, resumed_from)
+    with open(metrics_path, "a", encoding="utf-8") as metrics_file:
+        for epoch in range(resumed_from + 1, train_cfg.epochs + 1):
+            order = rng.permutation(n_windows)
+            for i in range(steps_per_epoch):
+                which = order[i * train_cfg.batch_size : (i + 1) * train_cfg.batch_size]
+                frames, acts, prev = gather_window(
+                    pixels, actions, index, which, train_cfg.frames, block
                 )
-            opt.zero_grad(set_to_none=True)
-            losses.total.backward()
-            grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip)
-            opt.step()
-            step += 1
-            if step % train_cfg.log_every == 0 or i == steps_per_epoch - 1:
-                last = {k: float(v.detach()) for k, v in losses.terms.items()}
-                last["grad_norm"] = float(grad_norm)
-                last["lr"] = opt.param_groups[0]["lr"]
-                if on_metrics:
-                    on_metrics(step, epoch, last)
-        model.eval()
-        path = out / f"epoch_{epoch}.pt"
-        digest = save_checkpoint(path, model, {**meta_base, "epoch": epoch, "step": step})
-        model.train()
-        ckpt = Checkpoint(path=path, sha256=digest, epoch=epoch)
-        checkpoints.append(ckpt)
-        if on_checkpoint:
-            on_checkpoint(ckpt)
-    return TrainResult(checkpoints, time.perf_counter() - t0, step, last)
+                px = torch.from_numpy(frames).to(device)
+                a = model.normalize_block(torch.from_numpy(acts).to(device))
+                a_prev = model.normalize_block(torch.from_numpy(prev).to(device))
+                for g in opt.param_groups:
+                    g["lr"] = train_cfg.lr * lr_factor(step, total, warmup, train_cfg.schedule)
+                with torch.autocast(
+                    device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=autocast
+                ):
+                    z = model.encode(px)
+                    losses = compute_losses(
+                        model,
+                        objective,
+                        z.float(),
+                        a,
+                        a_prev,
+                        sig_gen,
+                        train_cfg.sigreg_projections,
+                    )
+                opt.zero_grad(set_to_none=True)
+                losses.total.backward()
+                grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip)
+                opt.step()
+                step += 1
+                if step % train_cfg.log_every == 0 or i == steps_per_epoch - 1:
+                    last = {k: float(v.detach()) for k, v in losses.terms.items()}
+                    last["grad_norm"] = float(grad_norm)
+                    last["lr"] = opt.param_groups[0]["lr"]
+                    row = {**last, "step": step, "epoch": epoch, "total_steps": total}
+                    metrics_file.write(json.dumps(row, sort_keys=True) + "\n")
+                    metrics_file.flush()
+                    if on_metrics:
+                        on_metrics(step, epoch, last)
+            model.eval()
+            path = out / f"epoch_{epoch}.pt"
+            data = checkpoint_bytes(model, {**meta_base, "epoch": epoch, "step": step})
+            model.train()
+            digests[epoch] = sha256_bytes(data)
+            # State first: a checkpoint on disk then always has its state beside it.
+            save_train_state(
+                state_path(out, epoch),
+                epoch=epoch,
+                step=step,
+                fingerprint=fingerprint,
+                checkpoints=digests,
+                final_metrics=last,
+                opt=opt,
+                rng=rng,
+                sig_gen=sig_gen,
+                device=device,
+            )
+            ckpt = Checkpoint(path=path, sha256=write_checkpoint_bytes(path, data), epoch=epoch)
+            checkpoints.append(ckpt)
+            if on_checkpoint:
+                on_checkpoint(ckpt)
+    return TrainResult(checkpoints, time.perf_counter() - t0, step, last, resumed_from)

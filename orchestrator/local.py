@@ -16,8 +16,10 @@ from pathlib import Path
 from typing import Any
 
 from orchestrator.graph import EvalSlot, Job, JobGraph, expand
+from orchestrator.monitor import METRICS_FILE, MetricsTail, RunProgress
 from orchestrator.spec import LoadedMatrix
 from orchestrator.store import Store
+from orchestrator.tracking import Tracker
 
 Log = Callable[[str], None]
 
@@ -87,11 +89,51 @@ def records_meta(slot: EvalSlot, job: Job) -> dict[str, Any]:
     return {"train_job": slot.train_id, "config": slot.config, **job.inputs}
 
 
-def run_matrix(loaded: LoadedMatrix, store: Store, code: str, log: Log | None = None) -> RunReport:
+def train_name(train: Job) -> str:
+    """A readable MLflow run name for a training cell."""
+    a = train.axes
+    return f"{a['task']}/{a['objective']}/seed{a['seed']}"
+
+
+def train_params(train: Job) -> dict[str, Any]:
+    """What MLflow records about a cell: its axes, resolved config and inputs, by id."""
+    return {"job_id": train.id, **train.axes, "config": train.config, "inputs": train.inputs}
+
+
+def eval_name(slot: EvalSlot) -> str:
+    a = slot.axes
+    return f"{a['planner']}/{a['protocol']}/epoch{a['epoch']}/eval{a['eval_seed']}"
+
+
+def eval_params(slot: EvalSlot, job: Job) -> dict[str, Any]:
+    return {"job_id": job.id, **slot.axes, "config": slot.config, "inputs": job.inputs}
+
+
+def matrix_eval_ids(graph: JobGraph, store: Store, code: str) -> set[str]:
+    """The evaluation ids this matrix stands for today (those whose checkpoint exists), so a
+    table shows this matrix's records even when the store holds other matrices' too."""
+    ids = set()
+    for slot in graph.evals:
+        ck = store.checkpoint(slot.train_id, slot.epoch)
+        if ck is not None:
+            ids.add(slot.job(ck[1], code).id)
+    return ids
+
+
+def run_matrix(
+    loaded: LoadedMatrix,
+    store: Store,
+    code: str,
+    log: Log | None = None,
+    progress: RunProgress | None = None,
+    tracker: Tracker | None = None,
+) -> RunReport:
     from intact.jobs import dataset_job, evaluate_job, train_job
 
-    say = log or (lambda _m: None)
     spec = loaded.spec
+    prog = progress or RunProgress(enabled=False)
+    say = log or prog.log
+    trk = tracker or Tracker(store.root, spec.name, enabled=False)
     graph = expand(spec, code)
     report = RunReport()
 
@@ -108,34 +150,66 @@ def run_matrix(loaded: LoadedMatrix, store: Store, code: str, log: Log | None = 
         return True
 
     ds_dir = {}
+    prog.stage("dataset", len(graph.datasets))
+    prog.stage("train", len(graph.trains))
+    prog.stage("evaluate", len(graph.evals))
     for ds in graph.datasets:
         ds_dir[ds.id] = store.local_dir("datasets", ds.id)
         if store.dataset_done(ds.id):
             report.skipped["dataset"] += 1
-            continue
-        attempt(ds.id, "dataset", lambda ds=ds: dataset_job(ds_dir[ds.id], **dataset_kwargs(ds)))
+        else:
+            attempt(
+                ds.id, "dataset", lambda ds=ds: dataset_job(ds_dir[ds.id], **dataset_kwargs(ds))
+            )
+        prog.advance("dataset")
 
     for tr in graph.trains:
         if train_done(graph, tr, store):
             report.skipped["train"] += 1
+            prog.cell(tr.id, 1.0)
             continue
         kw = train_kwargs(tr, ds_dir[tr.inputs["dataset"]], store)
-        attempt(tr.id, "train", lambda kw=kw: train_job(**kw))
+        tail = MetricsTail(Path(kw["out_dir"]) / METRICS_FILE)
+
+        def on_metrics(_step: int, _epoch: int, _m: dict, tr: Job = tr, tail=tail) -> None:
+            trk.log_metrics(tr.id, tail.poll())
+            prog.cell(tr.id, tail.fraction)
+
+        trk.start_train(tr.id, train_name(tr), train_params(tr))
+        ok = attempt(tr.id, "train", lambda kw=kw, cb=on_metrics: train_job(on_metrics=cb, **kw))
+        trk.log_metrics(tr.id, tail.poll())
+        for e in sorted({s.epoch for s in graph.evals if s.train_id == tr.id}):
+            if ck := store.checkpoint(tr.id, e):
+                trk.log_checkpoint(tr.id, e, ck[1], str(ck[0]))
+        trk.finish_train(tr.id, "FINISHED" if ok else "FAILED")
+        prog.cell(tr.id, 1.0)
 
     done = store.done_evals()
     train_by_id = {t.id: t for t in graph.trains}
     for slot in graph.evals:
         ready = ready_evaluation(slot, store, code, done, report)
         if ready is None:
+            prog.advance("evaluate")
             continue
         job, checkpoint = ready
         ds = ds_dir[train_by_id[slot.train_id].inputs["dataset"]]
+        summary: dict[str, float] = {}
 
         def evaluate(
-            slot: EvalSlot = slot, job: Job = job, ck: Path = checkpoint, ds: Path = ds
+            slot: EvalSlot = slot,
+            job: Job = job,
+            ck: Path = checkpoint,
+            ds: Path = ds,
+            summary: dict[str, float] = summary,
         ) -> None:
+            from intact.evaluation import summarize
+
             recs = evaluate_job(checkpoint=ck, dataset_dir=ds, **slot.evaluate_kwargs())
             store.write_records(job.id, recs, records_meta(slot, job))
+            summary.update(summarize(recs))
 
-        attempt(job.id, "evaluate", evaluate)
+        if attempt(job.id, "evaluate", evaluate):
+            trk.log_eval(slot.train_id, job.id, eval_name(slot), eval_params(slot, job), summary)
+        prog.advance("evaluate")
+    trk.close()
     return report

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 # Ray resolves "127.0.0.1" to the machine's reachable address unless it is told the cluster
@@ -27,13 +28,19 @@ from orchestrator.graph import EvalSlot, Job, expand  # noqa: E402
 from orchestrator.local import (  # noqa: E402
     RunReport,
     dataset_kwargs,
+    eval_name,
+    eval_params,
     ready_evaluation,
     records_meta,
     train_done,
     train_kwargs,
+    train_name,
+    train_params,
 )
+from orchestrator.monitor import METRICS_FILE, MetricsTail, RunProgress  # noqa: E402
 from orchestrator.spec import LoadedMatrix, Resources  # noqa: E402
 from orchestrator.store import Store  # noqa: E402
+from orchestrator.tracking import Tracker  # noqa: E402
 
 Log = Callable[[str], None]
 EVAL_RETRIES = 2
@@ -86,26 +93,40 @@ class TrainActor:
 
 
 @ray.remote(max_retries=EVAL_RETRIES)
-def _eval_task(threads: int, store_root: str, job_id: str, meta: dict, **kwargs: Any) -> int:
+def _eval_task(
+    threads: int, store_root: str, job_id: str, meta: dict, **kwargs: Any
+) -> dict[str, float]:
     import torch
 
+    from intact.evaluation import summarize
     from intact.jobs import evaluate_job
 
     torch.set_num_threads(threads)
     recs = evaluate_job(threads=threads, **kwargs)
     Store(store_root).write_records(job_id, recs, meta)
-    return len(recs)
+    return summarize(recs)
+
+
+TICK_S = 1.0  # how often the driver looks at metrics files and new checkpoints
 
 
 def run_matrix_ray(
-    loaded: LoadedMatrix, store: Store, code: str, log: Log | None = None
+    loaded: LoadedMatrix,
+    store: Store,
+    code: str,
+    log: Log | None = None,
+    progress: RunProgress | None = None,
+    tracker: Tracker | None = None,
 ) -> RunReport:
-    say = log or (lambda _m: None)
     spec = loaded.spec
+    prog = progress or RunProgress(enabled=False)
+    say = log or prog.log
+    trk = tracker or Tracker(store.root, spec.name, enabled=False)
     start_ray(spec.executor.ray.address, spec.executor.ray.num_cpus)
     graph = expand(spec, code)
     report = RunReport()
     pending: dict[ray.ObjectRef, tuple[str, str, Any]] = {}  # ref -> (kind, job id, extra)
+    actors: dict[str, Any] = {}
 
     def fail(kind: str, job_id: str, exc: BaseException) -> None:
         cause = getattr(exc, "cause", None) or exc
@@ -115,15 +136,15 @@ def run_matrix_ray(
 
     # 1. datasets (every later job needs them)
     ds_dir = {ds.id: store.local_dir("datasets", ds.id) for ds in graph.datasets}
-    refs = {}
-    for ds in graph.datasets:
-        if store.dataset_done(ds.id):
-            report.skipped["dataset"] += 1
-            continue
-        ref = _dataset_task.options(num_cpus=ds.resources.cpus).remote(
+    todo_ds = [ds for ds in graph.datasets if not store.dataset_done(ds.id)]
+    report.skipped["dataset"] += len(graph.datasets) - len(todo_ds)
+    prog.stage("dataset", len(graph.datasets), len(graph.datasets) - len(todo_ds))
+    refs = {
+        _dataset_task.options(num_cpus=ds.resources.cpus).remote(
             _threads(ds.resources), str(ds_dir[ds.id]), **dataset_kwargs(ds)
-        )
-        refs[ref] = ds
+        ): ds
+        for ds in todo_ds
+    }
     for ref, ds in refs.items():
         try:
             ray.get(ref)
@@ -131,14 +152,20 @@ def run_matrix_ray(
             report.ran["dataset"] += 1
         except Exception as exc:
             fail("dataset", ds.id, exc)
+        prog.advance("dataset")
 
     done_evals = store.done_evals()
-    slots_of: dict[str, list[EvalSlot]] = {}
+    slots_of: dict[tuple[str, int], list[EvalSlot]] = {}
     for s in graph.evals:
-        slots_of.setdefault(s.train_id, []).append(s)
+        slots_of.setdefault((s.train_id, s.epoch), []).append(s)
+    epochs_of: dict[str, list[int]] = {}
+    for train_id, epoch in slots_of:
+        epochs_of.setdefault(train_id, []).append(epoch)
+    submitted: set[tuple[str, int]] = set()
 
-    def submit_evals(train: Job) -> None:
-        for slot in slots_of.get(train.id, []):
+    def submit_evals(train: Job, epoch: int) -> None:
+        submitted.add((train.id, epoch))
+        for slot in slots_of[(train.id, epoch)]:
             ready = ready_evaluation(slot, store, code, done_evals, report)
             if ready is None:
                 continue
@@ -154,37 +181,94 @@ def run_matrix_ray(
                 dataset_dir=str(ds_dir[train.inputs["dataset"]]),
                 **slot.evaluate_kwargs(),
             )
-            pending[ref] = ("evaluate", job.id, None)
+            pending[ref] = ("evaluate", job.id, (slot, job))
 
-    # 2. training cells as actors; evaluations of finished cells go out at once
+    n_evals = len(graph.evals)
+    prog.stage("train", len(graph.trains))
+    prog.stage("evaluate", n_evals)
+
+    # 2. training cells as actors; an epoch's evaluations go out as soon as its checkpoint lands
+    tails: dict[str, tuple[Job, MetricsTail]] = {}
     for tr in graph.trains:
         if tr.inputs["dataset"] in report.failed:
             continue
         if train_done(graph, tr, store):
             report.skipped["train"] += 1
-            submit_evals(tr)
+            prog.cell(tr.id, 1.0)
+            for epoch in epochs_of.get(tr.id, []):
+                submit_evals(tr, epoch)
             continue
         actor = TrainActor.options(num_cpus=tr.resources.cpus, num_gpus=tr.resources.gpus).remote(
             _threads(tr.resources)
         )
-        ref = actor.train.remote(**train_kwargs(tr, ds_dir[tr.inputs["dataset"]], store))
-        pending[ref] = ("train", tr.id, (tr, actor))
+        kw = train_kwargs(tr, ds_dir[tr.inputs["dataset"]], store)
+        trk.start_train(tr.id, train_name(tr), train_params(tr))
+        ref = actor.train.remote(**kw)
+        actors[tr.id] = actor
+        pending[ref] = ("train", tr.id, tr)
+        tails[tr.id] = (tr, MetricsTail(Path(kw["out_dir"]) / METRICS_FILE))
+    prog.advance("evaluate", report.skipped["evaluate"])
+
+    def watch() -> None:
+        """Metrics to the bar and MLflow; evaluations of every epoch checkpoint that landed."""
+        for train_id, (tr, tail) in list(tails.items()):
+            rows = tail.poll()
+            if rows:
+                trk.log_metrics(train_id, rows)
+                prog.cell(train_id, tail.fraction)
+            for epoch in epochs_of.get(train_id, []):
+                if (train_id, epoch) not in submitted and (ck := store.checkpoint(train_id, epoch)):
+                    trk.log_checkpoint(train_id, epoch, ck[1], str(ck[0]))
+                    submit_evals(tr, epoch)
 
     # 3. drain: as each job lands, count it and release what it unblocks
-    while pending:
-        ready, _ = ray.wait(list(pending), num_returns=1)
-        ref = ready[0]
-        kind, job_id, extra = pending.pop(ref)
-        try:
-            ray.get(ref)
-        except Exception as exc:
-            fail(kind, job_id, exc)
-            continue
-        finally:
-            if kind == "train":  # an actor holds its CPUs until it is gone: free them now
-                ray.kill(extra[1])
-        store.clear_failure(job_id)
-        report.ran[kind] += 1
-        if kind == "train":
-            submit_evals(extra[0])
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=TICK_S)
+            watch()
+            if not ready:
+                continue
+            ref = ready[0]
+            kind, job_id, extra = pending.pop(ref)
+            try:
+                result = ray.get(ref)
+            except Exception as exc:
+                fail(kind, job_id, exc)
+                if kind == "train":
+                    trk.finish_train(job_id, "FAILED")
+                    blocked = [e for e in epochs_of.get(job_id, []) if (job_id, e) not in submitted]
+                    report.blocked += sum(len(slots_of[(job_id, e)]) for e in blocked)
+                    tails.pop(job_id, None)
+                    ray.kill(actors.pop(job_id))
+                else:
+                    prog.advance("evaluate")
+                continue
+            store.clear_failure(job_id)
+            report.ran[kind] += 1
+            if kind == "train":
+                # an actor holds its CPUs until it is gone: free them now
+                ray.kill(actors.pop(job_id))
+                watch()  # the last rows and checkpoints before the cell leaves the watch list
+                tails.pop(job_id, None)
+                prog.cell(job_id, 1.0)
+                for epoch in epochs_of.get(job_id, []):
+                    if (job_id, epoch) not in submitted:
+                        submit_evals(extra, epoch)
+                trk.finish_train(job_id, "FINISHED")
+            else:
+                slot, job = extra
+                prog.advance("evaluate")
+                trk.log_eval(slot.train_id, job_id, eval_name(slot), eval_params(slot, job), result)
+    except BaseException:  # Ctrl-C or a driver crash: stop the workers, keep what landed
+        # Shutting Ray down ends every worker; what they had finished is already in the store
+        # (atomic renames), what they had not is simply absent and runs again next time.
+        # (Cancelling task by task races with tasks that are finishing and can abort Ray.)
+        for train_id in tails:
+            trk.finish_train(train_id, "KILLED")
+        for actor in actors.values():
+            ray.kill(actor)
+        ray.shutdown()
+        raise
+    finally:
+        trk.close()
     return report

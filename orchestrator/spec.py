@@ -56,6 +56,11 @@ class Executor(_Model):
     ray: RayExecutor = RayExecutor()
 
 
+class TrackingSpec(_Model):
+    enabled: bool = True
+    uri: str | None = None  # None: sqlite inside the store (<store>/mlflow.db)
+
+
 class DataSpec(_Model):
     seed: int = 0
     episodes: int | None = Field(None, ge=1)
@@ -102,6 +107,7 @@ class MatrixSpec(_Model):
     name: str = Field(min_length=1)
     store: str | None = None
     executor: Executor = Executor()
+    tracking: TrackingSpec = TrackingSpec()
     tasks: list[str] = Field(["tworoom"], min_length=1)
     data: DataSpec = DataSpec()
     train: TrainSpec
@@ -237,7 +243,8 @@ def _check_names(spec: MatrixSpec, file: str, lines: dict[tuple[str | int, ...],
                 fail(path + (i,), f"duplicate value {v!r}")
             seen.add(v)
             if registry is not None and v not in registry:
-                fail(path + (i,), f"unknown name {v!r}", ", ".join(sorted(registry)))
+                what = "unknown name" if isinstance(v, str) else "value not allowed"
+                fail(path + (i,), f"{what} {v!r}", ", ".join(map(str, sorted(registry))))
 
     names(("tasks",), spec.tasks, TASKS)
     if spec.train.preset not in PRESETS:
@@ -255,7 +262,18 @@ def _check_names(spec: MatrixSpec, file: str, lines: dict[tuple[str | int, ...],
             fail(("train", "overrides"), str(exc))
     names(("train", "axes", "objective"), spec.train.axes.objective, CELLS)
     names(("train", "axes", "seed"), spec.train.axes.seed, None)
-    names(("eval", "eval_seed"), spec.eval.eval_seed, None)
+    from intact.data.generate import OFFICIAL_EVAL_SEEDS
+
+    names(("eval", "eval_seed"), spec.eval.eval_seed, {s: s for s in OFFICIAL_EVAL_SEEDS})
+    if spec.train.preset in PRESETS:
+        pairs = PRESETS[spec.train.preset].data.pairs_per_seed
+        if spec.eval.episodes > pairs:
+            fail(
+                ("eval", "episodes"),
+                f"{spec.eval.episodes} episodes but preset {spec.train.preset!r} datasets hold "
+                f"{pairs} pairs per evaluation seed",
+                f"1 to {pairs}",
+            )
     names(("eval", "protocol"), spec.eval.protocol, EVALUATOR_VERSIONS)
     if isinstance(spec.eval.epochs, list):
         names(("eval", "epochs"), spec.eval.epochs, None)

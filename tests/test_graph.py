@@ -31,10 +31,9 @@ def test_laptop_matrix_expands_to_the_expected_jobs():
 
 
 def test_adding_axis_values_keeps_existing_ids(tmp_path):
-    a = expand(_load(tmp_path, BASE), code="c0")
-    bigger = BASE.replace("eval_seed: [0, 1, 42]", "eval_seed: [0, 1, 42, 7]").replace(
-        "seed: [0, 42]", "seed: [0, 42, 3072]"
-    )
+    smaller = BASE.replace("eval_seed: [0, 1, 42]", "eval_seed: [0, 1]")
+    a = expand(_load(tmp_path, smaller), code="c0")
+    bigger = BASE.replace("seed: [0, 42]", "seed: [0, 42, 3072]")
     b = expand(_load(tmp_path, bigger), code="c0")
     assert {j.id for j in a.trains} < {j.id for j in b.trains}
     sha = "ab" * 32

@@ -119,3 +119,10 @@ def test_unknown_train_override(tmp_path):
         tmp_path, GOOD.replace("  preset: laptop\n", "  preset: laptop\n  overrides: {epoch: 3}\n")
     )
     assert err.key == "train.overrides" and "epochs" in err.problem
+
+
+def test_evaluation_seeds_and_episodes_must_exist_in_the_datasets(tmp_path):
+    err = _error(tmp_path, GOOD.replace("eval_seed: [0, 1]", "eval_seed: [0, 7]"))
+    assert err.key == "eval.eval_seed[1]" and err.allowed == "0, 1, 42"
+    err = _error(tmp_path, GOOD.replace("episodes: 5", "episodes: 101"))
+    assert err.key == "eval.episodes" and "100 pairs" in err.problem and err.allowed == "1 to 100"

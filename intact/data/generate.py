@@ -62,6 +62,10 @@ def episode_rng(seed: int, episode: int) -> np.random.Generator:
     return np.random.default_rng([seed, EPISODE_STREAM, episode])
 
 
+# The evaluation seeds of the paper's protocol; every dataset's manifest draws pairs for each.
+OFFICIAL_EVAL_SEEDS: tuple[int, ...] = (0, 1, 42)
+
+
 def generate_tworoom(
     out_dir: str | os.PathLike[str],
     *,
@@ -71,7 +75,7 @@ def generate_tworoom(
     noise_std: float = DEFAULT_NOISE_STD,
     max_steps: int = 100,
     split_fractions: Sequence[float] = (0.9, 0.05, 0.05),
-    eval_seeds: Sequence[int] = (0, 1, 42),
+    eval_seeds: Sequence[int] = OFFICIAL_EVAL_SEEDS,
     pairs_per_seed: int = 100,
     goal_offset: int = 25,
     budget: int = 50,

@@ -176,9 +176,7 @@ class WorldModel(nn.Module):
             end = n + step  # latents known so far; the window is the last h of them
             start = max(0, end - h)
             window = torch.stack(latents[start:end], dim=1)
-            z_next = self.pred_projector(
-                pred.forward_last(window, [m[:, start:end] for m in mods])
-            )
+            z_next = self.pred_projector(pred.forward_last(window, [m[:, start:end] for m in mods]))
             latents.append(z_next)
             out.append(z_next)
         return torch.stack(out, dim=1).view(b, k, horizon, -1)

@@ -1,0 +1,127 @@
+"""What the driver sees of a running matrix: per-stage progress bars with an ETA, and the
+training cells' metrics read from the store.
+
+A training worker appends its metrics to `checkpoints/<train-id>/metrics.jsonl`; the driver
+tails that file for the progress bar and forwards the rows to MLflow. Reading a file the
+worker writes (rather than calling into the worker) keeps workers ignorant of tracking and
+works the same for a local run and a cluster whose store is shared.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+
+METRICS_FILE = "metrics.jsonl"
+
+
+class MetricsTail:
+    """New complete JSON lines of one metrics file since the last call.
+
+    A resumed training run rewrites its file (it drops the rows of the killed attempt) by
+    an atomic rename, so a new inode (or a shorter file) means start over; the tracker's
+    step de-duplication absorbs the repeated rows."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.offset = 0
+        self.inode: int | None = None
+        self.last: dict[str, Any] | None = None
+
+    def poll(self) -> list[dict[str, Any]]:
+        try:
+            st = self.path.stat()
+        except FileNotFoundError:
+            return []
+        size = st.st_size
+        if size < self.offset or st.st_ino != self.inode:
+            self.offset, self.inode = 0, st.st_ino
+        if size == self.offset:
+            return []
+        with self.path.open("rb") as f:
+            f.seek(self.offset)
+            chunk = f.read(size - self.offset)
+        end = chunk.rfind(b"\n")
+        if end < 0:  # a line still being written
+            return []
+        self.offset += end + 1
+        rows = []
+        for line in chunk[: end + 1].splitlines():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError:
+                continue  # a torn line from a killed writer; the next attempt rewrites it
+        if rows:
+            self.last = rows[-1]
+        return rows
+
+    @property
+    def fraction(self) -> float:
+        if not self.last or not self.last.get("total_steps"):
+            return 0.0
+        return min(1.0, float(self.last["step"]) / float(self.last["total_steps"]))
+
+
+class RunProgress:
+    """One bar per stage. Training advances by optimiser steps (fractions of a cell, so the
+    ETA follows real work), datasets and evaluations by jobs."""
+
+    def __init__(self, console: Console | None = None, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self._progress = Progress(
+            TextColumn("{task.description:<10}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("{task.fields[note]}"),
+            TimeElapsedColumn(),
+            TextColumn("eta"),
+            TimeRemainingColumn(),
+            console=console,
+            transient=False,
+            disable=not enabled,
+        )
+        self._tasks: dict[str, TaskID] = {}
+        self._cells: dict[str, float] = {}
+
+    @contextmanager
+    def running(self) -> Iterator[RunProgress]:
+        with self._progress:
+            yield self
+
+    def stage(self, name: str, total: int, done: int = 0) -> None:
+        self._tasks[name] = self._progress.add_task(name, total=total, completed=done, note="")
+
+    def advance(self, name: str, n: float = 1.0, note: str | None = None) -> None:
+        if name in self._tasks:
+            self._progress.update(self._tasks[name], advance=n)
+            if note is not None:
+                self._progress.update(self._tasks[name], note=note)
+
+    def add_total(self, name: str, n: int) -> None:
+        if name in self._tasks:
+            task = self._progress.tasks[self._tasks[name]]
+            self._progress.update(self._tasks[name], total=(task.total or 0) + n)
+
+    def cell(self, train_id: str, fraction: float) -> None:
+        """A training cell's progress as a fraction of its steps (monotone per run)."""
+        prev = self._cells.get(train_id, 0.0)
+        if fraction > prev:
+            self._cells[train_id] = fraction
+            self.advance("train", fraction - prev)
+
+    def log(self, message: str) -> None:
+        self._progress.console.print(message, highlight=False)

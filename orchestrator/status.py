@@ -1,0 +1,111 @@
+"""Where a matrix stands, read from the store alone (no controller has to be running):
+per job kind how many are done, failed or still to run, and how far each training cell got.
+`intact plan` and `intact status` print it; a re-run does exactly the `to_run` part."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from orchestrator.graph import JobGraph
+from orchestrator.local import train_done, train_name
+from orchestrator.monitor import METRICS_FILE
+from orchestrator.store import Failure, Store
+
+
+@dataclass
+class KindState:
+    total: int = 0
+    done: int = 0
+    failed: int = 0
+
+    @property
+    def to_run(self) -> int:
+        return self.total - self.done
+
+
+@dataclass
+class CellState:
+    name: str
+    train_id: str
+    epochs_done: int
+    epochs: int
+    step: int | None
+    total_steps: int | None
+    done: bool
+
+
+@dataclass
+class MatrixState:
+    kinds: dict[str, KindState]
+    cells: list[CellState] = field(default_factory=list)
+    failures: list[Failure] = field(default_factory=list)
+    waiting: int = 0  # evaluations whose checkpoint does not exist yet
+
+
+def _last_metrics(path: Path) -> dict | None:
+    """The last complete row of a metrics file (read from its end: files grow long)."""
+    try:
+        with path.open("rb") as f:
+            f.seek(0, 2)
+            size = f.tell()
+            f.seek(max(0, size - 4096))
+            lines = f.read().splitlines()
+    except FileNotFoundError:
+        return None
+    for line in reversed(lines):
+        try:
+            return json.loads(line)
+        except json.JSONDecodeError:
+            continue
+    return None
+
+
+def matrix_state(graph: JobGraph, store: Store, code: str, epochs: int) -> MatrixState:
+    """`epochs` is the number of epochs each cell trains (checkpoints it will write)."""
+    kinds = {k: KindState(total=n) for k, n in graph.counts().items()}
+    state = MatrixState(kinds)
+
+    def failed(job_id: str, kind: str) -> None:
+        f = store.failure(job_id)
+        if f is not None:
+            kinds[kind].failed += 1
+            state.failures.append(f)
+
+    for ds in graph.datasets:
+        if store.dataset_done(ds.id):
+            kinds["dataset"].done += 1
+        else:
+            failed(ds.id, "dataset")
+    for tr in graph.trains:
+        done = train_done(graph, tr, store)
+        kinds["train"].done += done
+        if not done:
+            failed(tr.id, "train")
+        ck_dir = Path(store.local_dir("checkpoints", tr.id))
+        got = sum(store.checkpoint(tr.id, e) is not None for e in range(1, epochs + 1))
+        last = _last_metrics(ck_dir / METRICS_FILE) or {}
+        state.cells.append(
+            CellState(
+                train_name(tr),
+                tr.id,
+                got,
+                epochs,
+                last.get("step"),
+                last.get("total_steps"),
+                done,
+            )
+        )
+    done_evals = store.done_evals()
+    for slot in graph.evals:
+        ck = store.checkpoint(slot.train_id, slot.epoch)
+        if ck is None:
+            state.waiting += 1
+            continue
+        job = slot.job(ck[1], code)
+        if job.id in done_evals:
+            kinds["evaluate"].done += 1
+        else:
+            failed(job.id, "evaluate")
+    return state

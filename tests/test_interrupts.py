@@ -1,0 +1,155 @@
+"""A crash or a kill loses no completed result and duplicates none: `intact run` stopped by
+SIGINT mid-evaluation, and Ray worker processes killed mid-evaluation and mid-training, all
+end with exactly the expected episode rows once the matrix is run (again)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray")
+psutil = pytest.importorskip("psutil")
+
+from orchestrator.ray_exec import run_matrix_ray  # noqa: E402
+from orchestrator.spec import load_matrix  # noqa: E402
+from orchestrator.store import Store  # noqa: E402
+
+EPISODES = 4
+
+
+PLANNERS = "{direct: {}, pure_cem: {samples: 200, iterations: 10, elites: 20}, random: {}}"
+JOBS = 2 * 2 * 3 * 3  # cells x epochs x eval seeds x planners
+
+
+def _matrix(store: Path) -> str:
+    return f"""\
+name: interrupts
+store: {store}
+executor: {{ray: {{num_cpus: 2}}}}
+tracking: {{enabled: false}}
+tasks: [tworoom]
+train:
+  preset: smoke
+  axes: {{seed: [0, 42], objective: [goal_intact]}}
+  resources: {{cpus: 1}}
+eval:
+  epochs: all
+  eval_seed: [0, 1, 42]
+  episodes: {EPISODES}
+  planners: {PLANNERS}
+  resources: {{cpus: 1}}
+"""
+
+
+def _check_rows(store: Store, jobs: int) -> None:
+    rows = store.read_records().to_pylist()
+    keys = [(r["job_id"], r["episode"]) for r in rows]
+    assert len(keys) == len(set(keys)), "duplicated episode rows"
+    assert len({r["job_id"] for r in rows}) == jobs
+    assert len(rows) == jobs * EPISODES
+
+
+def _intact(*args: str) -> subprocess.Popen:
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "MLFLOW_DISABLE_TELEMETRY": "true"}
+    return subprocess.Popen(
+        [sys.executable, "-m", "intact.cli", *args],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+
+
+def test_sigint_mid_evaluation_then_rerun_completes_exactly(tmp_path):
+    store_dir = tmp_path / "store"
+    path = tmp_path / "m.yaml"
+    path.write_text(_matrix(store_dir))
+    proc = _intact("run", str(path), "--no-progress")
+    records = store_dir / "records"
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None:
+        done = len(list(records.glob("*.parquet"))) if records.exists() else 0
+        if done >= 3:
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, "the run ended before it could be interrupted:\n" + (
+        proc.stdout.read() if proc.stdout else ""
+    )
+    proc.send_signal(signal.SIGINT)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, out
+    assert "interrupted" in out
+    partial = len(list(records.glob("*.parquet")))
+    assert 3 <= partial < JOBS, partial
+
+    again = _intact("run", str(path), "--no-progress")
+    out, _ = again.communicate(timeout=600)
+    assert again.returncode == 0, out
+    _check_rows(Store(store_dir), JOBS)
+    assert f"'evaluate': {JOBS - partial}" in out  # only what was missing ran
+
+
+def _kill_once(pattern: str, after: callable, killed: list[int], stop: threading.Event) -> None:  # type: ignore[valid-type]
+    """Kill -9 the first Ray worker whose title contains `pattern` once `after()` holds."""
+    while not stop.is_set():
+        if after():
+            for p in psutil.process_iter(["pid", "cmdline"]):
+                cmd = " ".join(p.info["cmdline"] or [])
+                if pattern in cmd and p.pid != os.getpid():
+                    try:
+                        p.kill()
+                        killed.append(p.pid)
+                        return
+                    except psutil.Error:
+                        continue
+        time.sleep(0.05)
+
+
+@pytest.fixture
+def ray_down():
+    yield
+    ray.shutdown()
+
+
+def test_killed_workers_are_retried_and_resumed_without_duplicates(tmp_path, ray_down):
+    store_dir = tmp_path / "store"
+    path = tmp_path / "m.yaml"
+    path.write_text(_matrix(store_dir))
+    loaded, store = load_matrix(path), Store(store_dir)
+    ck_root = store_dir / "checkpoints"
+    killed_train: list[int] = []
+    killed_eval: list[int] = []
+    stop = threading.Event()
+    # a training actor dies once its first epoch checkpoint is on disk ...
+    t1 = threading.Thread(
+        target=_kill_once,
+        args=("ray::TrainActor", lambda: any(ck_root.glob("*/epoch_1.pt")), killed_train, stop),
+    )
+    # ... and an evaluation worker dies while it evaluates
+    t2 = threading.Thread(
+        target=_kill_once,
+        args=("ray::_eval_task", lambda: True, killed_eval, stop),
+    )
+    t1.start()
+    t2.start()
+    try:
+        rep = run_matrix_ray(loaded, store, code="c0")
+    finally:
+        stop.set()
+        t1.join()
+        t2.join()
+    assert killed_train and killed_eval, (killed_train, killed_eval)
+    assert not rep.failed, [store.failure(f) for f in rep.failed]
+    assert rep.ran["evaluate"] == JOBS
+    _check_rows(store, JOBS)
+    for metrics in ck_root.glob("*/metrics.jsonl"):
+        steps = [json.loads(line)["step"] for line in metrics.read_text().splitlines()]
+        assert steps == sorted(set(steps)), f"{metrics}: duplicated or unordered steps"
