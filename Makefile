@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 TORCH_CPU := torch==2.13.0
 
-.PHONY: venv test lint format bench clean
+.PHONY: venv demo test lint format bench clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -18,6 +18,11 @@ $(BIN)/.installed: $(BIN)/python pyproject.toml
 	$(BIN)/pip install --quiet $(TORCH_CPU) || echo "no local $(TORCH_CPU); torch comes from the index"
 	$(BIN)/pip install --quiet -e ".[dev]"
 	touch $@
+
+# The laptop matrix on a local Ray (127.0.0.1): data, four training cells, 30 evaluation
+# jobs, then the success table. A second `make demo` executes nothing and prints the same table.
+demo: venv
+	RAY_USAGE_STATS_ENABLED=0 MLFLOW_DISABLE_TELEMETRY=true $(BIN)/intact run matrices/laptop.yaml
 
 lint: venv
 	$(BIN)/ruff check .

@@ -8,6 +8,7 @@ tasks: [tworoom]
 data: {seed: 0}
 train:
   preset: laptop
+  overrides: {epochs: 3}        # the demo's budget: 3 of the preset's 8 epochs (README)
   axes:
     seed: [0, 42]
     objective: [lewm, goal_intact]

@@ -110,6 +110,18 @@ def _eval_task(
 TICK_S = 1.0  # how often the driver looks at metrics files and new checkpoints
 
 
+def cost_hint(slot: EvalSlot) -> int:
+    """Model calls per replan of a slot's planner: samples x iterations for sampling
+    planners, 1 otherwise (enough to order jobs; never used as a budget)."""
+    p = slot.config.get("planner_params", {})
+    from intact.planners import make_planner
+
+    full = make_planner(slot.config["planner"], **p).params()
+    return (
+        int(full.get("samples", 1)) * int(full.get("iterations", 1)) * slot.config["episodes"]
+    )  # how often the driver looks at metrics files and new checkpoints
+
+
 def run_matrix_ray(
     loaded: LoadedMatrix,
     store: Store,
@@ -165,7 +177,9 @@ def run_matrix_ray(
 
     def submit_evals(train: Job, epoch: int) -> None:
         submitted.add((train.id, epoch))
-        for slot in slots_of[(train.id, epoch)]:
+        # Longest first, so the cheap jobs fill the cores at the end instead of one long CEM
+        # job running alone (the classic longest-processing-time rule).
+        for slot in sorted(slots_of[(train.id, epoch)], key=cost_hint, reverse=True):
             ready = ready_evaluation(slot, store, code, done_evals, report)
             if ready is None:
                 continue

@@ -277,6 +277,12 @@ def _check_names(spec: MatrixSpec, file: str, lines: dict[tuple[str | int, ...],
     names(("eval", "protocol"), spec.eval.protocol, EVALUATOR_VERSIONS)
     if isinstance(spec.eval.epochs, list):
         names(("eval", "epochs"), spec.eval.epochs, None)
+        if spec.train.preset in PRESETS:
+            total = PRESETS[spec.train.preset].train.to_dict()["epochs"]
+            total = int(spec.train.overrides.get("epochs", total) or total)
+            for i, e in enumerate(spec.eval.epochs):
+                if e > total:
+                    fail(("eval", "epochs", i), f"epoch {e} is never trained", f"1 to {total}")
     for obj, weights in spec.train.objective_overrides.items():
         if obj not in CELLS:
             fail(

@@ -26,7 +26,7 @@ def test_laptop_matrix_expands_to_the_expected_jobs():
     assert not [
         e for e in g.evals if e.axes["objective"] == "lewm" and e.axes["planner"] == "direct"
     ]
-    assert {e.epoch for e in g.evals} == {8}  # 'last' = the preset's final epoch
+    assert {e.epoch for e in g.evals} == {3}  # "last" = the final epoch of the override
     assert len({j.id for j in g.trains}) == 4 and len({j.id for j in g.datasets}) == 1
 
 
@@ -48,9 +48,7 @@ def test_spelled_out_defaults_do_not_change_ids(tmp_path):
         "pure_cem: {samples: 300, iterations: 30, elites: 30}",
         "pure_cem: {samples: 300, iterations: 30, elites: 30, horizon: 5, init_std: 1.0}",
     ).replace("direct: {}", "direct: {horizon: 5, execute_blocks: 1}")
-    explicit = explicit.replace(
-        "  preset: laptop\n", "  preset: laptop\n  overrides: {epochs: 8}\n"
-    )
+    explicit = explicit.replace("overrides: {epochs: 3}", "overrides: {epochs: 3, batch_size: 64}")
     b = expand(_load(tmp_path, explicit), code="c0")
     assert [j.id for j in a.trains] == [j.id for j in b.trains]
     assert [e.job("00" * 32, "c0").id for e in a.evals] == [
@@ -69,11 +67,11 @@ def test_ids_depend_on_code_inputs_and_config(tmp_path):
 
 
 def test_only_rules_and_epoch_lists(tmp_path):
-    text = BASE.replace("epochs: last", "epochs: [4, 8]").replace(
+    text = BASE.replace("epochs: last", "epochs: [2, 3]").replace(
         "  except:\n", "  only:\n    - {planner: [direct, random]}\n  except:\n"
     )
     g = expand(_load(tmp_path, text), code="c0")
     assert {e.axes["planner"] for e in g.evals} == {"direct", "random"}
-    assert {e.epoch for e in g.evals} == {4, 8}
+    assert {e.epoch for e in g.evals} == {2, 3}
     # goal_intact: 2 seeds x 2 epochs x 2 planners x 3; lewm: random only
     assert len(g.evals) == 2 * 2 * 2 * 3 + 2 * 2 * 1 * 3

@@ -76,3 +76,40 @@ def test_two_node_cluster(toy):
         ray.shutdown()
         cluster.shutdown()
         os.environ.pop("RAY_ADDRESS", None)
+
+
+def test_mlflow_mirrors_the_matrix_without_duplicates(toy):
+    """Driver-side tracking on a real Ray run: one run per cell with params, loss history and
+    checkpoint hashes; one child run per evaluation; a re-run adds nothing."""
+    from mlflow.tracking import MlflowClient
+
+    from orchestrator.tracking import JOB_TAG, KIND_TAG, PARENT_TAG, Tracker
+
+    loaded, store = toy
+    tracker = Tracker(store.root, "toy")
+    rep = run_matrix_ray(loaded, store, code="c0", tracker=tracker)
+    assert not rep.failed
+    client = MlflowClient(tracking_uri=tracker.uri)
+    exp = client.get_experiment_by_name("toy")
+
+    def runs(kind: str) -> list:
+        return client.search_runs([exp.experiment_id], f"tags.`{KIND_TAG}` = '{kind}'")
+
+    cells, evals = runs("train"), runs("evaluate")
+    assert len(cells) == 2 and len(evals) == 16
+    for cell in cells:
+        assert cell.info.status == "FINISHED"
+        assert cell.data.params["objective"] == "goal_intact"
+        for epoch in (1, 2):
+            ck = store.checkpoint(cell.data.tags[JOB_TAG], epoch)
+            assert cell.data.tags[f"checkpoint.epoch_{epoch}.sha256"] == ck[1]
+        history = client.get_metric_history(cell.info.run_id, "forward")
+        steps = [m.step for m in history]
+        assert steps == sorted(set(steps)) and steps[-1] == 6  # smoke: 2 epochs x 3 steps
+    parents = {c.info.run_id for c in cells}
+    assert {e.data.tags[PARENT_TAG] for e in evals} == parents
+    assert all("success" in e.data.metrics for e in evals)
+
+    again = run_matrix_ray(loaded, store, code="c0", tracker=Tracker(store.root, "toy"))
+    assert sum(again.ran.values()) == 0
+    assert len(runs("train")) == 2 and len(runs("evaluate")) == 16

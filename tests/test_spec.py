@@ -126,3 +126,9 @@ def test_evaluation_seeds_and_episodes_must_exist_in_the_datasets(tmp_path):
     assert err.key == "eval.eval_seed[1]" and err.allowed == "0, 1, 42"
     err = _error(tmp_path, GOOD.replace("episodes: 5", "episodes: 101"))
     assert err.key == "eval.episodes" and "100 pairs" in err.problem and err.allowed == "1 to 100"
+
+
+def test_an_epoch_that_is_never_trained_is_an_error(tmp_path):
+    text = GOOD.replace("eval:\n", "eval:\n  epochs: [1, 9]\n")
+    err = _error(tmp_path, text)
+    assert err.key == "eval.epochs[1]" and "never trained" in err.problem

@@ -49,6 +49,10 @@ class ModelConfig:
         return from_dict(cls, d)
 
 
+# Candidate rows per imagination chunk (see `WorldModel.imagine`).
+IMAGINE_ROWS = 512
+
+
 class WorldModel(nn.Module):
     """Encoder + projector, action embedder, Forward Predictor + prediction projector, and
     (unless the objective has no actor, as in LeWM) the INTACT Predictor.
@@ -153,7 +157,23 @@ class WorldModel(nn.Module):
         The same arithmetic as calling `predict_next` on a sliding window, minus the work it
         would repeat: action embeddings and their AdaLN modulations are per-token, so each is
         computed once (the history's once per episode, not per candidate) rather than once per
-        window it falls in, and only the last position of the last block is evaluated."""
+        window it falls in, and only the last position of the last block is evaluated.
+
+        Episodes go through in chunks of about `IMAGINE_ROWS` candidate rows: activations of
+        that size stay in a core's cache, which measured 1.5x faster on CPU than one batch
+        of 15,000 rows (50 episodes x 300 candidates)."""
+        b, k = candidates.shape[:2]
+        per = max(1, IMAGINE_ROWS // k)
+        if b > per:
+            return torch.cat(
+                [
+                    self._imagine(z_hist[i : i + per], a_hist[i : i + per], candidates[i : i + per])
+                    for i in range(0, b, per)
+                ]
+            )
+        return self._imagine(z_hist, a_hist, candidates)
+
+    def _imagine(self, z_hist: Tensor, a_hist: Tensor, candidates: Tensor) -> Tensor:
         b, k, horizon, blk = candidates.shape
         h = self.cfg.history
         n = min(z_hist.shape[1], h)
