@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from intact.data.hdf5 import EpisodeDataset
-from intact.data.manifest import load_manifest, sha256_file
+from intact.data.manifest import load_manifest, pair_set_name, sha256_file
 from intact.planners import PlanningContext, PlanTrace, make_planner
 from intact.provenance import code_version
 from intact.tasks import TASKS
@@ -49,7 +49,16 @@ RECORD_FIELDS: tuple[str, ...] = (
 
 # Bumped whenever a protocol's predicate or pair rule changes, so old records never pool
 # silently with new ones.
-EVALUATOR_VERSIONS: dict[str, str] = {"official": "official/1"}
+# The named, versioned evaluators. A protocol fixes the pairs (see intact.data.manifest:
+# official = row-uniform with initially solved pairs kept; the CLEAR ones episode-uniform,
+# clean pairs only), the task's per-step predicate and how many consecutive successful steps
+# count (the task's HOLDS). Bump a version whenever any of that changes.
+EVALUATOR_VERSIONS: dict[str, str] = {
+    "official": "official/1",
+    "moderate": "clear-moderate/1",
+    "strict": "clear-strict/1",
+}
+PAIR_SOURCES: tuple[str, ...] = ("all", "test")
 
 
 def evaluate(
@@ -62,19 +71,25 @@ def evaluate(
     protocol: str = "official",
     eval_seed: int = 0,
     episodes: int | None = None,
+    pair_source: str = "all",
     device: str = "cpu",
     threads: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """Runs the manifest's pairs of `protocol` for `eval_seed` and returns one record each."""
+    """Runs the manifest's pairs of `protocol` for `eval_seed` and returns one record each.
+
+    `pair_source` "test" takes the pairs drawn from test episodes only (the paper's
+    episode-disjoint evaluation) instead of from all episodes."""
     if threads:
         torch.set_num_threads(threads)
     if protocol not in EVALUATOR_VERSIONS:
         raise ValueError(f"unknown protocol {protocol!r}; allowed: {sorted(EVALUATOR_VERSIONS)}")
+    if pair_source not in PAIR_SOURCES:
+        raise ValueError(f"unknown pair source {pair_source!r}; allowed: {list(PAIR_SOURCES)}")
     ckpt_path, manifest_path = Path(checkpoint), Path(manifest)
     man = load_manifest(manifest_path)
     try:
-        pairs = [(int(s), int(g)) for s, g in man.pairs(protocol, int(eval_seed))]
+        pairs = [(int(s), int(g)) for s, g in man.pairs(protocol, int(eval_seed), pair_source)]
     except KeyError as exc:
         raise ValueError(str(exc.args[0])) from None
     if episodes is not None:
@@ -83,12 +98,13 @@ def evaluate(
                 f"{manifest_path}: asked {episodes} episodes, manifest has {len(pairs)}"
             )
         pairs = pairs[:episodes]
-    budget = man.eval_pairs[protocol].budget
+    budget = man.eval_pairs[pair_set_name(protocol, pair_source)].budget
 
     model, meta = load_checkpoint(ckpt_path, device)
     plan_obj = make_planner(planner, **(planner_params or {}))
     task = man.task
     env_cls = TASKS[task]
+    hold = int(getattr(env_cls, "HOLDS", {}).get(protocol, 1))
     states = EpisodeDataset(dataset)["state"]
 
     n = len(pairs)
@@ -115,8 +131,10 @@ def evaluate(
     traces = [PlanTrace() for _ in range(n)]
     steps = np.zeros(n, dtype=np.int64)
     # First hit at any step, the start included: the official protocol keeps pairs that are
-    # solved before acting (a known defect the corrected protocols remove).
-    success = np.array([bool(i["success"]) for i in start_info])
+    # solved before acting (a known defect the corrected protocols remove). A protocol with
+    # a hold asks for that many consecutive successful steps.
+    streak = np.array([int(bool(i["success"])) for i in start_info], dtype=np.int64)
+    success = streak >= hold
     distance = np.array([float(i["distance"]) for i in start_info])
     active = ~success
     pending: dict[int, list[torch.Tensor]] = {}
@@ -164,7 +182,8 @@ def evaluate(
                 obs[i] = o["pixels"]
                 steps[i] += 1
                 distance[i] = info["distance"]
-                if info["success"]:
+                streak[i] = streak[i] + 1 if info["success"] else 0
+                if streak[i] >= hold:
                     success[i] = True
                     break
                 if steps[i] >= budget:
@@ -193,6 +212,8 @@ def evaluate(
         "planner_params": json.dumps(plan_obj.params(), sort_keys=True),
         "protocol": protocol,
         "evaluator_version": EVALUATOR_VERSIONS[protocol],
+        "pair_source": pair_source,
+        "hold": hold,
         "eval_seed": int(eval_seed),
         "budget": budget,
         "checkpoint_sha256": ckpt_sha,

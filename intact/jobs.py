@@ -104,6 +104,7 @@ def evaluate_job(
     protocol: str = "official",
     eval_seed: int = 0,
     episodes: int | None = None,
+    pair_source: str = "all",
     device: str = "cpu",
     threads: int | None = None,
 ) -> list[dict[str, Any]]:
@@ -117,6 +118,7 @@ def evaluate_job(
         protocol=protocol,
         eval_seed=eval_seed,
         episodes=episodes,
+        pair_source=pair_source,
         device=device,
         threads=threads,
     )

@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass, field, replace
+from itertools import product
 from typing import Any
 
 from orchestrator.spec import MatrixSpec, Resources, keep
@@ -60,6 +61,7 @@ class EvalSlot:
             "protocol": c["protocol"],
             "eval_seed": c["eval_seed"],
             "episodes": c["episodes"],
+            "pair_source": c.get("pair_source", "all"),
         }
 
     def job(self, checkpoint_sha256: str, code: str) -> Job:
@@ -149,26 +151,28 @@ def expand(spec: MatrixSpec, code: str) -> JobGraph:
                     for planner, params in spec.eval.planners.items():
                         defaults = make_planner(planner).params()
                         p = non_default(make_planner(planner, **params).params(), defaults)
-                        for protocol in spec.eval.protocol:
-                            for es in spec.eval.eval_seed:
-                                combo = {
-                                    **axes,
-                                    "epoch": epoch,
-                                    "planner": planner,
-                                    "protocol": protocol,
-                                    "eval_seed": es,
-                                }
-                                if not keep(spec, combo):
-                                    continue
-                                e_cfg: dict[str, Any] = {
-                                    "planner": planner,
-                                    "protocol": protocol,
-                                    "eval_seed": es,
-                                    "episodes": spec.eval.episodes,
-                                }
-                                if p:
-                                    e_cfg["planner_params"] = p
-                                evals.append(
-                                    EvalSlot(tr.id, epoch, e_cfg, spec.eval.resources, combo)
-                                )
+                        for protocol, source, es in product(
+                            spec.eval.protocol, spec.eval.pair_source, spec.eval.eval_seed
+                        ):
+                            combo = {
+                                **axes,
+                                "epoch": epoch,
+                                "planner": planner,
+                                "protocol": protocol,
+                                "pair_source": source,
+                                "eval_seed": es,
+                            }
+                            if not keep(spec, combo):
+                                continue
+                            e_cfg: dict[str, Any] = {
+                                "planner": planner,
+                                "protocol": protocol,
+                                "eval_seed": es,
+                                "episodes": spec.eval.episodes,
+                            }
+                            if source != "all":  # the default stays out of the id
+                                e_cfg["pair_source"] = source
+                            if p:
+                                e_cfg["planner_params"] = p
+                            evals.append(EvalSlot(tr.id, epoch, e_cfg, spec.eval.resources, combo))
     return JobGraph(datasets, trains, evals)

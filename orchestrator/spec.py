@@ -19,7 +19,16 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 Scalar = int | float | str | bool | None
 
 # The axes a rule may name, and where their values come from.
-AXES: tuple[str, ...] = ("task", "seed", "objective", "planner", "protocol", "eval_seed", "epoch")
+AXES: tuple[str, ...] = (
+    "task",
+    "seed",
+    "objective",
+    "planner",
+    "protocol",
+    "pair_source",
+    "eval_seed",
+    "epoch",
+)
 
 
 class MatrixError(ValueError):
@@ -88,6 +97,9 @@ class EvalSpec(_Model):
 
     epochs: list[int] | Literal["last", "all"] = "last"
     protocol: list[str] = Field(["official"], min_length=1)
+    # "all": pairs from every episode (the paper's default); "test": from the manifest's
+    # test episodes only (the episode-disjoint evaluation)
+    pair_source: list[Literal["all", "test"]] = Field(["all"], min_length=1)
     eval_seed: list[int] = Field(min_length=1)
     episodes: int = Field(100, ge=1)
     planners: dict[str, dict[str, Scalar]] = Field(min_length=1)
@@ -275,6 +287,16 @@ def _check_names(spec: MatrixSpec, file: str, lines: dict[tuple[str | int, ...],
                 f"1 to {pairs}",
             )
     names(("eval", "protocol"), spec.eval.protocol, EVALUATOR_VERSIONS)
+    names(("eval", "pair_source"), list(spec.eval.pair_source), None)
+    for t in spec.tasks:
+        supported = getattr(TASKS.get(t), "PROTOCOLS", ("official",))
+        for i, protocol in enumerate(spec.eval.protocol):
+            if t in TASKS and protocol not in supported:
+                fail(
+                    ("eval", "protocol", i),
+                    f"task {t!r} has no {protocol!r} evaluator",
+                    ", ".join(supported),
+                )
     if isinstance(spec.eval.epochs, list):
         names(("eval", "epochs"), spec.eval.epochs, None)
         if spec.train.preset in PRESETS:
@@ -306,6 +328,7 @@ def _check_names(spec: MatrixSpec, file: str, lines: dict[tuple[str | int, ...],
         "objective": spec.train.axes.objective,
         "planner": list(spec.eval.planners),
         "protocol": spec.eval.protocol,
+        "pair_source": list(spec.eval.pair_source),
         "eval_seed": spec.eval.eval_seed,
         "epoch": spec.eval.epochs if isinstance(spec.eval.epochs, list) else [],
     }

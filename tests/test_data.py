@@ -204,3 +204,23 @@ def test_reader_round_trip_and_clear_errors(tmp_path: Path) -> None:
         EpisodeDataset(bad)
     with pytest.raises(FileNotFoundError):
         EpisodeDataset(tmp_path / "absent.h5")
+
+
+def test_clean_pairs_are_episode_uniform_filtered_and_end_at_the_last_valid_row() -> None:
+    from intact.data.manifest import draw_clean_pairs
+
+    ep_len = np.array([10, 200, 30])
+    ep_offset = np.concatenate([[0], np.cumsum(ep_len)[:-1]])
+    odd = lambda s, g: s % 2 == 1  # noqa: E731 - any filter the task gives
+    pairs = draw_clean_pairs(ep_len, ep_offset, seed=3, n=300, goal_offset=25, ok=odd)
+    again = draw_clean_pairs(ep_len, ep_offset, seed=3, n=300, goal_offset=25, ok=odd)
+    assert (pairs == again).all() and (pairs[:, 0] % 2 == 1).all()
+    episode = np.searchsorted(ep_offset, pairs[:, 0], side="right") - 1
+    last = ep_offset[episode] + ep_len[episode] - 1
+    assert (pairs[:, 1] == np.minimum(pairs[:, 0] + 25, last)).all()
+    assert (episode == np.searchsorted(ep_offset, pairs[:, 1], side="right") - 1).all()
+    # episodes are drawn uniformly: the 10-row episode is not 20x rarer than the 200-row one
+    share = np.bincount(episode, minlength=3) / len(episode)
+    assert share.min() > 0.2
+    with pytest.raises(ValueError, match="acceptable pairs"):
+        draw_clean_pairs(ep_len, ep_offset, seed=0, n=5, goal_offset=25, ok=lambda s, g: False)

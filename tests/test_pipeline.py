@@ -147,3 +147,36 @@ def test_records_carry_the_objective_weights(toy):
         0.05,
         "displacement",
     )
+
+
+def test_corrected_protocols_and_episode_disjoint_pairs(toy, monkeypatch):
+    """Moderate/strict run their own clean pairs and predicates and say so in every record;
+    a hold asks for consecutive successful steps; `pair_source="test"` takes test episodes."""
+    from intact.data.manifest import load_manifest
+    from intact.tasks import tworoom as T
+
+    _, _, ctx = toy
+    kw = dict(checkpoint=ctx["ckpts"]["goal_intact"][-1].path, dataset_dir=ctx["root"] / "data")
+    man = load_manifest(ctx["root"] / "data" / "manifest.json")
+    rows = man.pairs("moderate", 0)
+    recs = evaluate_job(**kw, planner="random", protocol="moderate")
+    assert [(r["start_id"], r["goal_id"]) for r in recs] == [tuple(p) for p in rows.tolist()]
+    assert {(r["evaluator_version"], r["hold"], r["pair_source"]) for r in recs} == {
+        ("clear-moderate/1", 1, "all")
+    }
+    assert not any(r["steps"] == 0 and r["success"] for r in recs)  # none solved at the start
+    # an unreachable hold: nothing can succeed, and every episode runs its whole budget
+    monkeypatch.setitem(T.HOLDS, "moderate", 10**6)
+    held = evaluate_job(**kw, planner="random", protocol="moderate")
+    assert not any(r["success"] for r in held) and {r["steps"] for r in held} == {50}
+    assert {r["hold"] for r in held} == {10**6}
+    test_eps = set(man.split["test"])
+    from intact.data.hdf5 import EpisodeDataset
+
+    ep_len = EpisodeDataset(man.dataset_path).ep_len
+    episode_of = np.repeat(np.arange(len(ep_len)), ep_len)
+    disjoint = evaluate_job(**kw, planner="random", pair_source="test")
+    assert {r["pair_source"] for r in disjoint} == {"test"}
+    assert {int(episode_of[r["start_id"]]) for r in disjoint} <= test_eps
+    with pytest.raises(ValueError, match="unavailable"):  # the toy test split is too short
+        evaluate_job(**kw, planner="random", protocol="strict", pair_source="test")

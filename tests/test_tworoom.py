@@ -67,7 +67,7 @@ def test_truncation_and_invalid_actions() -> None:
     with pytest.raises(ValueError, match="finite"):
         env.step([np.nan, 0.0])
     with pytest.raises(ValueError, match="protocol"):
-        T.TwoRoomEnv(protocol="strict")
+        T.TwoRoomEnv(protocol="clear")
 
 
 def test_render_is_deterministic_and_rerenders_stored_frames() -> None:
@@ -110,7 +110,23 @@ def test_success_predicate() -> None:
     _, info = env.reset(options={"state": [50.0, 50.0], "goal_state": [59.0, 62.0]})
     assert info["success"] and info["distance"] == pytest.approx(15.0)
     with pytest.raises(ValueError, match="official"):
-        T.success([0, 0], [0, 0], protocol="moderate")
+        T.success([0, 0], [0, 0], protocol="clear")
+
+
+def test_corrected_protocol_predicates_and_pairs() -> None:
+    # moderate keeps the 16 px endpoint; strict asks for 8 px on the goal's side of the wall
+    assert T.success([50.0, 50.0], [59.0, 62.0], "moderate")
+    assert not T.success([50.0, 50.0], [59.0, 62.0], "strict")
+    assert T.success([150.0, 100.0], [155.0, 104.0], "strict")  # 6.4 px, same room
+    # 6 px apart but on both sides of the wall centre line (x = 112): not arrived
+    assert T.success([108.0, 49.0], [114.0, 49.0], "moderate")
+    assert not T.success([108.0, 49.0], [114.0, 49.0], "strict")
+    # pairs: official takes any; the CLEAR protocols a cross-room pair unsolved at the start
+    assert T.pair_ok([50.0, 50.0], [52.0, 50.0], "official")
+    assert not T.pair_ok([50.0, 50.0], [90.0, 50.0], "moderate")  # same room
+    assert T.pair_ok([50.0, 50.0], [190.0, 50.0], "moderate")
+    assert not T.pair_ok([108.0, 49.0], [114.0, 49.0], "moderate")  # solved at the start
+    assert T.pair_ok([108.0, 49.0], [114.0, 49.0], "strict")  # 6 px but wrong side
 
 
 def _check_path(path: list[np.ndarray]) -> None:

@@ -181,6 +181,11 @@ def generate_tworoom(
         pairs_per_seed=pairs_per_seed,
         goal_offset=goal_offset,
         budget=budget,
+        pair_filters={
+            protocol: (lambda s, g, p=protocol: T.pair_ok(state[s], state[g], p))
+            for protocol in T.PROTOCOLS
+            if protocol != "official"
+        },
     )
     manifest_path = out / MANIFEST_FILE
     write_text_atomic(manifest_path, manifest_text(manifest))

@@ -15,7 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,7 +24,16 @@ import numpy as np
 
 from intact.data.hdf5 import EpisodeDataset, atomic_target, canonical_names
 
-MANIFEST_VERSION = 1
+MANIFEST_VERSION = 2  # 2: pairs per protocol and per source (all episodes / test episodes)
+PAIR_SOURCES: tuple[str, ...] = ("all", "test")
+PairFilter = Callable[[int, int], bool]
+
+
+def pair_set_name(protocol: str, source: str = "all") -> str:
+    """Key of a pair set in `eval_pairs`: the protocol, suffixed by its source unless all."""
+    return protocol if source == "all" else f"{protocol}/{source}"
+
+
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 
 
@@ -153,6 +162,44 @@ def draw_pairs(
     return np.stack([start, start + goal_offset], axis=1).astype(np.int64)
 
 
+def draw_clean_pairs(
+    ep_len: np.ndarray,
+    ep_offset: np.ndarray,
+    *,
+    seed: int,
+    n: int,
+    goal_offset: int,
+    ok: PairFilter,
+    episodes: Sequence[int] | np.ndarray | None = None,
+    max_tries_per_pair: int = 1000,
+) -> np.ndarray:
+    """Corrected-protocol (CLEAR) pairs: (n, 2) int64 of [start_row, goal_row].
+
+    Episodes are drawn uniformly (not rows, which favours long episodes), then a start step
+    uniformly within the episode; the goal is `goal_offset` steps later or the episode's
+    final valid row when that comes first; a pair is kept only if `ok(start, goal)` (for
+    example: not solved at the start). Deterministic in `seed`."""
+    eps = np.arange(ep_len.size) if episodes is None else np.asarray(episodes, dtype=np.int64)
+    eps = eps[np.asarray(ep_len)[eps] >= 2]
+    if eps.size == 0:
+        raise ValueError("no episode has two rows; cannot draw pairs")
+    rng = np.random.default_rng(seed)
+    out: list[tuple[int, int]] = []
+    for _ in range(n * max_tries_per_pair):
+        e = int(eps[rng.integers(0, eps.size)])
+        length, first = int(ep_len[e]), int(ep_offset[e])
+        start = first + int(rng.integers(0, length - 1))
+        goal = min(start + goal_offset, first + length - 1)
+        if ok(start, goal):
+            out.append((start, goal))
+            if len(out) == n:
+                return np.asarray(out, dtype=np.int64)
+    raise ValueError(
+        f"only {len(out)} of {n} acceptable pairs after {n * max_tries_per_pair} draws "
+        f"(seed {seed}); the pair filter rejects almost every pair of this dataset"
+    )
+
+
 # --- Manifest --------------------------------------------------------------------------------
 def build_manifest(
     *,
@@ -169,16 +216,57 @@ def build_manifest(
     pairs_per_seed: int,
     goal_offset: int,
     budget: int,
+    pair_filters: Mapping[str, PairFilter] | None = None,
 ) -> dict[str, Any]:
-    """The manifest as a JSON-ready dict (see the module docstring)."""
+    """The manifest as a JSON-ready dict (see the module docstring).
+
+    `pair_filters` maps each corrected protocol (e.g. "moderate", "strict") to the task's
+    test of an acceptable (start_row, goal_row) pair; every protocol gets its pairs from all
+    episodes and, for the episode-disjoint evaluation, from the test episodes only."""
     ep_len = np.asarray(ep_len, dtype=np.int64)
     split = split_episodes(int(ep_len.size), split_fractions, list(split_seed))
-    seeds = {
-        str(s): draw_pairs(
-            ep_len, ep_offset, seed=int(s), n=pairs_per_seed, goal_offset=goal_offset
-        ).tolist()
-        for s in eval_seeds
-    }
+    sources: dict[str, Sequence[int] | None] = {"all": None, "test": split["test"]}
+    eval_pairs: dict[str, Any] = {}
+    filters: dict[str, PairFilter | None] = {"official": None, **(pair_filters or {})}
+    for source, episodes in sources.items():
+        for protocol, ok in filters.items():
+            entry: dict[str, Any] = {
+                "goal_offset": int(goal_offset),
+                "budget": int(budget),
+                "source": source,
+                "sampling": "rows" if ok is None else "episodes",
+            }
+            try:
+                entry["seeds"] = {
+                    str(s): (
+                        draw_pairs(
+                            ep_len,
+                            ep_offset,
+                            seed=int(s),
+                            n=pairs_per_seed,
+                            goal_offset=goal_offset,
+                            episodes=episodes,
+                        )
+                        if ok is None
+                        else draw_clean_pairs(
+                            ep_len,
+                            ep_offset,
+                            seed=int(s),
+                            n=pairs_per_seed,
+                            goal_offset=goal_offset,
+                            ok=ok,
+                            episodes=episodes,
+                        )
+                    ).tolist()
+                    for s in eval_seeds
+                }
+            except ValueError as exc:
+                if source == "all" and ok is None:
+                    raise  # without official pairs the dataset cannot be evaluated at all
+                # e.g. a tiny dataset whose test split has no long episode: say why, in place
+                entry["seeds"] = {}
+                entry["unavailable"] = str(exc)
+            eval_pairs[pair_set_name(protocol, source)] = entry
     return {
         "manifest_version": MANIFEST_VERSION,
         "task": task,
@@ -192,14 +280,7 @@ def build_manifest(
         "generator_config": dict(generator_config),
         "split": {"fractions": [float(f) for f in split_fractions], "seed": list(split_seed)}
         | split,
-        "eval_pairs": {
-            "official": {
-                "goal_offset": int(goal_offset),
-                "budget": int(budget),
-                "source": "all",
-                "seeds": seeds,
-            }
-        },
+        "eval_pairs": eval_pairs,
     }
 
 
@@ -216,6 +297,7 @@ class EvalPairs:
     budget: int
     source: str
     seeds: dict[int, np.ndarray]
+    unavailable: str = ""  # why this pair set could not be drawn (then seeds is empty)
 
 
 @dataclass(frozen=True)
@@ -237,13 +319,22 @@ class Manifest:
         """The dataset file, resolved next to the manifest."""
         return self.path.parent / self.dataset_file
 
-    def pairs(self, protocol: str = "official", seed: int = 0) -> np.ndarray:
-        """(n, 2) start/goal rows of `protocol` for evaluation seed `seed`."""
-        if protocol not in self.eval_pairs:
-            raise KeyError(f"{self.path}: no eval pairs for protocol {protocol!r}")
-        seeds = self.eval_pairs[protocol].seeds
+    def pairs(self, protocol: str = "official", seed: int = 0, source: str = "all") -> np.ndarray:
+        """(n, 2) start/goal rows of `protocol` for evaluation seed `seed`, drawn from all
+        episodes or (source "test") from the test split only."""
+        name = pair_set_name(protocol, source)
+        if name not in self.eval_pairs:
+            raise KeyError(
+                f"{self.path}: no eval pairs for protocol {protocol!r} from {source!r} episodes; "
+                f"has {sorted(self.eval_pairs)}"
+            )
+        if self.eval_pairs[name].unavailable:
+            raise KeyError(
+                f"{self.path}: {name} pairs unavailable: {self.eval_pairs[name].unavailable}"
+            )
+        seeds = self.eval_pairs[name].seeds
         if seed not in seeds:
-            raise KeyError(f"{self.path}: no {protocol} pairs for seed {seed}; has {list(seeds)}")
+            raise KeyError(f"{self.path}: no {name} pairs for seed {seed}; has {list(seeds)}")
         return seeds[seed]
 
     def verify(self) -> None:
@@ -267,6 +358,7 @@ def load_manifest(path: str | os.PathLike[str]) -> Manifest:
                 goal_offset=int(p["goal_offset"]),
                 budget=int(p["budget"]),
                 source=str(p["source"]),
+                unavailable=str(p.get("unavailable", "")),
                 seeds={
                     int(s): np.asarray(rows, dtype=np.int64).reshape(-1, 2)
                     for s, rows in p["seeds"].items()

@@ -58,7 +58,10 @@ SUBSTEPS = 5
 # A state may penetrate an obstacle by at most this much (float32 rounding is ~1e-5 px).
 PENETRATION_TOL = 1e-3
 
-PROTOCOLS: tuple[str, ...] = ("official",)  # "moderate" and "strict" will join later
+PROTOCOLS: tuple[str, ...] = ("official", "moderate", "strict")
+STRICT_RADIUS = 8.0
+# Consecutive successful steps a protocol asks for (the evaluator counts them).
+HOLDS: dict[str, int] = {"official": 1, "moderate": 1, "strict": 1}
 
 # --- Colours (RGB) ------------------------------------------------------------------------
 FLOOR_RGB = (235, 235, 235)
@@ -178,14 +181,33 @@ def sample_free_state(rng: np.random.Generator) -> np.ndarray:
 
 # --- Success ---------------------------------------------------------------------------------
 def success(state: Any, goal_state: Any, protocol: str = "official") -> bool:
-    """Whether `state` solves the goal under `protocol`.
+    """Whether `state` solves the goal under `protocol` (one step; holds are counted by the
+    evaluator, initially solved pairs are removed when the pairs are drawn).
 
-    "official": the historical predicate, centre distance < 16 px (first hit counts).
-    The corrected CLEAR "moderate"/"strict" predicates need more than two states (initially
-    solved pairs, legal route, hold counts) and will be added as separate branches here."""
-    if protocol == "official":
+    - "official": the historical predicate, centre distance < 16 px.
+    - "moderate" (CLEAR): the same endpoint test; what changes is the motion (continuous
+      swept-disk collision, which this simulator always uses) and the pairs (clean
+      cross-room pairs, `pair_ok`).
+    - "strict" (CLEAR): goal-side arrival (the agent is in the goal's room, which with swept
+      collision means it crossed by the doorway) and an endpoint < 8 px."""
+    if protocol in ("official", "moderate"):
         return distance(state, goal_state) < SUCCESS_RADIUS
+    if protocol == "strict":
+        s = np.asarray(state, dtype=np.float64).reshape(2)
+        g = np.asarray(goal_state, dtype=np.float64).reshape(2)
+        return room_of(s[0]) == room_of(g[0]) and distance(s, g) < STRICT_RADIUS
     raise ValueError(f"unknown TwoRoom protocol {protocol!r}; allowed: {', '.join(PROTOCOLS)}")
+
+
+def pair_ok(start: Any, goal: Any, protocol: str) -> bool:
+    """Whether a (start, goal) pair may be drawn for `protocol`: any pair for "official"
+    (initially solved ones included, the known defect); for the CLEAR protocols a clean
+    cross-room pair that is not solved at the start."""
+    if protocol == "official":
+        return True
+    s = np.asarray(start, dtype=np.float64).reshape(2)
+    g = np.asarray(goal, dtype=np.float64).reshape(2)
+    return room_of(s[0]) != room_of(g[0]) and not success(s, g, protocol)
 
 
 def distance(state: Any, goal_state: Any) -> float:
@@ -280,6 +302,8 @@ class TwoRoomEnv(gymnasium.Env):
     dataset pair exactly; missing entries are drawn uniformly over the free area."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    HOLDS = HOLDS
+    PROTOCOLS = PROTOCOLS
 
     def __init__(
         self,
