@@ -16,13 +16,13 @@ venv: $(BIN)/.installed
 $(BIN)/.installed: $(BIN)/python pyproject.toml
 	# The local CPU wheel (seconds, no network); elsewhere fall back to the normal resolver.
 	$(BIN)/pip install --quiet $(TORCH_CPU) || echo "no local $(TORCH_CPU); torch comes from the index"
-	$(BIN)/pip install --quiet -e ".[dev]"
+	$(BIN)/pip install --quiet -e ".[dev,sim]"
 	touch $@
 
 # The laptop matrix on a local Ray (127.0.0.1): data, four training cells, 30 evaluation
 # jobs, then the success table. A second `make demo` executes nothing and prints the same table.
 demo: venv
-	RAY_USAGE_STATS_ENABLED=0 MLFLOW_DISABLE_TELEMETRY=true $(BIN)/intact run matrices/laptop.yaml
+	MUJOCO_GL=egl RAY_USAGE_STATS_ENABLED=0 MLFLOW_DISABLE_TELEMETRY=true $(BIN)/intact run matrices/laptop.yaml
 
 lint: venv
 	$(BIN)/ruff check .
@@ -33,7 +33,7 @@ format: venv
 	$(BIN)/ruff check --fix .
 
 test: lint
-	$(BIN)/python -m pytest -q
+	MUJOCO_GL=egl $(BIN)/python -m pytest -q
 
 bench: venv
 	$(BIN)/python -m benchmarks.planner_latency --presets laptop,paper

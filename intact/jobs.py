@@ -13,9 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from intact.data.generate import GeneratedDataset, generate_tworoom
+from intact.data.collect import GeneratedDataset, generate_dataset
 from intact.data.hdf5 import EpisodeDataset
 from intact.data.manifest import load_manifest
+from intact.data.sources import source_factory
 from intact.evaluation import evaluate
 from intact.objectives import Objective, get_objective
 from intact.presets import Preset, get_preset
@@ -27,24 +28,26 @@ MANIFEST_FILE = "manifest.json"
 def dataset_job(
     out_dir: str | Path,
     *,
+    task: str = "tworoom",
     preset: str | Preset = "laptop",
     seed: int = 0,
     episodes: int | None = None,
+    workers: int = 1,
     progress: Callable[[int, int], None] | None = None,
 ) -> GeneratedDataset:
+    """Generates `task`'s expert data with the preset's data settings for that task."""
     p = get_preset(preset) if isinstance(preset, str) else preset
-    kwargs: dict[str, Any] = {}
-    if p.data.noise_std is not None:
-        kwargs["noise_std"] = p.data.noise_std
-    return generate_tworoom(
+    d = p.data_for(task)
+    return generate_dataset(
+        source_factory(task, **d.source_kwargs()),
         out_dir,
-        episodes=episodes or p.data.episodes,
-        resolution=p.data.resolution,
+        episodes=episodes or d.episodes,
+        resolution=d.resolution,
         seed=seed,
-        max_steps=p.data.max_steps,
-        pairs_per_seed=p.data.pairs_per_seed,
+        max_steps=d.max_steps,
+        pairs_per_seed=d.pairs_per_seed,
+        workers=workers,
         progress=progress,
-        **kwargs,
     )
 
 
@@ -72,13 +75,16 @@ def train_job(
             f"{p.name!r} image_size {p.model.image_size}"
         )
     train_cfg = replace(p.train, **(train_overrides or {}))
+    actions = ds["action"]
+    # each task keeps its own action dimension (the preset describes the architecture)
+    model_cfg = replace(p.model, action_dim=int(actions.shape[1]))
     return train(
         pixels=ds["pixels"],
-        actions=ds["action"],
+        actions=actions,
         ep_len=ds.ep_len,
         ep_offset=ds.ep_offset,
         train_episodes=np.asarray(manifest.split["train"], dtype=np.int64),
-        model_cfg=p.model,
+        model_cfg=model_cfg,
         train_cfg=train_cfg,
         objective=obj,
         seed=seed,

@@ -12,7 +12,8 @@ together.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
+from typing import Any
 
 from intact.models.world import ModelConfig
 from intact.train import TrainConfig
@@ -25,6 +26,13 @@ class DataConfig:
     max_steps: int = 100
     noise_std: float | None = None  # None: the expert's default
     pairs_per_seed: int = 100
+    source: dict[str, Any] = field(default_factory=dict)  # the task's data-source options
+
+    def source_kwargs(self) -> dict[str, Any]:
+        kw = dict(self.source)
+        if self.noise_std is not None:
+            kw.setdefault("noise_std", self.noise_std)
+        return kw
 
 
 @dataclass(frozen=True)
@@ -33,6 +41,12 @@ class Preset:
     model: ModelConfig
     train: TrainConfig
     data: DataConfig = field(default_factory=DataConfig)
+    # per-task replacements of `data` fields (episode lengths and collection differ by task)
+    task_data: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def data_for(self, task: str) -> DataConfig:
+        over = self.task_data.get(task)
+        return replace(self.data, **over) if over else self.data
 
 
 PAPER = Preset(

@@ -44,9 +44,11 @@ def dataset_kwargs(ds: Job) -> dict[str, Any]:
 
     cfg = ds.config
     return {
+        "task": cfg["task"],
         "preset": get_preset(cfg["preset"]),
         "seed": cfg["seed"],
         "episodes": cfg.get("episodes"),
+        "workers": max(1, int(ds.resources.cpus)),
     }
 
 

@@ -224,3 +224,12 @@ def test_clean_pairs_are_episode_uniform_filtered_and_end_at_the_last_valid_row(
     assert share.min() > 0.2
     with pytest.raises(ValueError, match="acceptable pairs"):
         draw_clean_pairs(ep_len, ep_offset, seed=0, n=5, goal_offset=25, ok=lambda s, g: False)
+
+
+def test_worker_processes_write_the_same_bytes(tmp_path: Path, small: GeneratedDataset) -> None:
+    """Episodes draw from their own streams and frames are collected in order, so spawning
+    render/rollout workers changes nothing in the files."""
+    par = generate_tworoom(tmp_path / "par", **(SMALL | {"workers": 2}))
+    assert par.dataset_path.read_bytes() == small.dataset_path.read_bytes()
+    assert par.manifest_path.read_bytes() == small.manifest_path.read_bytes()
+    assert small.expert_success == par.expert_success and 0.0 < small.expert_success <= 1.0
