@@ -147,21 +147,32 @@ def run(
         raise typer.Exit(1)
 
 
-def _print_table(loaded, st, code: str, fmt: str) -> None:  # noqa: ANN001
+def _print_table(loaded, st, code: str, fmt: str, protocol: str | None = None) -> None:  # noqa: ANN001
+    """One table per protocol (and pair source): official and corrected scores are never
+    pooled, so a matrix over several protocols prints each under its own title."""
     from orchestrator.graph import expand
     from orchestrator.local import matrix_eval_ids
     from results.table import render, success_table
 
     ids = matrix_eval_ids(expand(loaded.spec, code), st, code) & st.done_evals()
     rows = st.read_records(ids).to_pylist()
+    if protocol is not None:
+        rows = [r for r in rows if r["protocol"] == protocol]
     if not rows:
         console.print("no records yet")
         return
-    table = success_table(rows)
-    console.print(render(table, fmt), highlight=False, markup=False, end="")
-    if fmt == "text":
-        for w in table.warnings:
-            console.print(f"[yellow]warning[/]: {w}", highlight=False)
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["protocol"], r.get("pair_source") or "all"), []).append(r)
+    for (proto, source), recs in sorted(groups.items()):
+        table = success_table(recs)
+        if len(groups) > 1 or proto != "official" or source != "all":
+            title = f"protocol {proto}" + ("" if source == "all" else f", pairs from {source}")
+            console.print(title if fmt in ("text", "markdown") else f"# {title}", highlight=False)
+        console.print(render(table, fmt), highlight=False, markup=False, end="")
+        if fmt == "text":
+            for w in table.warnings:
+                console.print(f"[yellow]warning[/]: {w}", highlight=False)
 
 
 @results_app.command("table")
@@ -169,6 +180,9 @@ def results_table(
     matrix: MatrixArg,
     store: StoreOpt = None,
     format: Annotated[str, typer.Option(help="text, markdown, csv or latex.")] = "text",
+    protocol: Annotated[
+        str | None, typer.Option(help="Only this protocol (default: one table per protocol).")
+    ] = None,
 ) -> None:
     """The success table (mean ± sample std over training seeds of per-checkpoint means)."""
     from intact.provenance import code_version
@@ -178,7 +192,7 @@ def results_table(
         console.print(f"[red]--format: unknown {format!r}; allowed: csv, latex, markdown, text")
         raise typer.Exit(2)
     loaded = _load(matrix)
-    _print_table(loaded, Store(store or loaded.spec.store_path), code_version(), format)
+    _print_table(loaded, Store(store or loaded.spec.store_path), code_version(), format, protocol)
 
 
 def _state(matrix: Path, store: Path | None):  # noqa: ANN202

@@ -100,3 +100,22 @@ def test_cli_run_resume_and_results_table(toy_matrix):
     assert md.exit_code == 0 and "| objective | planner | tworoom | macro |" in md.output
     bad = runner.invoke(app, ["results", "table", str(loaded.path), "--format", "html"])
     assert bad.exit_code == 2
+
+
+def test_the_cli_prints_one_table_per_protocol(toy_matrix, tmp_path):
+    from typer.testing import CliRunner
+
+    from intact.cli import app
+
+    loaded, store = toy_matrix
+    text = loaded.path.read_text().replace("eval:\n", "eval:\n  protocol: [official, strict]\n")
+    path = tmp_path / "two.yaml"
+    path.write_text(text.replace("epochs: all", "epochs: last"))
+    runner = CliRunner()
+    run = runner.invoke(app, ["run", str(path), "--store", store.root, "--local"])
+    assert run.exit_code == 0, run.output
+    assert "protocol official" in run.output and "protocol strict" in run.output
+    only = runner.invoke(
+        app, ["results", "table", str(path), "--store", store.root, "--protocol", "strict"]
+    )
+    assert only.exit_code == 0 and "goal_intact" in only.output
