@@ -159,7 +159,14 @@ def _print_table(loaded, st, code: str, fmt: str, protocol: str | None = None) -
     if protocol is not None:
         rows = [r for r in rows if r["protocol"] == protocol]
     if not rows:
-        console.print("no records yet")
+        other = len(st.done_evals() - ids)
+        hint = (
+            f" ({other} evaluation files in the store belong to other matrices or code "
+            "versions: job ids include the code version, so edited code runs anew)"
+            if other
+            else ""
+        )
+        console.print(f"no records yet for this matrix{hint}", highlight=False)
         return
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
