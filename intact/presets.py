@@ -94,7 +94,7 @@ LAPTOP = Preset(
     task_data={
         "reacher": {"episodes": 500, "max_steps": 100},
         "cube": {"episodes": 200, "max_steps": 100, "source": {"style": "play"}},
-        "pusht": {"episodes": 400, "max_steps": 150},
+        "pusht": {"episodes": 400, "max_steps": 300},  # the expert needs ~125 rows a task
     },
 )
 

@@ -13,7 +13,7 @@ from intact.data.manifest import load_manifest
 from intact.data.sources import SOURCES, make_source, source_factory
 from intact.tasks import TASKS
 
-TINY = {"reacher": {}, "cube": {"style": "goal"}}
+TINY = {"reacher": {}, "cube": {"style": "goal"}, "pusht": {}}
 
 
 @pytest.fixture(scope="module", params=sorted(TINY))

@@ -138,7 +138,47 @@ class CubeSource:
         return self._T.pair_ok(start, goal, protocol)
 
 
+class PushTSource:
+    """The contact-point pushing expert with Gaussian action noise (`intact.experts.pusht`)."""
+
+    task = "pusht"
+
+    def __init__(self, noise_std: float | None = None) -> None:
+        from intact.experts.pusht import DEFAULT_NOISE_STD, PushTExpert
+        from intact.tasks import pusht as T
+
+        self._T = T
+        self.protocols = T.PROTOCOLS
+        self.expert = PushTExpert(
+            noise_std=DEFAULT_NOISE_STD if noise_std is None else float(noise_std)
+        )
+
+    def config(self) -> dict[str, Any]:
+        return {"noise_std": float(self.expert.noise_std)}
+
+    def episode(self, rng: np.random.Generator, max_steps: int) -> Episode:
+        from intact.experts.pusht import rollout, sample_task
+
+        start, target = sample_task(rng)
+        roll = rollout(start, target, rng, self.expert, max_steps)
+        states = roll.states.astype(np.float32)
+        return Episode(
+            states=states,
+            actions=roll.actions.astype(np.float32),
+            goal=roll.target.astype(np.float32),
+            success=roll.success,
+            columns={"proprio": states[:, 0:4].copy(), "block_pose": states[:, 4:7].copy()},
+        )
+
+    def render(self, states: np.ndarray, resolution: int) -> np.ndarray:
+        return self._T.render_states(states, resolution)
+
+    def pair_ok(self, start: np.ndarray, goal: np.ndarray, protocol: str) -> bool:
+        return self._T.pair_ok(start, goal, protocol)
+
+
 SOURCES: dict[str, type] = {
+    "pusht": PushTSource,
     "tworoom": TwoRoomSource,
     "reacher": ReacherSource,
     "cube": CubeSource,

@@ -16,6 +16,7 @@ import gymnasium
 # short name -> (gymnasium id, "module:Class")
 REGISTRY: dict[str, tuple[str, str]] = {
     "tworoom": ("intact/TwoRoom-v0", "intact.tasks.tworoom:TwoRoomEnv"),
+    "pusht": ("intact/PushT-v0", "intact.tasks.pusht:PushTEnv"),
     "reacher": ("intact/Reacher-v0", "intact.tasks.reacher:ReacherEnv"),
     "cube": ("intact/Cube-v0", "intact.tasks.cube:CubeEnv"),
 }

@@ -1,0 +1,32 @@
+# The laptop preset on all four tasks: single-task cells, LeWM and goal-INTACT x two training
+# seeds; goal-INTACT evaluated with Direct, LeWM with pure CEM 300x30, and the random floor
+# (on the goal-INTACT checkpoints; the random planner ignores the model), official protocol.
+# Sized for about an hour on 2 cores (README).
+name: laptop-4task
+store: runs/laptop-4task
+executor:
+  ray: {address: null}
+tasks: [pusht, cube, reacher, tworoom]
+data:
+  seed: 0
+  resources: {cpus: 2}          # rendering workers per dataset
+train:
+  preset: laptop
+  overrides: {epochs: 3, max_steps_per_epoch: 300}   # 900 steps per cell, whatever the data size
+  axes:
+    seed: [0, 42]
+    objective: [lewm, goal_intact]
+  resources: {cpus: 1}
+eval:
+  epochs: last
+  protocol: [official]
+  eval_seed: [0, 1, 42]
+  episodes: 30
+  planners:
+    direct: {}
+    pure_cem: {samples: 300, iterations: 30, elites: 30}
+    random: {}
+  except:
+    - {objective: lewm, planner: [direct, random]}
+    - {objective: goal_intact, planner: pure_cem}
+  resources: {cpus: 1}
