@@ -106,7 +106,7 @@ def run(
     finished is kept and a re-run resumes."""
     import time
 
-    from intact.provenance import code_version
+    from intact.provenance import code_identity
     from orchestrator.monitor import RunProgress
     from orchestrator.store import Store
     from orchestrator.tracking import Tracker
@@ -125,7 +125,7 @@ def run(
     tracker = Tracker(
         st.root, spec.name, uri=spec.tracking.uri, log=prog.log, enabled=spec.tracking.enabled
     )
-    code = code_version()
+    code = code_identity()
     t0 = time.perf_counter()
     try:
         with prog.running():
@@ -192,28 +192,28 @@ def results_table(
     ] = None,
 ) -> None:
     """The success table (mean ± sample std over training seeds of per-checkpoint means)."""
-    from intact.provenance import code_version
+    from intact.provenance import code_identity
     from orchestrator.store import Store
 
     if format not in ("text", "markdown", "csv", "latex"):
         console.print(f"[red]--format: unknown {format!r}; allowed: csv, latex, markdown, text")
         raise typer.Exit(2)
     loaded = _load(matrix)
-    _print_table(loaded, Store(store or loaded.spec.store_path), code_version(), format, protocol)
+    _print_table(loaded, Store(store or loaded.spec.store_path), code_identity(), format, protocol)
 
 
 def _state(matrix: Path, store: Path | None):  # noqa: ANN202
     from dataclasses import replace
 
     from intact.presets import get_preset
-    from intact.provenance import code_version
+    from intact.provenance import code_identity
     from orchestrator.graph import expand
     from orchestrator.status import matrix_state
     from orchestrator.store import Store
 
     loaded = _load(matrix)
     spec = loaded.spec
-    code = code_version()
+    code = code_identity()
     graph = expand(spec, code)
     preset = get_preset(spec.train.preset)
     epochs = replace(preset.train, **spec.train.overrides).epochs

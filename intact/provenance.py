@@ -38,5 +38,21 @@ def code_version() -> str:
     return head
 
 
+@functools.cache
+def code_identity() -> str:
+    """What job ids rest on: a hash of the science code (every `.py` under `intact/`, by
+    path and bytes). Unlike `code_version` it ignores commits that touch only docs, tests,
+    the orchestrator or the analysis, which cannot change a checkpoint or an episode, so such
+    a commit neither re-runs a matrix nor hides its results; any edit of the science does."""
+    h = hashlib.sha256()
+    pkg = _ROOT / "intact"
+    for path in sorted(pkg.rglob("*.py")):
+        if "__pycache__" in path.parts:
+            continue
+        h.update(path.relative_to(_ROOT).as_posix().encode() + b"\0")
+        h.update(hashlib.sha256(path.read_bytes()).digest())
+    return "src-" + h.hexdigest()[:16]
+
+
 def sha256_bytes(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()

@@ -37,7 +37,7 @@ from intact.data.manifest import sha256_file, write_text_atomic
 from intact.data.windows import action_stats, build_windows, gather_window
 from intact.models.world import ModelConfig, WorldModel
 from intact.objectives import Objective, compute_losses
-from intact.provenance import code_version, sha256_bytes
+from intact.provenance import code_identity, code_version, sha256_bytes
 
 CHECKPOINT_FORMAT = "intact-checkpoint/1"
 STATE_FORMAT = "intact-train-state/1"
@@ -166,7 +166,10 @@ def run_fingerprint(meta_base: dict[str, Any]) -> str:
     Why all of it, not only the configs: a resumed run must write the bytes an uninterrupted
     run would, and any difference in these fields would show up in the checkpoint (or in
     its weights), so a state file from any other run must never be picked up."""
-    text = json.dumps(meta_base, sort_keys=True, separators=(",", ":"))
+    # The science code's identity, not the commit: a commit of docs or tests between a kill
+    # and the restart must not throw the finished epochs away.
+    ident = {**meta_base, "code_version": code_identity()}
+    text = json.dumps(ident, sort_keys=True, separators=(",", ":"))
     return sha256_bytes(text.encode("utf-8"))
 
 
