@@ -118,10 +118,10 @@ class RunProgress:
 
     def cell(self, train_id: str, fraction: float) -> None:
         """A training cell's progress as a fraction of its steps (monotone per run)."""
-        prev = self._cells.get(train_id, 0.0)
-        if fraction > prev:
+        if fraction > self._cells.get(train_id, 0.0) and "train" in self._tasks:
             self._cells[train_id] = fraction
-            self.advance("train", fraction - prev)
+            # set, not add: a sum of increments drifts below the whole number of cells
+            self._progress.update(self._tasks["train"], completed=sum(self._cells.values()))
 
     def log(self, message: str) -> None:
         self._progress.console.print(message, highlight=False)
