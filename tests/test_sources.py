@@ -92,3 +92,13 @@ def test_train_and_evaluate_on_the_task_with_its_own_action_space(tiny, toy_pres
     )
     hold = TASKS[task].HOLDS["strict"]
     assert [r["hold"] for r in recs] == [hold, hold] and {r["task"] for r in recs} == {task}
+
+
+def test_every_task_declares_its_protocols_and_holds():
+    """The matrix validation and the evaluator read these class attributes."""
+    from intact.evaluation import EVALUATOR_VERSIONS
+
+    for name in TASKS:
+        env = TASKS[name]
+        assert set(env.PROTOCOLS) == set(EVALUATOR_VERSIONS), name
+        assert set(env.HOLDS) == set(env.PROTOCOLS) and env.HOLDS["official"] == 1, name

@@ -687,6 +687,7 @@ class PushTEnv(gymnasium.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
     HOLDS = HOLDS  # consecutive successful steps per protocol (read by the evaluator)
+    PROTOCOLS = PROTOCOLS
 
     def __init__(
         self,
