@@ -16,22 +16,10 @@ from intact.models.world import ModelConfig  # noqa: E402
 
 @pytest.fixture(scope="session")
 def tiny_cfg() -> ModelConfig:
-    return ModelConfig(
-        image_size=32,
-        patch=16,
-        enc_width=32,
-        enc_depth=1,
-        enc_heads=2,
-        latent_dim=16,
-        proj_hidden=32,
-        pred_depth=1,
-        pred_heads=2,
-        pred_dim_head=8,
-        pred_mlp=32,
-        pred_dropout=0.0,
-        actor_width=32,
-        actor_layers=2,
-    )
+    """The `smoke` preset's model: trains in seconds."""
+    from intact.presets import SMOKE
+
+    return SMOKE.model
 
 
 @pytest.fixture(scope="session")
