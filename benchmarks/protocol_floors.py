@@ -90,7 +90,11 @@ def main() -> None:
         states = EpisodeDataset(man.dataset_path)["state"]
         module = __import__(f"intact.tasks.{task}", fromlist=["success"])
         pairs = np.concatenate([man.pairs("official", s)[: args.episodes] for s in seeds])
-        solved = 100.0 * np.mean([module.success(states[a], states[b]) for a, b in pairs])
+        # the official (row-uniform) pairs already solved before acting, under each predicate
+        solved = {
+            p: 100.0 * float(np.mean([module.success(states[a], states[b], p) for a, b in pairs]))
+            for p in getattr(TASKS[task], "PROTOCOLS", ("official",))
+        }
         ckpt = _probe_checkpoint(ddir, ddir.parent / f".probe-{task}")
         rates = {}
         for protocol in PROTOCOLS:
@@ -111,19 +115,18 @@ def main() -> None:
             rates[protocol] = 100.0 * float(np.mean([r["success"] for r in recs]))
         rows.append((task, solved, rates, time.perf_counter() - t0))
 
-    head = (
-        f"{'task':<8} {'solved@start':>12} {'random official':>15} {'random moderate':>15} "
-        f"{'random strict':>13} | paper: solved, historical random, moderate random"
+    print(
+        "task     solved at start (official pairs) under official / moderate / strict predicates"
+        " | random success official / moderate / strict | paper: solved, historical random, "
+        "moderate random"
     )
-    print(head)
+    nan = float("nan")
     for task, solved, rates, secs in rows:
-        p = PAPER.get(task, (float("nan"),) * 3)
-        cells = [
-            f"{rates.get(k, float('nan')):>{w}.2f}"
-            for k, w in zip(PROTOCOLS, (15, 15, 13), strict=True)
-        ]
+        p = PAPER.get(task, (nan,) * 3)
+        sol = " / ".join(f"{solved.get(k, nan):.2f}" for k in PROTOCOLS)
+        rnd = " / ".join(f"{rates.get(k, nan):.2f}" for k in PROTOCOLS)
         print(
-            f"{task:<8} {solved:>12.2f} {' '.join(cells)} | {p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}"
+            f"{task:<8} {sol} | {rnd} | {p[0]:.2f}, {p[1]:.2f}, {p[2]:.2f}"
             f"   ({secs:.0f} s, {len(seeds)} x {args.episodes} pairs)"
         )
 

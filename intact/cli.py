@@ -74,6 +74,53 @@ def tworoom(
     console.print({k: round(v, 1) for k, v in res.timings.items()})
 
 
+@app.command()
+def data(
+    task: Annotated[str, typer.Argument(help="pusht, cube, reacher or tworoom.")],
+    out: Annotated[Path, typer.Option(help="Directory for the HDF5 file and manifest.")],
+    preset: Annotated[str, typer.Option(help="Data settings of this preset.")] = "laptop",
+    seed: Annotated[int, typer.Option(help="Data seed.")] = 0,
+    episodes: Annotated[int | None, typer.Option(help="Episodes (default: preset's).")] = None,
+    workers: Annotated[int, typer.Option(help="Rollout/render processes.")] = os.cpu_count() or 1,
+) -> None:
+    """Generate one task's expert dataset (HDF5 in the LeWM layout, manifest, SHA256SUMS)
+    with a progress bar, and report the expert's own success at the goals it was given."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+    from intact.presets import PRESETS
+    from intact.tasks import TASKS
+
+    if task not in TASKS:
+        console.print(f"[red]TASK: unknown task {task!r}; allowed: {', '.join(sorted(TASKS))}")
+        raise typer.Exit(2)
+    if preset not in PRESETS:
+        console.print(f"[red]--preset: unknown preset {preset!r}; allowed: {sorted(PRESETS)}")
+        raise typer.Exit(2)
+    from intact.jobs import dataset_job
+
+    cols = (BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    with Progress("{task.description}", *cols, console=console) as bar:
+        roll = bar.add_task(f"{task} episodes", total=None)
+
+        def progress(done: int, total: int) -> None:
+            bar.update(roll, completed=done, total=total)
+
+        res = dataset_job(
+            out,
+            task=task,
+            preset=preset,
+            seed=seed,
+            episodes=episodes,
+            workers=workers,
+            progress=progress,
+        )
+    console.print(
+        f"wrote {res.dataset_path} (sha256 {res.dataset_sha256[:12]}...), {res.manifest_path}; "
+        f"expert success {100 * res.expert_success:.1f}%",
+        highlight=False,
+    )
+
+
 results_app = typer.Typer(no_args_is_help=True, help="Tables from a matrix's records.")
 app.add_typer(results_app, name="results")
 

@@ -38,3 +38,20 @@ def test_plan_rejects_a_malformed_matrix_with_exit_2(tmp_path):
     res = runner.invoke(app, ["plan", str(bad)])
     assert res.exit_code == 2
     assert "bad.yaml:2: train.axes.objective[0]: unknown name 'nope'" in res.output
+
+
+def test_data_command_generates_a_task_dataset_with_progress(tmp_path):
+    from typer.testing import CliRunner
+
+    from intact.cli import app
+
+    runner = CliRunner()
+    out = tmp_path / "pt"
+    res = runner.invoke(
+        app, ["data", "pusht", "--out", str(out), "--preset", "smoke", "--workers", "1"]
+    )
+    assert res.exit_code == 0, res.output
+    assert (out / "pusht.h5").exists() and (out / "manifest.json").exists()
+    assert "expert success" in res.output
+    bad = runner.invoke(app, ["data", "nope", "--out", str(out)])
+    assert bad.exit_code == 2 and "allowed" in bad.output

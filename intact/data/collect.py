@@ -163,8 +163,8 @@ def generate_dataset(
     """Roll out the task's expert for `episodes` episodes and write the dataset files.
 
     Each episode has at most `max_steps` actions, so at most max_steps + 1 rows; its last row
-    holds the final state and a NaN action. `progress(done, total)` counts episodes, then
-    rendered rows. Outputs under out_dir: <task>.h5, manifest.json and SHA256SUMS, each
+    holds the final state and a NaN action. `progress(done, total)` counts rolled-out
+    episodes. Outputs under out_dir: <task>.h5, manifest.json and SHA256SUMS, each
     written atomically."""
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
