@@ -17,7 +17,7 @@ from typing import Any
 
 from orchestrator.graph import EvalSlot, Job, JobGraph, expand
 from orchestrator.monitor import METRICS_FILE, MetricsTail, RunProgress
-from orchestrator.spec import LoadedMatrix
+from orchestrator.spec import LoadedMatrix, MatrixSpec
 from orchestrator.store import Store
 from orchestrator.tracking import Tracker
 
@@ -122,6 +122,19 @@ def matrix_eval_ids(graph: JobGraph, store: Store, code: str) -> set[str]:
     return ids
 
 
+def observers(
+    spec: MatrixSpec,
+    store: Store,
+    log: Log | None,
+    progress: RunProgress | None,
+    tracker: Tracker | None,
+) -> tuple[RunProgress, Log, Tracker]:
+    """The progress display, log and tracker an executor reports to: silent stand-ins
+    when the caller (a test, a library user) gives none."""
+    prog = progress or RunProgress(enabled=False)
+    return prog, log or prog.log, tracker or Tracker(store.root, spec.name, enabled=False)
+
+
 def run_matrix(
     loaded: LoadedMatrix,
     store: Store,
@@ -133,9 +146,7 @@ def run_matrix(
     from intact.jobs import dataset_job, evaluate_job, train_job
 
     spec = loaded.spec
-    prog = progress or RunProgress(enabled=False)
-    say = log or prog.log
-    trk = tracker or Tracker(store.root, spec.name, enabled=False)
+    prog, say, trk = observers(spec, store, log, progress, tracker)
     graph = expand(spec, code)
     report = RunReport()
 

@@ -30,6 +30,7 @@ from orchestrator.local import (  # noqa: E402
     dataset_kwargs,
     eval_name,
     eval_params,
+    observers,
     ready_evaluation,
     records_meta,
     train_done,
@@ -113,13 +114,10 @@ TICK_S = 1.0  # how often the driver looks at metrics files and new checkpoints
 def cost_hint(slot: EvalSlot) -> int:
     """Model calls per replan of a slot's planner: samples x iterations for sampling
     planners, 1 otherwise (enough to order jobs; never used as a budget)."""
-    p = slot.config.get("planner_params", {})
     from intact.planners import make_planner
 
-    full = make_planner(slot.config["planner"], **p).params()
-    return (
-        int(full.get("samples", 1)) * int(full.get("iterations", 1)) * slot.config["episodes"]
-    )  # how often the driver looks at metrics files and new checkpoints
+    full = make_planner(slot.config["planner"], **slot.config.get("planner_params", {})).params()
+    return int(full.get("samples", 1)) * int(full.get("iterations", 1)) * slot.config["episodes"]
 
 
 def run_matrix_ray(
@@ -131,9 +129,7 @@ def run_matrix_ray(
     tracker: Tracker | None = None,
 ) -> RunReport:
     spec = loaded.spec
-    prog = progress or RunProgress(enabled=False)
-    say = log or prog.log
-    trk = tracker or Tracker(store.root, spec.name, enabled=False)
+    prog, say, trk = observers(spec, store, log, progress, tracker)
     start_ray(spec.executor.ray.address, spec.executor.ray.num_cpus)
     graph = expand(spec, code)
     report = RunReport()

@@ -17,6 +17,7 @@ shared, so every task's data has the same layout, fingerprints and guarantees:
 
 from __future__ import annotations
 
+import json
 import multiprocessing as mp
 import os
 from collections.abc import Callable, Iterator, Sequence
@@ -137,7 +138,10 @@ class _Pool:
             return map(fn, jobs)
         return self._pool.imap(fn, jobs)
 
-    def close(self) -> None:
+    def __enter__(self) -> _Pool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
         if self._pool is not None:
             self._pool.close()
             self._pool.join()
@@ -172,169 +176,131 @@ def generate_dataset(
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    pool = _Pool(factory, workers)
-    try:
-        return _generate(
-            pool,
-            out,
-            episodes=episodes,
-            resolution=resolution,
-            seed=seed,
-            max_steps=max_steps,
+    with _Pool(factory, workers) as pool:
+        source = pool.source  # the parent's own (config and pair filters are decided here)
+        task = source.task
+        data_config: dict[str, Any] = {
+            "generator": "intact.data.collect.generate_dataset",
+            "generator_version": 2,
+            "task": task,
+            "episodes": int(episodes),
+            "resolution": int(resolution),
+            "seed": int(seed),
+            "max_steps": int(max_steps),
+            **source.config(),
+        }
+
+        # Pass 1: rollouts, in chunks of episodes.
+        per_job = max(1, min(64, episodes // (4 * pool.workers) or 1))
+        jobs = [
+            (int(seed), list(range(lo, min(episodes, lo + per_job))), int(max_steps))
+            for lo in range(0, episodes, per_job)
+        ]
+        rolled: list[Episode] = []
+        for chunk in pool.imap(_rollouts, jobs):
+            rolled.extend(chunk)
+            if progress is not None:
+                progress(len(rolled), episodes)
+        lengths = [ep.states.shape[0] for ep in rolled]
+        ep_len = np.asarray(lengths, dtype=np.int64)
+        ep_offset = np.concatenate([[0], np.cumsum(ep_len)[:-1]]).astype(np.int64)
+        state = np.concatenate([ep.states for ep in rolled]).astype(np.float32)
+        action_dim = next((ep.actions.shape[1] for ep in rolled if ep.actions.size), None)
+        if action_dim is None:
+            raise ValueError(f"{task}: every episode is empty (the start already solved the goal)")
+        columns: dict[str, np.ndarray] = {
+            "action": np.concatenate(
+                [
+                    np.concatenate([ep.actions, np.full((1, action_dim), np.nan)]).astype(
+                        np.float32
+                    )
+                    for ep in rolled
+                ]
+            ),
+            "state": state,
+            "proprio": state.copy(),
+            "goal": np.concatenate(
+                [
+                    np.broadcast_to(ep.goal.astype(np.float32), (n, ep.goal.size))
+                    for ep, n in zip(rolled, lengths, strict=True)
+                ]
+            ),
+            "episode_idx": np.repeat(np.arange(episodes, dtype=np.int64), ep_len),
+            "step_idx": np.concatenate([np.arange(n, dtype=np.int64) for n in lengths]),
+            "ep_len": ep_len,
+            "ep_offset": ep_offset,
+        }
+        for name in rolled[0].columns:
+            columns[name] = np.concatenate([ep.columns[name] for ep in rolled])
+        expert_success = float(np.mean([ep.success for ep in rolled]))
+
+        # Pass 2: frames, rendered in row batches straight into the file and hashed in order.
+        num_rows = int(ep_len.sum())
+        frame_shape = (resolution, resolution, 3)
+        batch = pixel_chunk_rows(frame_shape) * 8
+        hasher = ContentHasher()
+        hasher.column("pixels", np.uint8, (num_rows, *frame_shape))
+        dataset_path = out / (dataset_file or f"{task}.h5")
+        attrs: dict[str, Any] = {
+            "task": task,
+            "resolution": int(resolution),
+            "layout": LAYOUT,
+            "generator_config": json.dumps(data_config, sort_keys=True),
+        }
+        with DatasetWriter(dataset_path, attrs) as writer:
+            pix = writer.create("pixels", (num_rows, *frame_shape), np.uint8)
+            bounds = [(lo, min(num_rows, lo + batch)) for lo in range(0, num_rows, batch)]
+            render_jobs = [(state[lo:hi], int(resolution)) for lo, hi in bounds]
+            for (lo, hi), frames in zip(bounds, pool.imap(_frames, render_jobs), strict=True):
+                pix[lo:hi] = frames
+                hasher.update(frames)
+            for name in canonical_names(columns):
+                writer.write(name, columns[name])
+                hasher.column(name, columns[name].dtype, columns[name].shape)
+                hasher.update(columns[name])
+            digest = hasher.hexdigest()
+            writer.set_attr("content_sha256", digest)
+
+        manifest = build_manifest(
+            task=task,
+            dataset_file=dataset_path.name,
+            dataset_sha256=sha256_file(dataset_path),
+            content_sha256=digest,
+            generator_config=data_config
+            | {
+                "split_fractions": [float(f) for f in split_fractions],
+                "eval_seeds": [int(s) for s in eval_seeds],
+                "pairs_per_seed": int(pairs_per_seed),
+                "goal_offset": int(goal_offset),
+                "budget": int(budget),
+                "expert_success": expert_success,
+            },
+            ep_len=ep_len,
+            ep_offset=ep_offset,
             split_fractions=split_fractions,
+            split_seed=(int(seed), SPLIT_STREAM),
             eval_seeds=eval_seeds,
             pairs_per_seed=pairs_per_seed,
             goal_offset=goal_offset,
             budget=budget,
-            dataset_file=dataset_file,
-            progress=progress,
+            pair_filters={
+                protocol: (
+                    lambda s, g, p=protocol: source.pair_ok(state[s].copy(), state[g].copy(), p)
+                )
+                for protocol in source.protocols
+                if protocol != "official"
+            },
         )
-    finally:
-        pool.close()
-
-
-def _generate(
-    pool: _Pool,
-    out: Path,
-    *,
-    episodes: int,
-    resolution: int,
-    seed: int,
-    max_steps: int,
-    split_fractions: Sequence[float],
-    eval_seeds: Sequence[int],
-    pairs_per_seed: int,
-    goal_offset: int,
-    budget: int,
-    dataset_file: str | None,
-    progress: Callable[[int, int], None] | None,
-) -> GeneratedDataset:
-    source = pool.source  # the parent's own (config and pair filters are decided here)
-    task = source.task
-    data_config: dict[str, Any] = {
-        "generator": "intact.data.collect.generate_dataset",
-        "generator_version": 2,
-        "task": task,
-        "episodes": int(episodes),
-        "resolution": int(resolution),
-        "seed": int(seed),
-        "max_steps": int(max_steps),
-        **source.config(),
-    }
-
-    # Pass 1: rollouts, in chunks of episodes.
-    per_job = max(1, min(64, episodes // (4 * pool.workers) or 1))
-    jobs = [
-        (int(seed), list(range(lo, min(episodes, lo + per_job))), int(max_steps))
-        for lo in range(0, episodes, per_job)
-    ]
-    rolled: list[Episode] = []
-    for chunk in pool.imap(_rollouts, jobs):
-        rolled.extend(chunk)
-        if progress is not None:
-            progress(len(rolled), episodes)
-    lengths = [ep.states.shape[0] for ep in rolled]
-    ep_len = np.asarray(lengths, dtype=np.int64)
-    ep_offset = np.concatenate([[0], np.cumsum(ep_len)[:-1]]).astype(np.int64)
-    state = np.concatenate([ep.states for ep in rolled]).astype(np.float32)
-    action_dim = next((ep.actions.shape[1] for ep in rolled if ep.actions.size), None)
-    if action_dim is None:
-        raise ValueError(f"{task}: every episode is empty (the start already solved the goal)")
-    columns: dict[str, np.ndarray] = {
-        "action": np.concatenate(
-            [
-                np.concatenate([ep.actions, np.full((1, action_dim), np.nan)]).astype(np.float32)
-                for ep in rolled
-            ]
-        ),
-        "state": state,
-        "proprio": state.copy(),
-        "goal": np.concatenate(
-            [
-                np.broadcast_to(ep.goal.astype(np.float32), (n, ep.goal.size))
-                for ep, n in zip(rolled, lengths, strict=True)
-            ]
-        ),
-        "episode_idx": np.repeat(np.arange(episodes, dtype=np.int64), ep_len),
-        "step_idx": np.concatenate([np.arange(n, dtype=np.int64) for n in lengths]),
-        "ep_len": ep_len,
-        "ep_offset": ep_offset,
-    }
-    for name in rolled[0].columns:
-        columns[name] = np.concatenate([ep.columns[name] for ep in rolled])
-    expert_success = float(np.mean([ep.success for ep in rolled]))
-
-    # Pass 2: frames, rendered in row batches straight into the file and hashed in order.
-    num_rows = int(ep_len.sum())
-    frame_shape = (resolution, resolution, 3)
-    batch = pixel_chunk_rows(frame_shape) * 8
-    hasher = ContentHasher()
-    hasher.column("pixels", np.uint8, (num_rows, *frame_shape))
-    dataset_path = out / (dataset_file or f"{task}.h5")
-    attrs: dict[str, Any] = {
-        "task": task,
-        "resolution": int(resolution),
-        "layout": LAYOUT,
-        "generator_config": _json(data_config),
-    }
-    with DatasetWriter(dataset_path, attrs) as writer:
-        pix = writer.create("pixels", (num_rows, *frame_shape), np.uint8)
-        bounds = [(lo, min(num_rows, lo + batch)) for lo in range(0, num_rows, batch)]
-        render_jobs = [(state[lo:hi], int(resolution)) for lo, hi in bounds]
-        for (lo, hi), frames in zip(bounds, pool.imap(_frames, render_jobs), strict=True):
-            pix[lo:hi] = frames
-            hasher.update(frames)
-        for name in canonical_names(columns):
-            writer.write(name, columns[name])
-            hasher.column(name, columns[name].dtype, columns[name].shape)
-            hasher.update(columns[name])
-        digest = hasher.hexdigest()
-        writer.set_attr("content_sha256", digest)
-
-    manifest = build_manifest(
-        task=task,
-        dataset_file=dataset_path.name,
-        dataset_sha256=sha256_file(dataset_path),
-        content_sha256=digest,
-        generator_config=data_config
-        | {
-            "split_fractions": [float(f) for f in split_fractions],
-            "eval_seeds": [int(s) for s in eval_seeds],
-            "pairs_per_seed": int(pairs_per_seed),
-            "goal_offset": int(goal_offset),
-            "budget": int(budget),
-            "expert_success": expert_success,
-        },
-        ep_len=ep_len,
-        ep_offset=ep_offset,
-        split_fractions=split_fractions,
-        split_seed=(int(seed), SPLIT_STREAM),
-        eval_seeds=eval_seeds,
-        pairs_per_seed=pairs_per_seed,
-        goal_offset=goal_offset,
-        budget=budget,
-        pair_filters={
-            protocol: (lambda s, g, p=protocol: source.pair_ok(state[s].copy(), state[g].copy(), p))
-            for protocol in source.protocols
-            if protocol != "official"
-        },
-    )
-    manifest_path = out / MANIFEST_FILE
-    write_text_atomic(manifest_path, manifest_text(manifest))
-    sums_path = out / SUMS_FILE
-    write_sha256sums(sums_path, [dataset_path, manifest_path])
-    return GeneratedDataset(
-        dataset_path=dataset_path,
-        manifest_path=manifest_path,
-        sums_path=sums_path,
-        dataset_sha256=manifest["dataset"]["sha256"],
-        manifest_sha256=sha256_file(manifest_path),
-        content_sha256=digest,
-        expert_success=expert_success,
-    )
-
-
-def _json(obj: Any) -> str:
-    import json
-
-    return json.dumps(obj, sort_keys=True)
+        manifest_path = out / MANIFEST_FILE
+        write_text_atomic(manifest_path, manifest_text(manifest))
+        sums_path = out / SUMS_FILE
+        write_sha256sums(sums_path, [dataset_path, manifest_path])
+        return GeneratedDataset(
+            dataset_path=dataset_path,
+            manifest_path=manifest_path,
+            sums_path=sums_path,
+            dataset_sha256=manifest["dataset"]["sha256"],
+            manifest_sha256=sha256_file(manifest_path),
+            content_sha256=digest,
+            expert_success=expert_success,
+        )
