@@ -121,11 +121,27 @@ def data(
     )
 
 
-results_app = typer.Typer(no_args_is_help=True, help="Tables from a matrix's records.")
+results_app = typer.Typer(
+    no_args_is_help=True,
+    help="Tables, paired tests, correlations, plots and reports from per-episode records.",
+)
 app.add_typer(results_app, name="results")
 
 MatrixArg = Annotated[Path, typer.Argument(help="The matrix YAML file.")]
 StoreOpt = Annotated[Path | None, typer.Option(help="Store directory (default: the matrix's).")]
+SourceArg = Annotated[
+    Path,
+    typer.Argument(
+        help="A matrix YAML (its records in its store), or records from anywhere: a store, "
+        "a directory of Parquet files (hive partitions too), a .parquet or .csv file."
+    ),
+]
+FilterOpt = Annotated[
+    list[str] | None,
+    typer.Option("--filter", "-f", help="KEY=VALUE[,VALUE...]; repeat for several columns."),
+]
+FormatOpt = Annotated[str, typer.Option(help="text, markdown, csv, json, latex or html.")]
+PoolOpt = Annotated[bool, typer.Option(help="Pool different protocols (never done unless asked).")]
 
 
 def _load(matrix: Path):  # noqa: ANN202 - LoadedMatrix, imported lazily
@@ -194,59 +210,386 @@ def run(
         raise typer.Exit(1)
 
 
-def _print_table(loaded, st, code: str, fmt: str, protocol: str | None = None) -> None:  # noqa: ANN001
-    """One table per protocol (and pair source): official and corrected scores are never
-    pooled, so a matrix over several protocols prints each under its own title."""
+class _NoRecords(Exception):
+    """A matrix whose store holds none of its evaluations yet (not bad input)."""
+
+
+def _bad(message: str) -> typer.Exit:
+    """Bad input: one line on stderr naming the option, file or column; exit code 2."""
+    typer.echo(message, err=True)
+    return typer.Exit(2)
+
+
+def _matrix_records(loaded, st, code: str):  # noqa: ANN001, ANN202 - Results, lazily
+    """This matrix's records only (a store may hold several matrices' and code versions')."""
+    import pyarrow.fs as pafs
+
     from orchestrator.graph import expand
     from orchestrator.local import matrix_eval_ids
-    from results.table import render, success_table
+    from results import load
 
     ids = matrix_eval_ids(expand(loaded.spec, code), st, code) & st.done_evals()
-    rows = st.read_records(ids).to_pylist()
-    if protocol is not None:
-        rows = [r for r in rows if r["protocol"] == protocol]
-    if not rows:
-        other = len(st.done_evals() - ids)
+    if not ids:
+        other = len(st.done_evals())
         hint = (
             f" ({other} evaluation files in the store belong to other matrices or code "
             "versions: job ids include the code version, so edited code runs anew)"
             if other
             else ""
         )
-        console.print(f"no records yet for this matrix{hint}", highlight=False)
+        raise _NoRecords(f"no records yet for this matrix{hint}")
+    if isinstance(st.fs, pafs.LocalFileSystem):
+        return load([st.records_path(i) for i in sorted(ids)], name=f"{st.root}/records")
+    return load(st.read_records(ids), name=f"{st.root}/records")
+
+
+def _records(source: Path, store: Path | None):  # noqa: ANN202 - (Results, about, out dir)
+    """A matrix's records from its store, or any records file/directory, with lines saying
+    what they are for the report, and the default folder for its output."""
+    from results import ResultsError, load
+
+    if source.suffix.lower() in (".yaml", ".yml"):
+        from intact.provenance import code_identity
+        from orchestrator.store import Store
+
+        loaded = _load(source)
+        st = Store(store or loaded.spec.store_path)
+        q = _matrix_records(loaded, st, code_identity())
+        about = [f"matrix `{loaded.spec.name}` ({source})", f"store `{st.root}`"]
+        return q, about, Path(st.root) / "report"
+    if store is not None:
+        raise _bad("--store: only with a matrix YAML; give the store itself as SOURCE")
+    try:
+        return load(source), [f"records `{source}`"], Path("report")
+    except ResultsError as exc:
+        raise _bad(str(exc)) from None
+
+
+def _assignments(option: str, items: list[str] | None) -> dict[str, list[str]]:
+    """`KEY=VALUE[,VALUE...]` per item (the value may itself hold `=`, as JSON does)."""
+    out: dict[str, list[str]] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip() or not value:
+            raise _bad(f"{option}: expected KEY=VALUE[,VALUE...], got {item!r}")
+        out[key.strip()] = value.split(",")
+    return out
+
+
+def _one_each(option: str, items: list[str] | None) -> dict[str, str]:
+    """A condition of a paired test: one value per column (--a planner=direct)."""
+    conds = _assignments(option, items)
+    if not conds or any(len(v) != 1 for v in conds.values()):
+        raise _bad(f"{option}: expected KEY=VALUE with one value per key, got {items!r}")
+    return {k: v[0] for k, v in conds.items()}
+
+
+def _axes(text: str) -> tuple[str, ...]:
+    return tuple(a.strip() for a in text.split(",") if a.strip())
+
+
+def _check_format(fmt: str) -> None:
+    from results.render import FORMATS
+
+    if fmt not in FORMATS:
+        raise _bad(f"--format: unknown {fmt!r}; allowed: {', '.join(FORMATS)}")
+
+
+def _emit(text: str, warnings: list[str], fmt: str) -> None:
+    """Rendered output on stdout; for the machine formats the warnings go to stderr so the
+    output stays parseable (text and Markdown carry them under the table)."""
+    typer.echo(text, nl=False)
+    if fmt in ("csv", "json", "latex", "html"):
+        for w in warnings:
+            typer.echo(f"warning: {w}", err=True)
+
+
+def _tables(
+    q,  # noqa: ANN001 - Results
+    fmt: str,
+    rows: tuple[str, ...],
+    columns: tuple[str, ...],
+    metric: str,
+    pooled: bool,
+    pool_protocols: bool,
+) -> None:
+    """One table per protocol, evaluator version and pair source unless they are axes,
+    filtered or explicitly pooled: official and corrected scores are never pooled."""
+    from results.aggregate import PROTOCOL
+    from results.render import render
+
+    split = [] if pool_protocols else [c for c in PROTOCOL if c not in (*rows, *columns)]
+    parts = q.partitions(*[c for c in split if c not in q.filters])
+    for values, part in parts:
+        t = part.table(rows, columns, metric=metric, pooled=pooled, pool_protocols=pool_protocols)
+        plain = values.get("protocol") == "official" and values.get("pair_source", "all") in (
+            "all", None
+        )  # fmt: skip
+        if values and (len(parts) > 1 or not plain):
+            title = ", ".join(f"{k} {v}" for k, v in values.items())
+            typer.echo(title if fmt in ("text", "markdown") else f"# {title}")
+        _emit(render(t, fmt), t.warnings, fmt)
+
+
+def _print_table(loaded, st, code: str, fmt: str, protocol: str | None = None) -> None:  # noqa: ANN001
+    """The success table of a matrix after `intact run` and by `intact results table`."""
+    from results import ResultsError
+
+    try:
+        q = _matrix_records(loaded, st, code)
+    except _NoRecords as exc:
+        console.print(str(exc), highlight=False)
         return
-    groups: dict[tuple[str, str], list[dict]] = {}
-    for r in rows:
-        groups.setdefault((r["protocol"], r.get("pair_source") or "all"), []).append(r)
-    for (proto, source), recs in sorted(groups.items()):
-        table = success_table(recs)
-        if len(groups) > 1 or proto != "official" or source != "all":
-            title = f"protocol {proto}" + ("" if source == "all" else f", pairs from {source}")
-            console.print(title if fmt in ("text", "markdown") else f"# {title}", highlight=False)
-        console.print(render(table, fmt), highlight=False, markup=False, end="")
-        if fmt == "text":
-            for w in table.warnings:
-                console.print(f"[yellow]warning[/]: {w}", highlight=False)
+    try:
+        if protocol is not None:
+            q = q.filter(protocol=protocol)
+        _tables(q, fmt, ("objective", "planner"), ("task",), "success", False, False)
+    except ResultsError as exc:
+        raise _bad(str(exc)) from None
 
 
 @results_app.command("table")
 def results_table(
-    matrix: MatrixArg,
+    source: SourceArg,
     store: StoreOpt = None,
-    format: Annotated[str, typer.Option(help="text, markdown, csv or latex.")] = "text",
+    format: FormatOpt = "text",
     protocol: Annotated[
         str | None, typer.Option(help="Only this protocol (default: one table per protocol).")
     ] = None,
+    rows: Annotated[str, typer.Option(help="Row axes, comma-separated.")] = "objective,planner",
+    columns: Annotated[str, typer.Option(help="Column axes, comma-separated.")] = "task",
+    metric: Annotated[str, typer.Option(help="A record column: success, planning_ms, ...")] = (
+        "success"
+    ),
+    filter: FilterOpt = None,
+    pooled: Annotated[bool, typer.Option(help="Success pooled over all episodes.")] = False,
+    pool_protocols: PoolOpt = False,
 ) -> None:
-    """The success table (mean ± sample std over training seeds of per-checkpoint means)."""
-    from intact.provenance import code_identity
-    from orchestrator.store import Store
+    """A table of the reporting contract: per cell the mean ± sample std over training seeds of
+    per-checkpoint means over evaluation seeds; macro and worst over the columns; `--` for
+    a missing cell; warnings for groups missing seeds or episodes."""
+    from results import ResultsError
 
-    if format not in ("text", "markdown", "csv", "latex"):
-        console.print(f"[red]--format: unknown {format!r}; allowed: csv, latex, markdown, text")
-        raise typer.Exit(2)
+    _check_format(format)
+    try:
+        q, _, _ = _records(source, store)
+    except _NoRecords as exc:
+        console.print(str(exc), highlight=False)
+        return
+    try:
+        q = q.filter(_assignments("--filter", filter))
+        if protocol is not None:
+            q = q.filter(protocol=protocol)
+        _tables(
+            q, format, _axes(rows), _axes(columns), metric, pooled,
+            pool_protocols,
+        )  # fmt: skip
+    except ResultsError as exc:
+        raise _bad(str(exc)) from None
+
+
+@results_app.command("compare")
+def results_compare(
+    source: SourceArg,
+    a: Annotated[list[str], typer.Option("--a", help="Condition a: KEY=VALUE (repeatable).")],
+    b: Annotated[list[str], typer.Option("--b", help="Condition b: KEY=VALUE (repeatable).")],
+    store: StoreOpt = None,
+    filter: FilterOpt = None,
+    format: FormatOpt = "text",
+    within: Annotated[
+        str, typer.Option(help="Pair within these columns and pool over them.")
+    ] = "task",
+    boot: Annotated[int, typer.Option(help="Cluster-bootstrap resamples.")] = 10_000,
+    seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
+    pool_protocols: PoolOpt = False,
+) -> None:
+    """Paired comparison on matched episodes (task, training seed, evaluation seed, episode):
+    exact McNemar with the counts of each flip, and the paired difference in success with a
+    cluster-bootstrap CI over training runs. Example: --a planner=direct --b planner=pure_cem
+    --filter objective=goal_intact."""
+    from results import ResultsError
+    from results.render import render
+
+    _check_format(format)
+    cond_a, cond_b = _one_each("--a", a), _one_each("--b", b)
+    if boot < 0:
+        raise _bad(f"--boot: must be >= 0, got {boot}")
+    try:
+        q, _, _ = _records(source, store)
+    except _NoRecords as exc:
+        console.print(str(exc), highlight=False)
+        raise typer.Exit(1) from None
+    try:
+        q = q.filter(_assignments("--filter", filter))
+        p = q.compare(
+            cond_a, cond_b, within=_axes(within), boot=boot, seed=seed,
+            pool_protocols=pool_protocols,
+        )  # fmt: skip
+    except ResultsError as exc:
+        raise _bad(str(exc)) from None
+    _emit(render(p, format), p.warnings, format)
+
+
+results_app.command("mcnemar", help="Same as `compare` (exact McNemar on matched episodes).")(
+    results_compare
+)
+
+
+@results_app.command("correlate")
+def results_correlate(
+    source: SourceArg,
+    metric: Annotated[
+        str, typer.Option(help="Per-checkpoint metric: a record column, or a column of --metrics.")
+    ],  # fmt: skip
+    target: Annotated[str, typer.Option(help="What it is correlated with.")] = "success",
+    store: StoreOpt = None,
+    metrics: Annotated[
+        Path | None, typer.Option(help="A per-checkpoint table (Parquet/CSV) holding METRIC.")
+    ] = None,
+    center: Annotated[str, typer.Option(help="Centre within these groups.")] = "task",
+    leave_out: Annotated[
+        str | None, typer.Option(help="Also recompute leaving out each value of this column.")
+    ] = None,
+    filter: FilterOpt = None,
+    format: FormatOpt = "text",
+    boot: Annotated[int, typer.Option(help="Bootstrap resamples.")] = 2_000,
+    seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
+    plot: Annotated[Path | None, typer.Option(help="Also write the scatter (PNG + PDF).")] = None,
+) -> None:
+    """Task-centred Pearson and Spearman correlation of a per-checkpoint metric with success,
+    with stratified bootstrap CIs and an optional leave-one-group-out."""
+    from results import ResultsError
+    from results.plots import scatter
+    from results.render import render
+
+    _check_format(format)
+    try:
+        q, _, _ = _records(source, store)
+    except _NoRecords as exc:
+        console.print(str(exc), highlight=False)
+        raise typer.Exit(1) from None
+    try:
+        q = q.filter(_assignments("--filter", filter))
+        c = q.correlate(
+            metric, target, center=_axes(center), leave_out=leave_out,
+            metrics=metrics, boot=boot, seed=seed,
+        )  # fmt: skip
+    except ResultsError as exc:
+        raise _bad(str(exc)) from None
+    _emit(render(c, format), [], format)
+    if plot is not None:
+        for path in scatter(c, plot):
+            typer.echo(f"wrote {path}", err=True)
+
+
+@results_app.command("plot")
+def results_plot(
+    source: SourceArg,
+    kind: Annotated[str, typer.Argument(help="bars, heatmap, epochs or scatter.")],
+    out: Annotated[Path, typer.Option(help="Output path without suffix (writes .png and .pdf).")],
+    store: StoreOpt = None,
+    rows: Annotated[str, typer.Option(help="Row axes (bars, heatmap); series (epochs).")] = (
+        "objective,planner"
+    ),
+    columns: Annotated[str, typer.Option(help="Column axes; panels for epochs.")] = "task",
+    metric: Annotated[str, typer.Option(help="The metric (scatter: the correlated one).")] = (
+        "success"
+    ),
+    center: Annotated[str, typer.Option(help="scatter: centre within these groups.")] = "task",
+    filter: FilterOpt = None,
+) -> None:
+    """One figure as PNG and PDF: grouped bars with std error bars per task, a row x task
+    heatmap, success against epoch, or a metric against success with its correlation."""
+    from results import ResultsError, plots
+
+    kinds = ("bars", "heatmap", "epochs", "scatter")
+    if kind not in kinds:
+        raise _bad(f"KIND: unknown {kind!r}; allowed: {', '.join(kinds)}")
+    try:
+        q, _, _ = _records(source, store)
+    except _NoRecords as exc:
+        console.print(str(exc), highlight=False)
+        raise typer.Exit(1) from None
+    r, c = _axes(rows), _axes(columns)
+    try:
+        q = q.filter(_assignments("--filter", filter))
+        if kind == "scatter":
+            files = plots.scatter(q.correlate(metric, center=_axes(center)), out)
+        elif kind == "epochs":
+            files = plots.epochs(q, out, series=r, facet=c, metric=metric)
+        else:
+            t = q.table(r, c, metric=metric)
+            files = (plots.bars if kind == "bars" else plots.heatmap)(t, out)
+    except ResultsError as exc:
+        raise _bad(str(exc)) from None
+    for path in files:
+        typer.echo(f"wrote {path}")
+
+
+@results_app.command("report")
+def results_report(
+    source: SourceArg,
+    store: StoreOpt = None,
+    out: Annotated[
+        Path | None, typer.Option(help="Output folder (default: <store>/report).")
+    ] = None,
+    title: Annotated[str | None, typer.Option(help="The report's title.")] = None,
+    filter: FilterOpt = None,
+) -> None:
+    """One Markdown and HTML report with every table, paired test and plot of the records,
+    the fingerprints they rest on (code version, checkpoint, dataset and manifest hashes)
+    and the incomplete groups."""
+    from results import ResultsError
+    from results.report import write_report
+
+    try:
+        q, about, default_out = _records(source, store)
+    except _NoRecords as exc:
+        console.print(str(exc), highlight=False)
+        raise typer.Exit(1) from None
+    name = source.stem if source.suffix.lower() in (".yaml", ".yml") else source.name
+    try:
+        q = q.filter(_assignments("--filter", filter))
+        files = write_report(q, out or default_out, title=title or f"Results: {name}", about=about)
+    except ResultsError as exc:
+        raise _bad(str(exc)) from None
+    typer.echo(f"wrote {files.markdown}, {files.html} and {len(files.figures)} figure files")
+
+
+@results_app.command("diagnostics")
+def results_diagnostics(
+    matrix: MatrixArg,
+    store: StoreOpt = None,
+    epoch: Annotated[
+        int | None, typer.Option(help="This epoch (default: each cell's last).")
+    ] = None,
+    format: Annotated[str, typer.Option(help="text, markdown, csv, json or latex.")] = "text",
+) -> None:
+    """The training cells' sharing diagnostics (table `actor_sharing_diagnostics`): shared
+    fraction, gradient cosine, shuffle-goal MAE, consistency MSE and both likelihoods."""
+    from orchestrator.graph import expand
+    from orchestrator.store import Store
+    from results.training import CellMetrics, render_diagnostics
+
+    if format not in ("text", "markdown", "csv", "json", "latex"):
+        raise _bad(f"--format: unknown {format!r}; allowed: csv, json, latex, markdown, text")
+    from intact.provenance import code_identity
+
     loaded = _load(matrix)
-    _print_table(loaded, Store(store or loaded.spec.store_path), code_identity(), format, protocol)
+    st = Store(store or loaded.spec.store_path)
+    cells = [
+        CellMetrics(
+            t.axes["objective"],
+            int(t.axes["seed"]),
+            Path(st.local_dir("checkpoints", t.id)) / "metrics.jsonl",
+        )
+        for t in expand(loaded.spec, code_identity()).trains
+    ]
+    text, warnings = render_diagnostics(cells, format, epoch)
+    _emit(text, warnings, format)
+    if format in ("text", "markdown"):
+        for w in warnings:
+            typer.echo(f"warning: {w}")
 
 
 def _state(matrix: Path, store: Path | None):  # noqa: ANN202

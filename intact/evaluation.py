@@ -18,7 +18,7 @@ import torch
 
 from intact.data.hdf5 import EpisodeDataset
 from intact.data.manifest import load_manifest, pair_set_name, sha256_file
-from intact.planners import PlanningContext, PlanTrace, make_planner
+from intact.planners import PlanningContext, PlanTrace, make_planner, resolve_setting
 from intact.provenance import code_version
 from intact.tasks import TASKS
 from intact.train import load_checkpoint
@@ -78,8 +78,13 @@ def evaluate(
 ) -> list[dict[str, Any]]:
     """Runs the manifest's pairs of `protocol` for `eval_seed` and returns one record each.
 
+    `planner` and `planner_params` are a planner setting (see `intact.planners`): the
+    records' `planner` is the setting's name and `planner_class` the class it names.
     `pair_source` "test" takes the pairs drawn from test episodes only (the paper's
-    episode-disjoint evaluation) instead of from all episodes."""
+    episode-disjoint evaluation) instead of from all episodes.
+
+    Every episode's planner trace must match the planner's declared budget per solve times
+    its planner calls; a mismatch raises InferenceIdentityError before any record exists."""
     if threads:
         torch.set_num_threads(threads)
     if protocol not in EVALUATOR_VERSIONS:
@@ -100,9 +105,10 @@ def evaluate(
         pairs = pairs[:episodes]
     budget = man.eval_pairs[pair_set_name(protocol, pair_source)].budget
 
-    model, meta = load_checkpoint(ckpt_path, device)
-    plan_obj = make_planner(planner, **(planner_params or {}))
     task = man.task
+    model, meta = load_checkpoint(ckpt_path, device, task=task)
+    plan_obj = make_planner(planner, **(planner_params or {}))
+    planner_class, _ = resolve_setting(planner, planner_params)
     env_cls = TASKS[task]
     hold = int(getattr(env_cls, "HOLDS", {}).get(protocol, 1))
     states = EpisodeDataset(dataset)["state"]
@@ -163,10 +169,12 @@ def evaluate(
                 action_high=high,
             )
             plan = plan_obj.plan(ctx)
+            # the counters are per episode already (K candidates each); the time is shared
             share = PlanTrace(
                 planner_calls=ctx.trace.planner_calls,
                 candidates=ctx.trace.candidates,
                 cost_calls=ctx.trace.cost_calls,
+                sampled=ctx.trace.sampled,
                 ms=ctx.trace.ms / len(ids),
             )
             for j, i in enumerate(ids):
@@ -199,6 +207,8 @@ def evaluate(
         if progress:
             progress(int((~active).sum()), n)
 
+    for t in traces:
+        plan_obj.check_trace(t)
     ckpt_sha = sha256_file(ckpt_path)
     man_sha = sha256_file(manifest_path)
     common = {
@@ -209,6 +219,7 @@ def evaluate(
         "train_seed": int(meta["seed"]),
         "epoch": int(meta["epoch"]),
         "planner": planner,
+        "planner_class": planner_class,
         "planner_params": json.dumps(plan_obj.params(), sort_keys=True),
         "protocol": protocol,
         "evaluator_version": EVALUATOR_VERSIONS[protocol],
@@ -241,6 +252,7 @@ def evaluate(
                 "planner_calls": int(t.planner_calls),
                 "candidates": int(t.candidates),
                 "cost_calls": int(t.cost_calls),
+                "sampled": int(t.sampled),
             }
         )
     return records
@@ -263,4 +275,5 @@ def summarize(records: list[dict[str, Any]]) -> dict[str, float]:
         "planning_ms": float(np.mean([r["planning_ms"] for r in records])),
         "candidates": float(np.mean([r["candidates"] for r in records])),
         "cost_calls": float(np.mean([r["cost_calls"] for r in records])),
+        "sampled": float(np.mean([r.get("sampled", 0) for r in records])),
     }

@@ -18,9 +18,9 @@ from intact.data.hdf5 import EpisodeDataset
 from intact.data.manifest import load_manifest
 from intact.data.sources import source_factory
 from intact.evaluation import evaluate
-from intact.objectives import Objective, get_objective
+from intact.objectives import Objective, resolve_objective
 from intact.presets import Preset, get_preset
-from intact.train import MetricsCallback, TrainResult, train
+from intact.train import MetricsCallback, TaskData, TrainResult, train, train_multitask
 
 MANIFEST_FILE = "manifest.json"
 
@@ -51,10 +51,36 @@ def dataset_job(
     )
 
 
+def _task_data(ddir: Path, preset: Preset) -> tuple[TaskData, str]:
+    """One dataset directory's train split as `TaskData`, checked against the preset."""
+    manifest = load_manifest(ddir / MANIFEST_FILE)
+    ds = EpisodeDataset(manifest.dataset_path)
+    if int(ds.attrs.get("resolution", preset.model.image_size)) != preset.model.image_size:
+        raise ValueError(
+            f"{ddir}: dataset resolution {ds.attrs.get('resolution')} does not match preset "
+            f"{preset.name!r} image_size {preset.model.image_size}"
+        )
+    data = TaskData(
+        name=manifest.task,
+        pixels=ds["pixels"],
+        actions=ds["action"],
+        ep_len=ds.ep_len,
+        ep_offset=ds.ep_offset,
+        train_episodes=np.asarray(manifest.split["train"], dtype=np.int64),
+        provenance={
+            "task": manifest.task,
+            "dataset_sha256": manifest.dataset_sha256,
+            "dataset_content_sha256": manifest.content_sha256,
+        },
+    )
+    return data, manifest.task
+
+
 def train_job(
     *,
-    dataset_dir: str | Path,
     out_dir: str | Path,
+    dataset_dir: str | Path | None = None,
+    dataset_dirs: dict[str, str | Path] | None = None,
     preset: str | Preset = "laptop",
     objective: str | Objective = "goal_intact",
     seed: int = 0,
@@ -63,41 +89,48 @@ def train_job(
     device: str = "cpu",
     threads: int | None = None,
 ) -> TrainResult:
-    """Trains one cell on the manifest's train split of the dataset in `dataset_dir`."""
+    """Trains one cell on the manifest's train split of the dataset in `dataset_dir`, or one
+    shared-encoder cell over the datasets of `dataset_dirs` (task -> directory).
+
+    A name given as `objective` gets the preset's objective defaults (multitask: SIGReg
+    0.03); an `Objective` is used as it is."""
+    if (dataset_dir is None) == (dataset_dirs is None):
+        raise ValueError("give exactly one of dataset_dir and dataset_dirs")
     p = get_preset(preset) if isinstance(preset, str) else preset
-    obj = get_objective(objective) if isinstance(objective, str) else objective
-    ddir = Path(dataset_dir)
-    manifest = load_manifest(ddir / MANIFEST_FILE)
-    ds = EpisodeDataset(manifest.dataset_path)
-    if int(ds.attrs.get("resolution", p.model.image_size)) != p.model.image_size:
-        raise ValueError(
-            f"{ddir}: dataset resolution {ds.attrs.get('resolution')} does not match preset "
-            f"{p.name!r} image_size {p.model.image_size}"
-        )
+    obj = (
+        resolve_objective(objective, None, p.objective_defaults)
+        if isinstance(objective, str)
+        else objective
+    )
     train_cfg = replace(p.train, **(train_overrides or {}))
-    actions = ds["action"]
+    common = {
+        "model_cfg": p.model,
+        "train_cfg": train_cfg,
+        "objective": obj,
+        "seed": seed,
+        "out_dir": out_dir,
+        "on_metrics": on_metrics,
+        "device": device,
+        "threads": threads,
+    }
+    if dataset_dirs is not None:
+        datas = []
+        for task, ddir in sorted(dataset_dirs.items()):
+            data, found = _task_data(Path(ddir), p)
+            if found != task:
+                raise ValueError(f"{ddir}: holds task {found!r}, given as {task!r}")
+            datas.append(data)
+        return train_multitask(tasks=datas, provenance={"preset": p.name}, **common)
+    data, _ = _task_data(Path(dataset_dir), p)  # type: ignore[arg-type]
     # each task keeps its own action dimension (the preset describes the architecture)
-    model_cfg = replace(p.model, action_dim=int(actions.shape[1]))
     return train(
-        pixels=ds["pixels"],
-        actions=actions,
-        ep_len=ds.ep_len,
-        ep_offset=ds.ep_offset,
-        train_episodes=np.asarray(manifest.split["train"], dtype=np.int64),
-        model_cfg=model_cfg,
-        train_cfg=train_cfg,
-        objective=obj,
-        seed=seed,
-        out_dir=out_dir,
-        provenance={
-            "preset": p.name,
-            "task": manifest.task,
-            "dataset_sha256": manifest.dataset_sha256,
-            "dataset_content_sha256": manifest.content_sha256,
-        },
-        on_metrics=on_metrics,
-        device=device,
-        threads=threads,
+        pixels=data.pixels,
+        actions=data.actions,
+        ep_len=data.ep_len,
+        ep_offset=data.ep_offset,
+        train_episodes=data.train_episodes,
+        provenance={"preset": p.name, **data.provenance},
+        **common,
     )
 
 

@@ -1,8 +1,9 @@
 """The objective as one explicit definition of which calls and weights are on.
 
 A cell of the paper's factorial is a named `Objective`; the loss code reads only its fields,
-so adding a cell (inverse-only, waypoint or goal intent only, waypoint INTACT) is one entry
-in `CELLS`, never a branch in the training loop.
+so a cell or an ablation (actor sharing, intent grammar, a linearity penalty, Bernoulli
+endpoints, a detached goal branch, a weight sweep) is a value of these fields, never a
+branch in the training loop.
 
 Gradient routing, as the paper states it:
 - local call: m = z_{k+1} - z_k, fully attached (the successor is a real physical frame);
@@ -10,21 +11,40 @@ Gradient routing, as the paper states it:
   latent, the actor and the action embedder still receive gradient;
 - waypoint goal call: m = (sg(z_g) - z_k) / (H - k);
 - there is no loss pulling the two intents together.
+
+`goal_branch` changes that routing for two controls: "joint" leaves the goal occurrence
+attached; "detached" detaches the whole goal branch (current latents too), so the goal
+likelihood trains the actor but never shapes the encoder (the paper's negative control).
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Literal
+from typing import Any, Literal
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor
 
-from intact.models.actor import gaussian_nll
+from intact.models.actor import CONDITIONS, INTERACTIONS, SHARING, gaussian_nll
 from intact.models.sigreg import sigreg
 from intact.models.world import WorldModel
 
 GoalIntent = Literal["displacement", "waypoint"]
+GoalBranch = Literal["anchor_detached", "joint", "detached"]
+Linearity = Literal["flexible", "strict"]
+
+_CHOICES: dict[str, tuple[str, ...]] = {
+    "goal_intent": ("displacement", "waypoint"),
+    "goal_branch": ("anchor_detached", "joint", "detached"),
+    "linearity_kind": ("flexible", "strict"),
+    "actor_sharing": SHARING,
+    "actor_condition": CONDITIONS,
+    "actor_interaction": INTERACTIONS,
+}
+_WEIGHTS = ("forward_weight", "sigreg_weight", "local_weight", "goal_weight", "linearity_weight")
+# the fields a model configuration takes from its objective
+MODEL_FIELDS = ("actor_sharing", "actor_condition", "actor_interaction")
 
 
 @dataclass(frozen=True)
@@ -35,6 +55,33 @@ class Objective:
     local_weight: float = 0.0
     goal_weight: float = 0.0
     goal_intent: GoalIntent = "displacement"
+    goal_branch: GoalBranch = "anchor_detached"
+    # Bernoulli endpoints: one call per transition, the goal endpoint with probability p and
+    # the physical successor otherwise, weighted local_weight + goal_weight (None: both calls)
+    endpoint_p: float | None = None
+    # the latent-linearity penalty (appendix `linearity_control`); 0 leaves it off
+    linearity_weight: float = 0.0
+    linearity_kind: Linearity = "flexible"
+    actor_sharing: str = "shared"
+    actor_condition: str = "displacement"
+    actor_interaction: str = "matched"
+
+    def __post_init__(self) -> None:
+        for key in _WEIGHTS:
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int | float) or v < 0:
+                raise ValueError(f"{key}: must be a number >= 0, got {v!r}")
+        for key, allowed in _CHOICES.items():
+            if getattr(self, key) not in allowed:
+                raise ValueError(
+                    f"{key}: unknown value {getattr(self, key)!r}; allowed: {', '.join(allowed)}"
+                )
+        p = self.endpoint_p
+        if p is not None:
+            if isinstance(p, bool) or not isinstance(p, int | float) or not 0 <= p <= 1:
+                raise ValueError(f"endpoint_p: must be a probability in [0, 1], got {p!r}")
+            if not self.has_actor:
+                raise ValueError("endpoint_p: Bernoulli endpoints need local or goal weight > 0")
 
     @property
     def has_actor(self) -> bool:
@@ -44,17 +91,33 @@ class Objective:
     def to_dict(self) -> dict:
         return asdict(self)
 
-    def with_overrides(self, **weights: float) -> Objective:
+    def with_overrides(self, **values: Any) -> Objective:
         known = {f.name for f in fields(self)} - {"name"}
-        bad = set(weights) - known
+        bad = set(values) - known
         if bad:
             raise ValueError(f"unknown objective keys {sorted(bad)}; allowed {sorted(known)}")
-        return replace(self, **weights)
+        return replace(self, **values)
+
+    def model_options(self) -> dict[str, str]:
+        """The architecture options this objective fixes (the actor ablations)."""
+        return {k: getattr(self, k) for k in MODEL_FIELDS}
 
 
+def _cell(name: str, **kw: Any) -> Objective:
+    return Objective(name, **kw)
+
+
+# The six cells of the controlled factorial (NOTES.md section 2 weights).
 CELLS: dict[str, Objective] = {
-    "lewm": Objective("lewm"),
-    "goal_intact": Objective("goal_intact", local_weight=0.1, goal_weight=0.05),
+    o.name: o
+    for o in (
+        _cell("lewm"),
+        _cell("inverse", local_weight=0.1),
+        _cell("waypoint_intent", goal_weight=0.05, goal_intent="waypoint"),
+        _cell("goal_intent", goal_weight=0.05),
+        _cell("waypoint_intact", local_weight=0.1, goal_weight=0.05, goal_intent="waypoint"),
+        _cell("goal_intact", local_weight=0.1, goal_weight=0.05),
+    )
 }
 
 
@@ -63,6 +126,19 @@ def get_objective(name: str) -> Objective:
         return CELLS[name]
     except KeyError:
         raise ValueError(f"unknown objective {name!r}; allowed: {sorted(CELLS)}") from None
+
+
+def resolve_objective(
+    base: str, name: str | None = None, *layers: dict[str, Any] | None
+) -> Objective:
+    """A cell with option layers applied in order (a preset's defaults, then a matrix's
+    variant options and overrides), renamed to `name` (a variant's name is what its records
+    carry, so a study's rows tell the variants apart)."""
+    obj = get_objective(base)
+    for layer in layers:
+        if layer:
+            obj = obj.with_overrides(**layer)
+    return replace(obj, name=name) if name and name != obj.name else obj
 
 
 @dataclass
@@ -104,10 +180,17 @@ def local_intent(z_k: Tensor, z_next: Tensor) -> Tensor:
     return z_next - z_k
 
 
-def goal_intent(z_k: Tensor, z_goal: Tensor, kind: GoalIntent) -> Tensor:
-    """Goal displacement with the goal occurrence detached (and divided by the remaining
-    steps for the waypoint ablation)."""
-    m = z_goal.detach().unsqueeze(1) - z_k
+def goal_intent(
+    z_k: Tensor, z_goal: Tensor, kind: GoalIntent, branch: GoalBranch = "anchor_detached"
+) -> Tensor:
+    """Goal displacement, the goal occurrence detached unless `branch` is "joint" (and
+    divided by the remaining steps for the waypoint ablation); "detached" cuts the branch
+    from the encoder entirely."""
+    if branch == "detached":
+        z_k, z_goal = z_k.detach(), z_goal.detach()
+    elif branch == "anchor_detached":
+        z_goal = z_goal.detach()
+    m = z_goal.unsqueeze(1) - z_k
     if kind == "waypoint":
         h = z_k.shape[1]
         remaining = torch.arange(h, 0, -1, device=z_k.device, dtype=z_k.dtype).view(1, h, 1)
@@ -115,9 +198,64 @@ def goal_intent(z_k: Tensor, z_goal: Tensor, kind: GoalIntent) -> Tensor:
     return m
 
 
-def _nll(model: WorldModel, z_k: Tensor, m: Tensor, prev: Tensor, target: Tensor) -> Tensor:
-    mean, log_std = model.act(z_k.flatten(0, 1), m.flatten(0, 1), prev.flatten(0, 1))
+def _act(
+    model: WorldModel, z_k: Tensor, m: Tensor, prev: Tensor, call: str
+) -> tuple[Tensor, Tensor]:
+    return model.act(z_k.flatten(0, 1), m.flatten(0, 1), prev.flatten(0, 1), call)  # type: ignore[arg-type]
+
+
+def action_nll(
+    model: WorldModel, z_k: Tensor, m: Tensor, prev: Tensor, target: Tensor, call: str
+) -> Tensor:
+    mean, log_std = _act(model, z_k, m, prev, call)
     return gaussian_nll(mean, log_std, target.flatten(0, 1))
+
+
+def endpoint_nll(
+    model: WorldModel,
+    z_k: Tensor,
+    m_local: Tensor,
+    m_goal: Tensor,
+    prev: Tensor,
+    target: Tensor,
+    p: float,
+    generator: torch.Generator | None,
+) -> Tensor:
+    """The Bernoulli endpoint likelihood: per transition b ~ Bernoulli(p) picks the goal
+    endpoint z + m_goal (b = 1) or the physical successor; one call per transition, whose
+    expectation is (1 - p) L_local + p L_goal."""
+    b = torch.rand(z_k.shape[:2], generator=generator, device=z_k.device) < p
+    pick = b.unsqueeze(-1)
+    m = torch.where(pick, m_goal, m_local)
+    if model.actor is not None and model.actor.sharing == "shared":
+        mean, log_std = _act(model, z_k, m, prev, "goal")
+    else:  # each row through the network of its own call
+        flat = pick.flatten(0, 1)
+        g_mean, g_log = _act(model, z_k, m, prev, "goal")
+        l_mean, l_log = _act(model, z_k, m, prev, "local")
+        mean, log_std = torch.where(flat, g_mean, l_mean), torch.where(flat, g_log, l_log)
+    return gaussian_nll(mean, log_std, target.flatten(0, 1))
+
+
+def linearity_loss(z: Tensor, kind: Linearity) -> Tensor:
+    """The latent-linearity penalty on the window's interior latents z_1..z_{H-1}.
+
+    strict: SmoothL1 to the equal-progress chord points (1 - k/H) z_0 + (k/H) z_H, the
+    paper's Euclidean-waypoint target. flexible: the squared distance to the chord's line,
+    so progress along the chord is free and only the detour is penalised (our reading of
+    the paper's "learned local adjustment"). Both are averaged over latent dimensions and
+    reach the encoder: straightening the trajectory is the penalty's whole point."""
+    b, w, d = z.shape
+    h = w - 1
+    if h < 2:
+        return z.new_zeros(())
+    z0, zg, mid = z[:, :1], z[:, -1:], z[:, 1:h]
+    if kind == "strict":
+        alpha = torch.arange(1, h, device=z.device, dtype=z.dtype).view(1, h - 1, 1) / h
+        return F.smooth_l1_loss(mid, (1 - alpha) * z0 + alpha * zg)
+    chord, rel = zg - z0, mid - z0
+    along = (rel * chord).sum(-1, keepdim=True) / chord.pow(2).sum(-1, keepdim=True).clamp_min(1e-8)
+    return (rel - along * chord).pow(2).mean()
 
 
 def compute_losses(
@@ -131,24 +269,37 @@ def compute_losses(
 ) -> LossTerms:
     """All active terms from the window's latents z (B, W, d), its W-1 z-scored action
     blocks and the block before the window (zeros-normalised at an episode start)."""
+    o = objective
     terms: dict[str, Tensor] = {}
     total = z.new_zeros(())
-    if objective.forward_weight > 0:
+    if o.forward_weight > 0:
         terms["forward"] = forward_loss(model, z, actions)
-        total = total + objective.forward_weight * terms["forward"]
-    if objective.sigreg_weight > 0:
+        total = total + o.forward_weight * terms["forward"]
+    if o.sigreg_weight > 0:
         terms["sigreg"] = sigreg(
             z.transpose(0, 1), num_projections=sigreg_projections, generator=generator
         )
-        total = total + objective.sigreg_weight * terms["sigreg"]
-    if objective.has_actor:
+        total = total + o.sigreg_weight * terms["sigreg"]
+    if o.linearity_weight > 0:
+        terms["linearity"] = linearity_loss(z, o.linearity_kind)
+        total = total + o.linearity_weight * terms["linearity"]
+    if o.has_actor:
         z_k, z_next, prev, target = intent_inputs(z, actions, a_prev0)
-        if objective.local_weight > 0:
-            terms["local_nll"] = _nll(model, z_k, local_intent(z_k, z_next), prev, target)
-            total = total + objective.local_weight * terms["local_nll"]
-        if objective.goal_weight > 0:
-            m = goal_intent(z_k, z[:, -1], objective.goal_intent)
-            terms["goal_nll"] = _nll(model, z_k, m, prev, target)
-            total = total + objective.goal_weight * terms["goal_nll"]
+        m_local = local_intent(z_k, z_next)
+        if o.endpoint_p is not None:
+            m_goal = goal_intent(z_k, z[:, -1], o.goal_intent, o.goal_branch)
+            terms["endpoint_nll"] = endpoint_nll(
+                model, z_k, m_local, m_goal, prev, target, float(o.endpoint_p), generator
+            )
+            total = total + (o.local_weight + o.goal_weight) * terms["endpoint_nll"]
+        else:
+            if o.local_weight > 0:
+                terms["local_nll"] = action_nll(model, z_k, m_local, prev, target, "local")
+                total = total + o.local_weight * terms["local_nll"]
+            if o.goal_weight > 0:
+                m_goal = goal_intent(z_k, z[:, -1], o.goal_intent, o.goal_branch)
+                zk_goal = z_k.detach() if o.goal_branch == "detached" else z_k
+                terms["goal_nll"] = action_nll(model, zk_goal, m_goal, prev, target, "goal")
+                total = total + o.goal_weight * terms["goal_nll"]
     terms["total"] = total
     return LossTerms(total=total, terms=terms)

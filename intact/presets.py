@@ -6,6 +6,8 @@ together.
   parameter counts; meant for a GPU.
 - `laptop`: chosen by measurement on a 2-core CPU so that data generation plus training of
   one TwoRoom cell takes under five minutes (see README, "Choosing the laptop preset").
+- `paper-multitask`, `laptop-multitask`: the same architectures with one encoder shared by
+  every task of a matrix and the paper's multitask schedule.
 - `smoke`: a tiny model on 24 episodes, 2 x 3 steps: seconds per cell. It learns nothing; it
   checks that a matrix, an executor or a cluster works end to end before real runs.
 """
@@ -43,6 +45,10 @@ class Preset:
     data: DataConfig = field(default_factory=DataConfig)
     # per-task replacements of `data` fields (episode lengths and collection differ by task)
     task_data: dict[str, dict[str, Any]] = field(default_factory=dict)
+    # objective fields this preset changes from the cells' defaults (multitask: SIGReg 0.03)
+    objective_defaults: dict[str, Any] = field(default_factory=dict)
+    # whether a matrix on this preset trains one shared-encoder model over its tasks
+    multitask: bool = False
 
     def data_for(self, task: str) -> DataConfig:
         over = self.task_data.get(task)
@@ -128,7 +134,40 @@ SMOKE = Preset(
     data=DataConfig(episodes=24, resolution=32, pairs_per_seed=6),
 )
 
-PRESETS: dict[str, Preset] = {p.name: p for p in (PAPER, LAPTOP, SMOKE)}
+# The paper's multitask configuration: ViT-Tiny/14 at 224 shared by the four tasks, batch
+# 256 per task, constant lr 5e-4, weight decay 1e-3, SIGReg 0.03, five epochs. Meant for a GPU
+# cluster; `benchmarks/train_step.py` measures it on CPU.
+PAPER_MULTITASK = replace(
+    PAPER,
+    name="paper-multitask",
+    train=replace(PAPER.train, epochs=5, schedule="constant", warmup_frac=0.0),
+    objective_defaults={"sigreg_weight": 0.03},
+    multitask=True,
+)
+
+# The laptop model shared by four tasks, with the paper's multitask schedule (constant lr,
+# SIGReg 0.03). A step takes 32 windows from each task (~0.2 s on 2 threads, ~2x a laptop
+# step), so a cell runs 3 capped epochs of 300 steps; Cube's data is the costly part
+# (~36 ms a row), so it gets 150 episodes.
+LAPTOP_MULTITASK = replace(
+    LAPTOP,
+    name="laptop-multitask",
+    train=replace(
+        LAPTOP.train,
+        epochs=3,
+        batch_size=32,
+        schedule="constant",
+        warmup_frac=0.0,
+        max_steps_per_epoch=300,
+    ),
+    task_data={**LAPTOP.task_data, "cube": {**LAPTOP.task_data["cube"], "episodes": 150}},
+    objective_defaults={"sigreg_weight": 0.03},
+    multitask=True,
+)
+
+PRESETS: dict[str, Preset] = {
+    p.name: p for p in (PAPER, LAPTOP, SMOKE, PAPER_MULTITASK, LAPTOP_MULTITASK)
+}
 
 
 def get_preset(name: str) -> Preset:

@@ -38,20 +38,70 @@ def code_version() -> str:
     return head
 
 
-@functools.cache
-def code_identity() -> str:
-    """What job ids rest on: a hash of the science code (every `.py` under `intact/`, by
-    path and bytes). Unlike `code_version` it ignores commits that touch only docs, tests,
-    the orchestrator or the analysis, which cannot change a checkpoint or an episode, so such
-    a commit neither re-runs a matrix nor hides its results; any edit of the science does."""
+# What each job kind's outputs can depend on, as paths under intact/ (a directory stands for
+# every module in it). A dataset rests on the simulators, experts and data code; a checkpoint
+# also on the models, objectives and training loop; an episode record on all of that plus the
+# planners and the evaluator. Interface modules (the CLI, the in-process spine, this file)
+# change no artifact and are left out, so editing them re-runs nothing.
+KIND_SOURCES: dict[str, tuple[str, ...]] = {
+    "dataset": ("__init__.py", "configs.py", "presets.py", "tasks", "experts", "data"),
+    "train": ("models", "objectives.py", "diagnostics.py", "train.py", "jobs.py"),
+    "evaluate": ("planners", "evaluation.py"),
+}
+KIND_ORDER: tuple[str, ...] = ("dataset", "train", "evaluate")
+INTERFACE_MODULES: tuple[str, ...] = ("cli.py", "spine.py", "provenance.py")
+
+
+class CodeIdentity(str):
+    """The identity of the whole science code, carrying one identity per job kind in
+    `kinds`; `orchestrator.graph` hashes a job with its own kind's (see `KIND_SOURCES`)."""
+
+    kinds: dict[str, str]
+
+    def __new__(cls, value: str, kinds: dict[str, str]) -> CodeIdentity:
+        obj = super().__new__(cls, value)
+        obj.kinds = kinds
+        return obj
+
+
+def _hash_files(paths: list[Path]) -> str:
     h = hashlib.sha256()
-    pkg = _ROOT / "intact"
-    for path in sorted(pkg.rglob("*.py")):
-        if "__pycache__" in path.parts:
-            continue
+    for path in paths:
         h.update(path.relative_to(_ROOT).as_posix().encode() + b"\0")
         h.update(hashlib.sha256(path.read_bytes()).digest())
     return "src-" + h.hexdigest()[:16]
+
+
+def science_files(kind: str | None = None) -> list[Path]:
+    """The modules a job kind rests on (its own sources and those of the kinds before it);
+    every module under intact/ when `kind` is None."""
+    pkg = _ROOT / "intact"
+    every = sorted(p for p in pkg.rglob("*.py") if "__pycache__" not in p.parts)
+    if kind is None:
+        return every
+    upto = KIND_ORDER[: KIND_ORDER.index(kind) + 1]
+    roots = [pkg / s for k in upto for s in KIND_SOURCES[k]]
+    return [p for p in every if any(p == r or r in p.parents for r in roots)]
+
+
+@functools.cache
+def code_identity() -> CodeIdentity:
+    """What job ids rest on: hashes of the science code (`.py` files under `intact/`, by path
+    and bytes), one for the whole package and one per job kind.
+
+    Unlike `code_version` it ignores commits that touch only docs, tests, the orchestrator or
+    the analysis, which cannot change a checkpoint or an episode, so such a commit neither
+    re-runs a matrix nor hides its results. Per kind, an edit of the planners re-runs
+    evaluations but keeps datasets and checkpoints; an edit of the models keeps datasets."""
+    kinds = {k: _hash_files(science_files(k)) for k in KIND_ORDER}
+    return CodeIdentity(_hash_files(science_files()), kinds)
+
+
+def kind_identity(code: str, kind: str) -> str:
+    """The identity a job of `kind` hashes: its kind's when `code` carries them, else `code`
+    itself (tests and callers that pass a plain string)."""
+    kinds = getattr(code, "kinds", None)
+    return kinds.get(kind, str(code)) if kinds else str(code)
 
 
 def sha256_bytes(data: bytes) -> str:

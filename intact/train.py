@@ -24,7 +24,7 @@ import random
 import re
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +35,8 @@ from intact.configs import from_dict
 from intact.data.hdf5 import atomic_target
 from intact.data.manifest import sha256_file, write_text_atomic
 from intact.data.windows import action_stats, build_windows, gather_window
+from intact.diagnostics import actor_diagnostics
+from intact.models.multitask import MultiTaskWorldModel, head_config
 from intact.models.world import ModelConfig, WorldModel
 from intact.objectives import Objective, compute_losses
 from intact.provenance import code_identity, code_version, sha256_bytes
@@ -62,6 +64,9 @@ class TrainConfig:
     precision: str = "fp32"  # or "bf16" autocast
     log_every: int = 10
     max_steps_per_epoch: int | None = None
+    # sharing diagnostics (intact.diagnostics) on this many fixed windows per epoch end
+    diagnostics: bool = True
+    diag_windows: int = 64
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -147,14 +152,33 @@ def save_checkpoint(path: Path, model: WorldModel, meta: dict[str, Any]) -> str:
     return write_checkpoint_bytes(path, checkpoint_bytes(model, meta))
 
 
-def load_checkpoint(path: str | Path, device: str = "cpu") -> tuple[WorldModel, dict[str, Any]]:
-    """Strict, weights-only load; returns the model in eval mode and its metadata."""
+def load_checkpoint(
+    path: str | Path, device: str = "cpu", task: str | None = None
+) -> tuple[WorldModel, dict[str, Any]]:
+    """Strict, weights-only load; returns the model in eval mode and its metadata.
+
+    `task` picks the head of a multitask checkpoint (single-task ones ignore it)."""
     blob = torch.load(Path(path), map_location=device, weights_only=True)
     if blob.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path}: not an {CHECKPOINT_FORMAT} file (format={blob.get('format')!r})")
     meta = json.loads(blob["meta"])
-    model = WorldModel(ModelConfig.from_dict(meta["model"]))
-    model.load_state_dict(blob["state_dict"], strict=True)
+    state = blob["state_dict"]
+    if meta.get("multitask"):
+        if task is None:
+            raise ValueError(
+                f"{path}: a multitask checkpoint needs a task ({sorted(meta['tasks'])})"
+            )
+        cfg = head_config({t: v["model"] for t, v in meta["tasks"].items()}, task)
+        prefix = f"heads.{task}."
+        state = {
+            **{k: v for k, v in state.items() if k.startswith(("encoder.", "projector."))},
+            **{k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)},
+        }
+        meta = {**meta, **meta["tasks"][task], "task": task}
+    else:
+        cfg = ModelConfig.from_dict(meta["model"])
+    model = WorldModel(cfg)
+    model.load_state_dict(state, strict=True)
     return model.to(device).eval(), meta
 
 
@@ -168,7 +192,7 @@ def run_fingerprint(meta_base: dict[str, Any]) -> str:
     its weights), so a state file from any other run must never be picked up."""
     # The science code's identity, not the commit: a commit of docs or tests between a kill
     # and the restart must not throw the finished epochs away.
-    ident = {**meta_base, "code_version": code_identity()}
+    ident = {**meta_base, "code_version": code_identity().kinds["train"]}
     text = json.dumps(ident, sort_keys=True, separators=(",", ":"))
     return sha256_bytes(text.encode("utf-8"))
 
@@ -300,7 +324,7 @@ def _state_epochs(out: Path, max_epoch: int) -> list[int]:
     return sorted((int(m[1]) for m in found if m and 1 <= int(m[1]) <= max_epoch), reverse=True)
 
 
-_Parts = tuple[WorldModel, torch.optim.Optimizer, np.random.Generator, torch.Generator]
+_Parts = tuple[torch.nn.Module, torch.optim.Optimizer, np.random.Generator, torch.Generator]
 
 
 def _resume(
@@ -349,6 +373,19 @@ def trim_metrics(path: Path, max_step: int) -> None:
         write_text_atomic(path, new)
 
 
+@dataclass(frozen=True)
+class TaskData:
+    """One task's training data: the dataset arrays and the episodes of its train split."""
+
+    name: str
+    pixels: np.ndarray
+    actions: np.ndarray
+    ep_len: np.ndarray
+    ep_offset: np.ndarray
+    train_episodes: np.ndarray
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+
 def train(
     *,
     pixels: np.ndarray,
@@ -367,33 +404,151 @@ def train(
     device: str = "cpu",
     threads: int | None = None,
 ) -> TrainResult:
-    """Trains one cell and writes `epoch_{e}.pt` (+ `.sha256`, + `.state.pt`) for every epoch.
+    """Trains one single-task cell and writes `epoch_{e}.pt` (+ `.sha256`, + `.state.pt`)
+    for every epoch.
 
     Resumes from the newest epoch in out_dir whose checkpoint, sidecar and state file are
     intact and belong to this very run (see `run_fingerprint`); anything else there is
     ignored, falling back to an older epoch or to scratch. Checkpoints of epochs already
     done are returned too, but `on_checkpoint` hears only of new ones. The result is the
     same, byte for byte, as one uninterrupted run."""
+    data = TaskData("", pixels, actions, ep_len, ep_offset, train_episodes)
+    return _train(
+        [data],
+        False,
+        model_cfg,
+        train_cfg,
+        objective,
+        seed,
+        out_dir,
+        provenance,
+        on_metrics,
+        on_checkpoint,
+        device,
+        threads,
+    )
+
+
+def train_multitask(
+    *,
+    tasks: list[TaskData],
+    model_cfg: ModelConfig,
+    train_cfg: TrainConfig,
+    objective: Objective,
+    seed: int,
+    out_dir: str | Path,
+    provenance: dict[str, Any] | None = None,
+    on_metrics: MetricsCallback | None = None,
+    on_checkpoint: Callable[[Checkpoint], None] | None = None,
+    device: str = "cpu",
+    threads: int | None = None,
+) -> TrainResult:
+    """Trains one shared-encoder cell over several tasks (see `MultiTaskWorldModel`).
+
+    Every step takes one batch of `batch_size` windows from every task; the loss is the mean
+    of the tasks' objectives. An epoch runs as many steps as the longest task's loader,
+    shorter ones cycling through fresh permutations. The shared encoder + projector and each
+    task's head are clipped separately. Each task keeps its own action dimension and action
+    statistics; the checkpoint holds one evaluable head per task. Resumes like `train`."""
+    names = [t.name for t in tasks]
+    if len(set(names)) != len(names) or not all(names):
+        raise ValueError(f"multitask training needs distinct task names, got {names}")
+    return _train(
+        sorted(tasks, key=lambda t: t.name),
+        True,
+        model_cfg,
+        train_cfg,
+        objective,
+        seed,
+        out_dir,
+        provenance,
+        on_metrics,
+        on_checkpoint,
+        device,
+        threads,
+    )
+
+
+@dataclass
+class _Stream:
+    """One task's batches for the epoch: a permutation of its windows, redrawn when spent."""
+
+    index: Any
+    n: int
+    order: np.ndarray
+    pos: int = 0
+
+    def take(self, size: int, rng: np.random.Generator) -> np.ndarray:
+        if self.pos + size > len(self.order):
+            self.order, self.pos = rng.permutation(self.n), 0
+        which = self.order[self.pos : self.pos + size]
+        self.pos += size
+        return which
+
+
+def _diag_windows(n: int, count: int, seed: int) -> np.ndarray:
+    """The fixed windows the end-of-epoch diagnostics measure, from their own generator
+    (the training generator is never touched, so measuring changes no checkpoint)."""
+    return np.sort(np.random.default_rng(seed).choice(n, size=min(n, count), replace=False))
+
+
+def _train(
+    datas: list[TaskData],
+    multitask: bool,
+    model_cfg: ModelConfig,
+    train_cfg: TrainConfig,
+    objective: Objective,
+    seed: int,
+    out_dir: str | Path,
+    provenance: dict[str, Any] | None,
+    on_metrics: MetricsCallback | None,
+    on_checkpoint: Callable[[Checkpoint], None] | None,
+    device: str,
+    threads: int | None,
+) -> TrainResult:
     t0 = time.perf_counter()
     if threads:
         torch.set_num_threads(threads)
-    if model_cfg.has_actor != objective.has_actor:
-        model_cfg = ModelConfig.from_dict({**model_cfg.to_dict(), "has_actor": objective.has_actor})
+    # the objective fixes whether there is an actor, and the actor's ablation options
+    model_cfg = ModelConfig.from_dict(
+        {**model_cfg.to_dict(), "has_actor": objective.has_actor, **objective.model_options()}
+    )
     out = Path(out_dir)
     block = model_cfg.action_block
-    index = build_windows(
-        ep_len, ep_offset, train_episodes, train_cfg.frames, block, train_cfg.window_stride
-    )
-    train_rows = np.concatenate(
-        [np.arange(ep_offset[e], ep_offset[e] + ep_len[e]) for e in train_episodes]
-    )
-    a_mean, a_std = action_stats(actions, train_rows)
+    cfgs: dict[str, ModelConfig] = {}
+    indexes, stats = [], []
+    for d in datas:
+        indexes.append(
+            build_windows(
+                d.ep_len,
+                d.ep_offset,
+                d.train_episodes,
+                train_cfg.frames,
+                block,
+                train_cfg.window_stride,
+            )
+        )
+        rows = np.concatenate(
+            [np.arange(d.ep_offset[e], d.ep_offset[e] + d.ep_len[e]) for e in d.train_episodes]
+        )
+        stats.append(action_stats(d.actions, rows))
+        cfgs[d.name] = replace(model_cfg, action_dim=int(d.actions.shape[1]))
+    if not multitask:  # each task keeps its own action dimension
+        model_cfg = cfgs[datas[0].name]
 
     def fresh() -> _Parts:
         """A from-scratch start; reseeds first, so a failed restore leaves no trace."""
         seed_everything(seed)
-        model = WorldModel(model_cfg).to(device)
-        model.set_action_stats(torch.from_numpy(a_mean), torch.from_numpy(a_std))
+        model: torch.nn.Module
+        if multitask:
+            model = MultiTaskWorldModel(cfgs)
+            heads = [model.head(d.name) for d in datas]
+        else:
+            model = WorldModel(model_cfg)
+            heads = [model]
+        model = model.to(device)
+        for head, (mean, std) in zip(heads, stats, strict=True):
+            head.set_action_stats(torch.from_numpy(mean), torch.from_numpy(std))
         model.train()
         opt = torch.optim.AdamW(
             model.parameters(), lr=train_cfg.lr, weight_decay=train_cfg.weight_decay
@@ -401,16 +556,15 @@ def train(
         sig_gen = torch.Generator(device=device).manual_seed(seed + 1)
         return model, opt, np.random.default_rng(seed), sig_gen
 
-    n_windows = len(index.starts)
-    steps_per_epoch = max(1, n_windows // train_cfg.batch_size)
+    n_windows = [len(ix.starts) for ix in indexes]
+    steps_per_epoch = max(1, max(n // train_cfg.batch_size for n in n_windows))
     if train_cfg.max_steps_per_epoch:
         steps_per_epoch = min(steps_per_epoch, train_cfg.max_steps_per_epoch)
     total = steps_per_epoch * train_cfg.epochs
     warmup = max(1, math.ceil(train_cfg.warmup_frac * total))
     autocast = train_cfg.precision == "bf16"
 
-    meta_base = {
-        "model": model_cfg.to_dict(),
+    meta_base: dict[str, Any] = {
         "train": train_cfg.to_dict(),
         "objective": objective.to_dict(),
         "seed": seed,
@@ -419,12 +573,30 @@ def train(
         "deterministic": True,
         "attention": "math",
         "device": device,
-        "action_mean": a_mean.tolist(),
-        "action_std": a_std.tolist(),
-        "windows": n_windows,
         "steps_per_epoch": steps_per_epoch,
-        **(provenance or {}),
     }
+    if multitask:
+        meta_base |= {
+            "multitask": True,
+            "tasks": {
+                d.name: {
+                    "model": cfgs[d.name].to_dict(),
+                    "action_mean": st[0].tolist(),
+                    "action_std": st[1].tolist(),
+                    "windows": n,
+                    **d.provenance,
+                }
+                for d, st, n in zip(datas, stats, n_windows, strict=True)
+            },
+        }
+    else:
+        meta_base |= {
+            "model": model_cfg.to_dict(),
+            "action_mean": stats[0][0].tolist(),
+            "action_std": stats[0][1].tolist(),
+            "windows": n_windows[0],
+        }
+    meta_base |= provenance or {}
     fingerprint = run_fingerprint(meta_base)
     point, (model, opt, rng, sig_gen) = _resume(out, fingerprint, train_cfg.epochs, fresh, device)
     digests = dict(point.checkpoints) if point else {}
@@ -433,6 +605,39 @@ def train(
     last: dict[str, float] = dict(point.final_metrics) if point else {}
     resumed_from = point.epoch if point else 0
 
+    heads: list[WorldModel] = (
+        [model.head(d.name) for d in datas] if multitask else [model]  # type: ignore[attr-defined]
+    )
+    groups = (
+        [model.shared_parameters(), *(model.task_parameters(d.name) for d in datas)]  # type: ignore[attr-defined]
+        if multitask
+        else [list(model.parameters())]
+    )
+    prefixes = [f"{d.name}/" for d in datas] if multitask else [""]
+    diag_rows = [
+        _diag_windows(n, train_cfg.diag_windows, seed + 7919 * (k + 1))
+        for k, n in enumerate(n_windows)
+    ]
+
+    def diagnostics() -> dict[str, float]:
+        """The sharing diagnostics of every task head on its fixed windows."""
+        out_d: dict[str, float] = {}
+        if not (train_cfg.diagnostics and objective.has_actor):
+            return out_d
+        model.eval()
+        for d, ix, head, rows_, pre in zip(datas, indexes, heads, diag_rows, prefixes, strict=True):
+            frames, acts, prev = gather_window(
+                d.pixels, d.actions, ix, rows_, train_cfg.frames, block
+            )
+            with torch.no_grad():
+                z = head.encode(torch.from_numpy(frames).to(device)).float()
+            a = head.normalize_block(torch.from_numpy(acts).to(device))
+            a_prev = head.normalize_block(torch.from_numpy(prev).to(device))
+            for k, v in actor_diagnostics(head, objective, z, a, a_prev).items():
+                out_d[f"diag/{pre}{k}"] = v
+        model.train()
+        return out_d
+
     out.mkdir(parents=True, exist_ok=True)
     metrics_path = out / METRICS_FILE
     trim_metrics(metrics_path, step)
@@ -440,39 +645,53 @@ def train(
         return TrainResult(checkpoints, time.perf_counter() - t0, step, last, resumed_from)
     with open(metrics_path, "a", encoding="utf-8") as metrics_file:
         for epoch in range(resumed_from + 1, train_cfg.epochs + 1):
-            order = rng.permutation(n_windows)
+            streams = [
+                _Stream(ix, n, rng.permutation(n)) for ix, n in zip(indexes, n_windows, strict=True)
+            ]
             for i in range(steps_per_epoch):
-                which = order[i * train_cfg.batch_size : (i + 1) * train_cfg.batch_size]
-                frames, acts, prev = gather_window(
-                    pixels, actions, index, which, train_cfg.frames, block
-                )
-                px = torch.from_numpy(frames).to(device)
-                a = model.normalize_block(torch.from_numpy(acts).to(device))
-                a_prev = model.normalize_block(torch.from_numpy(prev).to(device))
                 for g in opt.param_groups:
                     g["lr"] = train_cfg.lr * lr_factor(step, total, warmup, train_cfg.schedule)
-                with torch.autocast(
-                    device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=autocast
-                ):
-                    z = model.encode(px)
-                    losses = compute_losses(
-                        model,
-                        objective,
-                        z.float(),
-                        a,
-                        a_prev,
-                        sig_gen,
-                        train_cfg.sigreg_projections,
+                terms: dict[str, torch.Tensor] = {}
+                loss = torch.zeros((), device=device)
+                for d, stream, head, pre in zip(datas, streams, heads, prefixes, strict=True):
+                    which = stream.take(train_cfg.batch_size, rng)
+                    frames, acts, prev = gather_window(
+                        d.pixels, d.actions, stream.index, which, train_cfg.frames, block
                     )
+                    px = torch.from_numpy(frames).to(device)
+                    a = head.normalize_block(torch.from_numpy(acts).to(device))
+                    a_prev = head.normalize_block(torch.from_numpy(prev).to(device))
+                    with torch.autocast(
+                        device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=autocast
+                    ):
+                        z = head.encode(px)
+                        losses = compute_losses(
+                            head,
+                            objective,
+                            z.float(),
+                            a,
+                            a_prev,
+                            sig_gen,
+                            train_cfg.sigreg_projections,
+                        )
+                    loss = loss + losses.total / len(datas)
+                    terms |= {pre + k: v for k, v in losses.terms.items()}
+                if multitask:
+                    terms["total"] = loss
                 opt.zero_grad(set_to_none=True)
-                losses.total.backward()
-                grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), train_cfg.grad_clip)
+                loss.backward()
+                norms = [torch.nn.utils.clip_grad_norm_(ps, train_cfg.grad_clip) for ps in groups]
                 opt.step()
                 step += 1
-                if step % train_cfg.log_every == 0 or i == steps_per_epoch - 1:
-                    last = {k: float(v.detach()) for k, v in losses.terms.items()}
-                    last["grad_norm"] = float(grad_norm)
+                end = i == steps_per_epoch - 1
+                if step % train_cfg.log_every == 0 or end:
+                    last = {k: float(v.detach()) for k, v in terms.items()}
+                    last["grad_norm"] = float(norms[0])
+                    for pre, n_ in zip(prefixes if multitask else [], norms[1:], strict=True):
+                        last[f"{pre}grad_norm"] = float(n_)
                     last["lr"] = opt.param_groups[0]["lr"]
+                    if end:
+                        last |= diagnostics()
                     row = {**last, "step": step, "epoch": epoch, "total_steps": total}
                     metrics_file.write(json.dumps(row, sort_keys=True) + "\n")
                     metrics_file.flush()

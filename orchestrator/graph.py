@@ -23,7 +23,12 @@ def canonical_json(obj: Any) -> str:
 
 
 def job_id(kind: str, config: dict[str, Any], inputs: dict[str, str], code: str) -> str:
-    blob = canonical_json({"kind": kind, "config": config, "inputs": inputs, "code": code})
+    """`code` is the science code's identity; a job hashes its own kind's part of it (see
+    `intact.provenance.KIND_SOURCES`), so a planner edit re-runs evaluations only."""
+    from intact.provenance import kind_identity
+
+    ident = kind_identity(code, kind)
+    blob = canonical_json({"kind": kind, "config": config, "inputs": inputs, "code": ident})
     return f"{kind}-{hashlib.sha256(blob.encode()).hexdigest()[:20]}"
 
 
@@ -53,11 +58,18 @@ class EvalSlot:
     axes: dict[str, Any]
 
     def evaluate_kwargs(self) -> dict[str, Any]:
-        """The keyword arguments of `intact.jobs.evaluate_job` this slot stands for."""
+        """The keyword arguments of `intact.jobs.evaluate_job` this slot stands for. A named
+        setting goes as its name plus its class under the entry's `planner` key, so the
+        records carry the setting's name."""
+        from intact.planners import CLASS_KEY
+
         c = self.config
+        planner, params = c["planner"], c.get("planner_params")
+        if "setting" in c:
+            planner, params = c["setting"], {CLASS_KEY: c["planner"], **(params or {})}
         return {
-            "planner": c["planner"],
-            "planner_params": c.get("planner_params"),
+            "planner": planner,
+            "planner_params": params,
             "protocol": c["protocol"],
             "eval_seed": c["eval_seed"],
             "episodes": c["episodes"],
@@ -99,80 +111,139 @@ def _epochs(spec: MatrixSpec, total: int) -> list[int]:
     return sorted(e)
 
 
-def expand(spec: MatrixSpec, code: str) -> JobGraph:
-    """All jobs of the matrix, with `except`/`only` applied to the evaluation combinations."""
+def _train_config(spec: MatrixSpec, objective: str, seed: int) -> dict[str, Any]:
+    """A training job's canonical config: the preset, the objective's cell (and its variant
+    name), the options that differ from the cell's defaults, the seed, non-default
+    training overrides."""
     from intact.objectives import CELLS
-    from intact.planners import make_planner
+    from intact.presets import get_preset
+
+    preset = get_preset(spec.train.preset)
+    base, options = spec.train.objective_spec(objective)
+    t_cfg: dict[str, Any] = {"preset": preset.name, "objective": objective, "seed": seed}
+    if base != objective:
+        t_cfg["objective_base"] = base
+    weights = non_default(options, CELLS[base].to_dict())
+    overrides = non_default(dict(spec.train.overrides), preset.train.to_dict())
+    if weights:
+        t_cfg["objective_overrides"] = weights
+    if overrides:
+        t_cfg["train_overrides"] = overrides
+    return t_cfg
+
+
+def expand(spec: MatrixSpec, code: str) -> JobGraph:
+    """All jobs of the matrix, with `except`/`only` applied to the evaluation combinations.
+
+    Single-task matrices train one cell per (task, objective, seed) on that task's dataset;
+    a multitask matrix trains one shared-encoder cell per (objective, seed) on every task's
+    dataset, and evaluates each task's head of the same checkpoint (the eval config then
+    names its task, as the checkpoint no longer tells tasks apart)."""
     from intact.presets import get_preset
 
     preset = get_preset(spec.train.preset)
     train_cfg = (
         replace(preset.train, **spec.train.overrides) if spec.train.overrides else preset.train
     )
-    datasets, trains, evals = [], [], []
+    epochs = _epochs(spec, train_cfg.epochs)
+    datasets: list[Job] = []
     for task in spec.tasks:
         d_cfg = {"task": task, "preset": preset.name, "seed": spec.data.seed}
         if spec.data.episodes is not None:
             d_cfg["episodes"] = spec.data.episodes
-        ds = Job(
-            "dataset",
-            job_id("dataset", d_cfg, {}, code),
-            d_cfg,
-            {},
-            spec.data.resources,
-            {"task": task},
+        datasets.append(
+            Job(
+                "dataset",
+                job_id("dataset", d_cfg, {}, code),
+                d_cfg,
+                {},
+                spec.data.resources,
+                {"task": task},
+            )
         )
-        datasets.append(ds)
+    trains: list[Job] = []
+    evals: list[EvalSlot] = []
+
+    def add_train(t_cfg: dict[str, Any], inputs: dict[str, str], axes: dict[str, Any]) -> Job:
+        tr = Job(
+            "train", job_id("train", t_cfg, inputs, code), t_cfg, inputs, spec.train.resources, axes
+        )
+        trains.append(tr)
+        return tr
+
+    if spec.train.is_multitask:
+        inputs = {f"dataset:{ds.axes['task']}": ds.id for ds in datasets}
         for objective in spec.train.axes.objective:
-            cell = CELLS[objective]
-            weights = non_default(spec.train.objective_overrides.get(objective, {}), cell.to_dict())
-            overrides = non_default(dict(spec.train.overrides), preset.train.to_dict())
             for seed in spec.train.axes.seed:
-                t_cfg: dict[str, Any] = {
-                    "preset": preset.name,
-                    "objective": objective,
-                    "seed": seed,
-                }
-                if weights:
-                    t_cfg["objective_overrides"] = weights
-                if overrides:
-                    t_cfg["train_overrides"] = overrides
-                axes = {"task": task, "objective": objective, "seed": seed}
-                tr = Job(
-                    "train",
-                    job_id("train", t_cfg, {"dataset": ds.id}, code),
-                    t_cfg,
-                    {"dataset": ds.id},
-                    spec.train.resources,
-                    axes,
-                )
-                trains.append(tr)
-                for epoch in _epochs(spec, train_cfg.epochs):
-                    for planner, params in spec.eval.planners.items():
-                        defaults = make_planner(planner).params()
-                        p = non_default(make_planner(planner, **params).params(), defaults)
-                        for protocol, source, es in product(
-                            spec.eval.protocol, spec.eval.pair_source, spec.eval.eval_seed
-                        ):
-                            combo = {
-                                **axes,
-                                "epoch": epoch,
-                                "planner": planner,
-                                "protocol": protocol,
-                                "pair_source": source,
-                                "eval_seed": es,
-                            }
-                            if not keep(spec, combo):
-                                continue
-                            e_cfg: dict[str, Any] = {
-                                "planner": planner,
-                                "protocol": protocol,
-                                "eval_seed": es,
-                                "episodes": spec.eval.episodes,
-                            }
-                            if source != "all":  # the default stays out of the id
-                                e_cfg["pair_source"] = source
-                            if p:
-                                e_cfg["planner_params"] = p
-                            evals.append(EvalSlot(tr.id, epoch, e_cfg, spec.eval.resources, combo))
+                t_cfg = {**_train_config(spec, objective, seed), "multitask": True}
+                group = "+".join(spec.tasks)
+                tr = add_train(t_cfg, inputs, {"task": group, "objective": objective, "seed": seed})
+                for task in spec.tasks:
+                    axes = {"task": task, "objective": objective, "seed": seed}
+                    evals += _eval_slots(spec, tr, axes, epochs, {"task": task})
+    else:
+        for ds in datasets:
+            task = ds.axes["task"]
+            for objective in spec.train.axes.objective:
+                for seed in spec.train.axes.seed:
+                    axes = {"task": task, "objective": objective, "seed": seed}
+                    tr = add_train(_train_config(spec, objective, seed), {"dataset": ds.id}, axes)
+                    evals += _eval_slots(spec, tr, axes, epochs, {})
     return JobGraph(datasets, trains, evals)
+
+
+def dataset_inputs(train: Job) -> dict[str, str]:
+    """task -> dataset job id of a training job (one entry for a single-task cell, keyed by
+    its task)."""
+    if "dataset" in train.inputs:
+        return {train.axes["task"]: train.inputs["dataset"]}
+    return {k.split(":", 1)[1]: v for k, v in train.inputs.items() if k.startswith("dataset:")}
+
+
+def _eval_slots(
+    spec: MatrixSpec,
+    tr: Job,
+    axes: dict[str, Any],
+    epochs: list[int],
+    extra: dict[str, Any],
+) -> list[EvalSlot]:
+    """The evaluation slots of one trained cell (for one task of a multitask cell)."""
+    from intact.planners import make_planner, resolve_setting
+
+    evals: list[EvalSlot] = []
+    for epoch in epochs:
+        for planner, entry in spec.eval.planners.items():
+            # the axis value is the setting's name; the config holds its class
+            # and parameters (and the name only when it differs from the class,
+            # so an entry without a `planner` key keeps its id)
+            cls_name, params = resolve_setting(planner, entry)
+            defaults = make_planner(cls_name).params()
+            p = non_default(make_planner(cls_name, **params).params(), defaults)
+            for protocol, source, es in product(
+                spec.eval.protocol, spec.eval.pair_source, spec.eval.eval_seed
+            ):
+                combo = {
+                    **axes,
+                    "epoch": epoch,
+                    "planner": planner,
+                    "protocol": protocol,
+                    "pair_source": source,
+                    "eval_seed": es,
+                }
+                if not keep(spec, combo):
+                    continue
+                e_cfg: dict[str, Any] = {
+                    **extra,
+                    "planner": cls_name,
+                    "protocol": protocol,
+                    "eval_seed": es,
+                    "episodes": spec.eval.episodes,
+                }
+                if source != "all":  # the default stays out of the id
+                    e_cfg["pair_source"] = source
+                if p:
+                    e_cfg["planner_params"] = p
+                if cls_name != planner:
+                    e_cfg["setting"] = planner
+                evals.append(EvalSlot(tr.id, epoch, e_cfg, spec.eval.resources, combo))
+    return evals

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from orchestrator.graph import EvalSlot, Job, JobGraph, expand
+from orchestrator.graph import EvalSlot, Job, JobGraph, dataset_inputs, expand
 from orchestrator.monitor import METRICS_FILE, MetricsTail, RunProgress
 from orchestrator.spec import LoadedMatrix, MatrixSpec
 from orchestrator.store import Store
@@ -52,22 +52,36 @@ def dataset_kwargs(ds: Job) -> dict[str, Any]:
     }
 
 
-def train_kwargs(train: Job, dataset_dir: Path, store: Store) -> dict[str, Any]:
-    """`intact.jobs.train_job` arguments with the preset and objective resolved."""
-    from intact.objectives import get_objective
+def train_kwargs(train: Job, ds_dir: dict[str, Path], store: Store) -> dict[str, Any]:
+    """`intact.jobs.train_job` arguments with the preset and objective resolved; `ds_dir`
+    maps dataset job ids to their directories."""
+    from intact.objectives import resolve_objective
     from intact.presets import get_preset
 
     cfg = train.config
-    return {
-        "dataset_dir": str(dataset_dir),
+    dirs = {task: str(ds_dir[i]) for task, i in dataset_inputs(train).items()}
+    kw: dict[str, Any] = {
         "out_dir": str(store.local_dir("checkpoints", train.id)),
         "preset": get_preset(cfg["preset"]),
-        "objective": get_objective(cfg["objective"]).with_overrides(
-            **cfg.get("objective_overrides", {})
+        # the config's overrides already hold the preset's objective defaults
+        "objective": resolve_objective(
+            cfg.get("objective_base", cfg["objective"]),
+            cfg["objective"],
+            cfg.get("objective_overrides"),
         ),
         "seed": cfg["seed"],
         "train_overrides": cfg.get("train_overrides"),
     }
+    if cfg.get("multitask"):
+        kw["dataset_dirs"] = dirs
+    else:
+        (kw["dataset_dir"],) = dirs.values()
+    return kw
+
+
+def eval_dataset_dir(slot: EvalSlot, train: Job, ds_dir: dict[str, Path]) -> Path:
+    """The dataset an evaluation slot draws its pairs from: its task's."""
+    return ds_dir[dataset_inputs(train)[slot.axes["task"]]]
 
 
 def ready_evaluation(
@@ -94,7 +108,7 @@ def records_meta(slot: EvalSlot, job: Job) -> dict[str, Any]:
 def train_name(train: Job) -> str:
     """A readable MLflow run name for a training cell."""
     a = train.axes
-    return f"{a['task']}/{a['objective']}/seed{a['seed']}"
+    return f"{a['task']}/{a['objective']}/seed{a['seed']}"  # task: "a+b+..." when multitask
 
 
 def train_params(train: Job) -> dict[str, Any]:
@@ -181,7 +195,9 @@ def run_matrix(
             report.skipped["train"] += 1
             prog.cell(tr.id, 1.0)
             continue
-        kw = train_kwargs(tr, ds_dir[tr.inputs["dataset"]], store)
+        if any(i in report.failed for i in dataset_inputs(tr).values()):
+            continue
+        kw = train_kwargs(tr, ds_dir, store)
         tail = MetricsTail(Path(kw["out_dir"]) / METRICS_FILE)
 
         def on_metrics(_step: int, _epoch: int, _m: dict, tr: Job = tr, tail=tail) -> None:
@@ -205,7 +221,7 @@ def run_matrix(
             prog.advance("evaluate")
             continue
         job, checkpoint = ready
-        ds = ds_dir[train_by_id[slot.train_id].inputs["dataset"]]
+        ds = eval_dataset_dir(slot, train_by_id[slot.train_id], ds_dir)
         summary: dict[str, float] = {}
 
         def evaluate(

@@ -24,10 +24,11 @@ os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 
 import ray  # noqa: E402
 
-from orchestrator.graph import EvalSlot, Job, expand  # noqa: E402
+from orchestrator.graph import EvalSlot, Job, dataset_inputs, expand  # noqa: E402
 from orchestrator.local import (  # noqa: E402
     RunReport,
     dataset_kwargs,
+    eval_dataset_dir,
     eval_name,
     eval_params,
     observers,
@@ -188,7 +189,7 @@ def run_matrix_ray(
                 job.id,
                 records_meta(slot, job),
                 checkpoint=str(checkpoint),
-                dataset_dir=str(ds_dir[train.inputs["dataset"]]),
+                dataset_dir=str(eval_dataset_dir(slot, train, ds_dir)),
                 **slot.evaluate_kwargs(),
             )
             pending[ref] = ("evaluate", job.id, (slot, job))
@@ -200,7 +201,7 @@ def run_matrix_ray(
     # 2. training cells as actors; an epoch's evaluations go out as soon as its checkpoint lands
     tails: dict[str, tuple[Job, MetricsTail]] = {}
     for tr in graph.trains:
-        if tr.inputs["dataset"] in report.failed:
+        if any(i in report.failed for i in dataset_inputs(tr).values()):
             continue
         if train_done(graph, tr, store):
             report.skipped["train"] += 1
@@ -211,7 +212,7 @@ def run_matrix_ray(
         actor = TrainActor.options(num_cpus=tr.resources.cpus, num_gpus=tr.resources.gpus).remote(
             _threads(tr.resources)
         )
-        kw = train_kwargs(tr, ds_dir[tr.inputs["dataset"]], store)
+        kw = train_kwargs(tr, ds_dir, store)
         trk.start_train(tr.id, train_name(tr), train_params(tr))
         ref = actor.train.remote(**kw)
         actors[tr.id] = actor

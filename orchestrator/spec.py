@@ -83,10 +83,35 @@ class TrainAxes(_Model):
 
 class TrainSpec(_Model):
     preset: str = "laptop"
+    # one shared-encoder model over all tasks per (objective, seed); None: the preset's
+    multitask: bool | None = None
     axes: TrainAxes
     overrides: dict[str, Scalar] = {}
-    objective_overrides: dict[str, dict[str, float]] = {}
+    # named objective variants: {name: {base: <cell>, <objective option>: value, ...}}, so an
+    # ablation study is a list of names on the objective axis
+    variants: dict[str, dict[str, Scalar]] = {}
+    objective_overrides: dict[str, dict[str, Scalar]] = {}
     resources: Resources = Resources()
+
+    @property
+    def is_multitask(self) -> bool:
+        if self.multitask is not None:
+            return self.multitask
+        from intact.presets import PRESETS
+
+        preset = PRESETS.get(self.preset)
+        return bool(preset and preset.multitask)
+
+    def objective_spec(self, name: str) -> tuple[str, dict[str, Any]]:
+        """(cell, options) of an objective-axis value: the preset's objective defaults,
+        then the variant's options, then `objective_overrides`."""
+        from intact.presets import PRESETS
+
+        variant = dict(self.variants.get(name, {}))
+        base = str(variant.pop("base", name))
+        preset = PRESETS.get(self.preset)
+        options = {**(preset.objective_defaults if preset else {}), **variant}
+        return base, {**options, **self.objective_overrides.get(name, {})}
 
 
 Rule = dict[str, Scalar | list[Scalar]]
@@ -102,6 +127,8 @@ class EvalSpec(_Model):
     pair_source: list[Literal["all", "test"]] = Field(["all"], min_length=1)
     eval_seed: list[int] = Field(min_length=1)
     episodes: int = Field(100, ge=1)
+    # setting name -> constructor parameters; an optional `planner` key names the class
+    # (default: the setting's name), so one class can run under several settings
     planners: dict[str, dict[str, Scalar]] = Field(min_length=1)
     except_: list[Rule] = Field([], alias="except")
     only: list[Rule] = []
@@ -241,7 +268,7 @@ def load_matrix(path: str | Path) -> LoadedMatrix:
 def _check_names(spec: MatrixSpec, file: str, lines: dict[tuple[str | int, ...], int]) -> None:
     from intact.evaluation import EVALUATOR_VERSIONS
     from intact.objectives import CELLS
-    from intact.planners import PLANNERS, make_planner
+    from intact.planners import CLASS_KEY, PLANNERS, make_planner
     from intact.presets import PRESETS
     from intact.tasks import TASKS
 
@@ -272,7 +299,17 @@ def _check_names(spec: MatrixSpec, file: str, lines: dict[tuple[str | int, ...],
             )
         except (TypeError, ValueError) as exc:
             fail(("train", "overrides"), str(exc))
-    names(("train", "axes", "objective"), spec.train.axes.objective, CELLS)
+    for name, variant in spec.train.variants.items():
+        path = ("train", "variants", name)
+        if name in CELLS:
+            fail(path, f"a variant may not reuse the cell name {name!r}")
+        base = variant.get("base")
+        if base is None:
+            fail(path, "a variant needs a 'base' cell", ", ".join(sorted(CELLS)))
+        if base not in CELLS:
+            fail(path + ("base",), f"unknown cell {base!r}", ", ".join(sorted(CELLS)))
+    objectives = {**CELLS, **spec.train.variants}
+    names(("train", "axes", "objective"), spec.train.axes.objective, objectives)
     names(("train", "axes", "seed"), spec.train.axes.seed, None)
     from intact.data.generate import OFFICIAL_EVAL_SEEDS
 
@@ -305,18 +342,37 @@ def _check_names(spec: MatrixSpec, file: str, lines: dict[tuple[str | int, ...],
             for i, e in enumerate(spec.eval.epochs):
                 if e > total:
                     fail(("eval", "epochs", i), f"epoch {e} is never trained", f"1 to {total}")
-    for obj, weights in spec.train.objective_overrides.items():
-        if obj not in CELLS:
+    for obj in spec.train.objective_overrides:
+        if obj not in objectives:
             fail(
-                ("train", "objective_overrides", obj), "unknown objective", ", ".join(sorted(CELLS))
+                ("train", "objective_overrides", obj),
+                "unknown objective",
+                ", ".join(sorted(objectives)),
             )
+    from intact.objectives import resolve_objective
+
+    resolved: dict[str, str] = {}
+    for obj in objectives:
+        base, options = spec.train.objective_spec(obj)
+        path = ("train", "variants" if obj in spec.train.variants else "objective_overrides", obj)
         try:
-            CELLS[obj].with_overrides(**weights)
+            resolve_objective(base, obj, options)
         except (TypeError, ValueError) as exc:
-            fail(("train", "objective_overrides", obj), str(exc))
+            fail(path, str(exc))
+    for i, obj in enumerate(spec.train.axes.objective):
+        base, options = spec.train.objective_spec(obj)
+        key = repr(sorted(resolve_objective(base, base, options).to_dict().items()))
+        if key in resolved:
+            fail(
+                ("train", "axes", "objective", i),
+                f"{obj!r} trains exactly what {resolved[key]!r} trains (same cell and options)",
+            )
+        resolved[key] = obj
     for name, params in spec.eval.planners.items():
-        if name not in PLANNERS:
-            fail(("eval", "planners", name), "unknown planner", ", ".join(sorted(PLANNERS)))
+        cls_name = params.get(CLASS_KEY, name)
+        if cls_name not in PLANNERS:
+            where = ("eval", "planners", name) + ((CLASS_KEY,) if CLASS_KEY in params else ())
+            fail(where, f"unknown planner {cls_name!r}", ", ".join(sorted(PLANNERS)))
         try:
             make_planner(name, **params)
         except ValueError as exc:

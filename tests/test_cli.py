@@ -55,3 +55,68 @@ def test_data_command_generates_a_task_dataset_with_progress(tmp_path):
     assert "expert success" in res.output
     bad = runner.invoke(app, ["data", "nope", "--out", str(out)])
     assert bad.exit_code == 2 and "allowed" in bad.output
+
+
+def _records_file(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    rows = [
+        dict(task=t, objective="g", planner=p, protocol="official", epoch=1, train_seed=s,
+             eval_seed=0, episode=e, start_id=e, goal_id=e + 25,
+             success=(e + 2 * s + (p == "direct")) % 4 > 0, final_distance=float(e % 4 + s),
+             planning_ms=1.0 + e)
+        for t in ("a", "b") for p in ("direct", "random") for s in (0, 1) for e in range(6)
+    ]  # fmt: skip
+    path = tmp_path / "episodes.parquet"
+    pq.write_table(pa.Table.from_pylist(rows), path)
+    return path
+
+
+def test_results_commands_on_a_records_file(tmp_path):
+    path = str(_records_file(tmp_path))
+    res = runner.invoke(app, ["results", "table", path, "--format", "latex"])
+    assert res.exit_code == 0, res.output
+    assert r"\begin{tabular}{llrrrr}" in res.output and r"\textbf{" in res.output
+    res = runner.invoke(app, ["results", "table", path, "--rows", "planner", "--columns",
+                              "task", "-f", "objective=g", "--format", "json"])  # fmt: skip
+    assert res.exit_code == 0 and '"row_axes": [\n    "planner"' in res.output
+    res = runner.invoke(app, ["results", "compare", path, "--a", "planner=direct", "--b",
+                              "planner=random", "--format", "markdown"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "| direct | random | 24 |" in res.output
+    res = runner.invoke(app, ["results", "mcnemar", path, "--a", "planner=direct", "--b",
+                              "planner=random", "--boot", "100", "--format", "json"])  # fmt: skip
+    assert res.exit_code == 0 and '"pairs": 24' in res.output
+    res = runner.invoke(app, ["results", "correlate", path, "--metric", "final_distance",
+                              "--center", "task,planner", "--boot", "100"])  # fmt: skip
+    assert res.exit_code == 0 and "Pearson" in res.output
+    out = tmp_path / "fig" / "bars"
+    res = runner.invoke(app, ["results", "plot", path, "bars", "--out", str(out)])
+    assert res.exit_code == 0 and (tmp_path / "fig" / "bars.png").exists()
+    res = runner.invoke(app, ["results", "report", path, "--out", str(tmp_path / "rep")])
+    assert res.exit_code == 0, res.output
+    assert "## Fingerprints" in (tmp_path / "rep" / "report.md").read_text()
+
+
+def test_results_bad_input_exits_2_naming_the_problem(tmp_path):
+    path = str(_records_file(tmp_path))
+    cases = [
+        (["results", "table", path, "--rows", "nope"], "no column 'nope'"),
+        (["results", "table", path, "--format", "yaml"], "allowed"),
+        (["results", "table", str(tmp_path / "missing.parquet")], "missing.parquet"),
+        (["results", "table", path, "-f", "epoch"], "KEY=VALUE"),
+        (["results", "compare", path, "--a", "planner=direct", "--b", "task=a"], "same columns"),
+        (["results", "plot", path, "pie", "--out", str(tmp_path / "x")], "allowed"),
+        (["results", "correlate", path, "--metric", "nope"], "no column 'nope'"),
+    ]
+    for args, message in cases:
+        res = runner.invoke(app, args)
+        assert res.exit_code == 2, (args, res.output)
+        assert message in res.output, (args, res.output)
+
+
+def test_results_table_of_a_matrix_without_records(tmp_path):
+    res = runner.invoke(app, ["results", "table", "matrices/laptop.yaml", "--store",
+                              str(tmp_path / "store")])  # fmt: skip
+    assert res.exit_code == 0 and "no records yet" in res.output

@@ -98,18 +98,22 @@ def test_sigint_mid_evaluation_then_rerun_completes_exactly(tmp_path):
 
 
 def _kill_once(pattern: str, after: callable, killed: list[int], stop: threading.Event) -> None:  # type: ignore[valid-type]
-    """Kill -9 the first Ray worker whose title contains `pattern` once `after()` holds."""
+    """Kill -9 the first Ray worker whose title contains `pattern` once `after()` holds.
+
+    Only this test's own workers (descendants of this process, which started the local Ray)
+    are candidates: another Ray on the machine must not lose a worker to a test."""
+    me = psutil.Process()
     while not stop.is_set():
         if after():
-            for p in psutil.process_iter(["pid", "cmdline"]):
-                cmd = " ".join(p.info["cmdline"] or [])
-                if pattern in cmd and p.pid != os.getpid():
-                    try:
+            for p in me.children(recursive=True):
+                try:
+                    cmd = " ".join(p.cmdline())
+                    if pattern in cmd:
                         p.kill()
                         killed.append(p.pid)
                         return
-                    except psutil.Error:
-                        continue
+                except psutil.Error:
+                    continue
         time.sleep(0.05)
 
 

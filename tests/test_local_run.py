@@ -98,7 +98,7 @@ def test_cli_run_resume_and_results_table(toy_matrix):
         app, ["results", "table", str(loaded.path), "--store", store.root, "--format", "markdown"]
     )
     assert md.exit_code == 0 and "| objective | planner | tworoom | macro |" in md.output
-    bad = runner.invoke(app, ["results", "table", str(loaded.path), "--format", "html"])
+    bad = runner.invoke(app, ["results", "table", str(loaded.path), "--format", "xml"])
     assert bad.exit_code == 2
 
 

@@ -47,11 +47,11 @@ def test_sigreg_gradient_pushes_collapsed_embeddings_apart():
 def test_actor_log_std_is_clamped():
     actor = IntactPredictor(dim=8, block_dim=4, width=16, layers=2)
     with torch.no_grad():
-        actor.head.bias[4:] = 100.0
+        actor.net.heads[0].bias[4:] = 100.0
     _, log_std = actor(torch.randn(3, 8), torch.randn(3, 8), torch.randn(3, 4))
     assert torch.all(log_std == LOG_STD_MAX)
     with torch.no_grad():
-        actor.head.bias[4:] = -100.0
+        actor.net.heads[0].bias[4:] = -100.0
     _, log_std = actor(torch.randn(3, 8), torch.randn(3, 8), torch.randn(3, 4))
     assert torch.all(log_std == LOG_STD_MIN)
 

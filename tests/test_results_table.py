@@ -65,11 +65,11 @@ def test_protocols_are_never_pooled_and_epochs_pick_the_latest():
 def test_renderers_csv_and_latex_structure():
     t = success_table(_two_tasks())
     rows = list(csv.reader(io.StringIO(render(t, "csv"))))
-    assert rows[0] == ["objective", "planner", "a", "b", "macro"] and len(rows) == 3
+    assert rows[0][:3] == ["objective", "planner", "a"] and "macro" in rows[0] and len(rows) == 3
     tex = render(t, "latex").splitlines()
-    assert tex[0] == r"\begin{tabular}{llrrr}" and tex[-1] == r"\end{tabular}"
+    assert tex[0] == r"\begin{tabular}{llrrrr}" and tex[-1] == r"\end{tabular}"
     assert [tex[1], tex[3], tex[-2]] == [r"\toprule", r"\midrule", r"\bottomrule"]
-    assert all(line.count("&") == 4 and line.endswith(r"\\") for line in tex[2:3] + tex[4:-2])
+    assert all(line.count("&") == 5 and line.endswith(r"\\") for line in tex[2:3] + tex[4:-2])
     assert r"$\pm$" in tex[5] or r"$\pm$" in tex[4]
     with pytest.raises(ValueError, match="allowed"):
-        render(t, "html")
+        render(t, "yaml")

@@ -9,7 +9,7 @@ from torch import Tensor, nn
 
 from intact.configs import from_dict
 from intact.models.action import ActionEmbedder
-from intact.models.actor import IntactPredictor
+from intact.models.actor import Call, IntactPredictor
 from intact.models.encoder import Projector, ViTEncoder
 from intact.models.predictor import ForwardPredictor
 
@@ -36,6 +36,10 @@ class ModelConfig:
     actor_width: int = 1024
     actor_layers: int = 3
     has_actor: bool = True
+    # the actor ablations (see intact.models.actor); the defaults are the paper's final model
+    actor_sharing: str = "shared"
+    actor_condition: str = "displacement"
+    actor_interaction: str = "matched"
 
     @property
     def block_dim(self) -> int:
@@ -62,14 +66,27 @@ class WorldModel(nn.Module):
     convert its plan back to raw environment actions.
     """
 
-    def __init__(self, cfg: ModelConfig) -> None:
+    def __init__(
+        self,
+        cfg: ModelConfig,
+        encoder: ViTEncoder | None = None,
+        projector: Projector | None = None,
+    ) -> None:
+        """`encoder` and `projector` are given when several task heads share them (see
+        `intact.models.multitask`): the multitask model owns (registers) them, and a head
+        only refers to them, so each shared parameter appears once in `parameters()` and
+        `state_dict()`. Otherwise the model builds and owns its own."""
         super().__init__()
         self.cfg = cfg
         d = cfg.latent_dim
-        self.encoder = ViTEncoder(
-            cfg.image_size, cfg.patch, cfg.enc_width, cfg.enc_depth, cfg.enc_heads
-        )
-        self.projector = Projector(cfg.enc_width, cfg.proj_hidden, d)
+        if encoder is not None and projector is not None:
+            self.__dict__["encoder"] = encoder  # a reference, not a submodule
+            self.__dict__["projector"] = projector
+        else:
+            self.encoder = ViTEncoder(
+                cfg.image_size, cfg.patch, cfg.enc_width, cfg.enc_depth, cfg.enc_heads
+            )
+            self.projector = Projector(cfg.enc_width, cfg.proj_hidden, d)
         self.action_embedder = ActionEmbedder(cfg.block_dim, d)
         self.predictor = ForwardPredictor(
             d,
@@ -82,7 +99,15 @@ class WorldModel(nn.Module):
         )
         self.pred_projector = Projector(d, cfg.proj_hidden, d)
         self.actor: IntactPredictor | None = (
-            IntactPredictor(d, cfg.block_dim, cfg.actor_width, cfg.actor_layers)
+            IntactPredictor(
+                d,
+                cfg.block_dim,
+                cfg.actor_width,
+                cfg.actor_layers,
+                sharing=cfg.actor_sharing,
+                condition=cfg.actor_condition,
+                interaction=cfg.actor_interaction,
+            )
             if cfg.has_actor
             else None
         )
@@ -201,9 +226,12 @@ class WorldModel(nn.Module):
             out.append(z_next)
         return torch.stack(out, dim=1).view(b, k, horizon, -1)
 
-    def act(self, z: Tensor, m: Tensor, a_prev: Tensor) -> tuple[Tensor, Tensor]:
+    def act(
+        self, z: Tensor, m: Tensor, a_prev: Tensor, call: Call = "goal"
+    ) -> tuple[Tensor, Tensor]:
+        """The actor's Gaussian for displacement m; planners deploy the goal call."""
         if self.actor is None:
             raise RuntimeError(
                 "this model was trained without an INTACT Predictor (objective lewm)"
             )
-        return self.actor(z, m, a_prev)
+        return self.actor(z, m, a_prev, call)

@@ -1,0 +1,190 @@
+"""Does a per-checkpoint metric track success? Task-centred correlations with bootstrap CIs.
+
+A point is one checkpoint under one evaluation condition (task, objective, training seed,
+epoch, planner, ...): its metric and its success, each the mean over evaluation seeds. Tasks
+differ in difficulty, so raw correlations across tasks mostly measure which task a point
+belongs to; centring both variables within each task (or any `center` group) keeps only
+the within-task co-variation:
+
+- Pearson r of the centred values;
+- Spearman rho as the Pearson r of within-group average ranks, centred per group (a pooled
+  within-group rank correlation, free of each task's scale);
+- percentile bootstrap CIs that resample points within each group (so every resample keeps
+  each task's size), and optionally the same statistics leaving out one group at a time
+  (`leave_out="objective"`): a correlation carried by a single objective shows up there.
+
+The metric can be a record column (`final_distance`, `planning_ms`, ...) or come from a
+per-checkpoint table (`metrics=`, e.g. a probe's R^2) joined on the columns it shares with
+the checkpoints.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+
+from results.aggregate import DESIGN, PROTOCOL, SEED, aggregate
+from results.errors import ResultsError
+from results.query import Results, load, quote, to_arrow
+from results.stats import pearson_rows, percentile_ci, rank_rows
+
+
+@dataclass
+class Correlation:
+    metric: str
+    target: str
+    center: tuple[str, ...]
+    n: int
+    groups: int
+    pearson: float
+    pearson_ci: tuple[float, float]
+    spearman: float
+    spearman_ci: tuple[float, float]
+    boot: int
+    points: pa.Table  # key columns, x, y, x_centred, y_centred, group
+    leave_out: str | None = None
+    logo: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _centre(values: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """Subtract each group's mean along the last axis (groups label the columns)."""
+    out = np.array(values, dtype=np.float64, copy=True)
+    for g in np.unique(groups):
+        cols = groups == g
+        out[..., cols] -= out[..., cols].mean(axis=-1, keepdims=True)
+    return out
+
+
+def _ranks_centred(values: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    out = np.empty(np.shape(values), dtype=np.float64)
+    for g in np.unique(groups):
+        cols = groups == g
+        r = rank_rows(values[..., cols])
+        out[..., cols] = r - r.mean(axis=-1, keepdims=True)
+    return out
+
+
+def _both(x: np.ndarray, y: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(Pearson, Spearman) of task-centred x and y, one value per row of x and y."""
+    r = pearson_rows(_centre(x, groups), _centre(y, groups))
+    rho = pearson_rows(_ranks_centred(x, groups), _ranks_centred(y, groups))
+    return r, rho
+
+
+def _points(q: Results, metric: str, target: str, metrics: Any) -> tuple[pa.Table, list[str]]:
+    """One row per checkpoint x condition with columns x and y."""
+    design = [d for d in DESIGN if d in q.types]
+    key = [*design, SEED]
+    ys = aggregate(q, tuple(design), target).checkpoints
+    con = q.con.cursor()
+    con.register("ys", ys)
+    if metrics is None:
+        xs = aggregate(q, tuple(design), metric).checkpoints
+        shared = key
+    else:
+        side = metrics if hasattr(metrics, "types") else load(metrics, name="the metrics table")
+        side.require(metric, why="the correlated metric")
+        shared = [c for c in key if c in side.types]
+        if not shared:
+            raise ResultsError(
+                f"{side.source}: shares no key column with the checkpoints; it needs some of "
+                f"{', '.join(key)}"
+            )
+        xs = side.arrow(f"{', '.join(quote(c) for c in shared)}, {quote(metric)}")
+    con.register("xs", xs)
+    on = " AND ".join(f"ys.{quote(c)} IS NOT DISTINCT FROM xs.{quote(c)}" for c in shared)
+    cols = ", ".join(f"ys.{quote(c)}" for c in key)
+    joined = to_arrow(
+        con,
+        f"SELECT {cols}, CAST(xs.{quote(metric)} AS DOUBLE) AS x, "
+        f"CAST(ys.{quote(target)} AS DOUBLE) AS y FROM ys JOIN xs ON {on} "
+        "WHERE x IS NOT NULL AND y IS NOT NULL AND isfinite(x) AND isfinite(y) "
+        f"ORDER BY {cols}",
+    )
+    return joined, design
+
+
+def correlate(
+    q: Results,
+    metric: str,
+    target: str = "success",
+    *,
+    center: tuple[str, ...] = ("task",),
+    leave_out: str | None = None,
+    metrics: Any = None,
+    boot: int = 2_000,
+    seed: int = 0,
+) -> Correlation:
+    """Task-centred Pearson and Spearman of `metric` with `target` over checkpoints."""
+    points, design = _points(q, metric, target, metrics)
+    for col in [*center, *([leave_out] if leave_out else [])]:
+        if col not in points.column_names:
+            raise ResultsError(
+                f"{q.source}: cannot group by {col!r}; checkpoint columns: "
+                f"{', '.join(points.column_names[:-2])}"
+            )
+    for col in PROTOCOL:
+        if col in design and col not in center:
+            vals = sorted(set(map(str, points[col].to_pylist())))
+            if len(vals) > 1:
+                raise ResultsError(
+                    f"{q.source}: the checkpoints mix {col} values {vals}; official and "
+                    f"corrected scores are never pooled: filter one ({col}={vals[0]!r})"
+                )
+    if points.num_rows < 3:
+        raise ResultsError(
+            f"{q.source}: {points.num_rows} checkpoints with both {metric!r} and {target!r}; "
+            "a correlation needs at least 3"
+        )
+    labels = _labels(points, center)
+    x = points["x"].to_numpy()
+    y = points["y"].to_numpy()
+    r, rho = (float(v[0]) for v in _both(x, y, labels))
+    if not np.isfinite(r):
+        raise ResultsError(
+            f"{q.source}: {metric!r} or {target!r} does not vary within the "
+            f"{'/'.join(center) or 'whole'} groups of the checkpoints; no correlation to report"
+        )
+    rng = np.random.default_rng(seed)
+    idx = _stratified(labels, boot, rng)
+    br, brho = _both(x[idx], y[idx], labels) if boot > 0 else (np.array([]), np.array([]))
+    xc, yc = _centre(x, labels), _centre(y, labels)
+    out = points.append_column("x_centred", pa.array(xc)).append_column("y_centred", pa.array(yc))
+    out = out.append_column("group", pa.array(labels))
+    logo = []
+    if leave_out:
+        held = np.array([str(v) for v in points[leave_out].to_pylist()])
+        for value in sorted(set(held)):
+            keep = held != value
+            if keep.sum() < 3:
+                logo.append({"left_out": str(value), "n": int(keep.sum()), "pearson": math.nan,
+                             "spearman": math.nan})  # fmt: skip
+                continue
+            lr, lrho = _both(x[keep], y[keep], labels[keep])
+            logo.append({"left_out": str(value), "n": int(keep.sum()), "pearson": float(lr[0]),
+                         "spearman": float(lrho[0])})  # fmt: skip
+    return Correlation(
+        metric, target, center, points.num_rows, len(set(labels)), r, percentile_ci(br), rho,
+        percentile_ci(brho), boot, out, leave_out, logo,
+    )  # fmt: skip
+
+
+def _labels(points: pa.Table, center: tuple[str, ...]) -> np.ndarray:
+    if not center:
+        return np.zeros(points.num_rows, dtype=object).astype(str)
+    cols = [points[c].to_pylist() for c in center]
+    return np.array(["/".join(map(str, vals)) for vals in zip(*cols, strict=True)])
+
+
+def _stratified(labels: np.ndarray, boot: int, rng: np.random.Generator) -> np.ndarray:
+    """(boot, n) indices: each column draws, with replacement, from its own group, so every
+    resample has the groups' sizes and the centring stays meaningful."""
+    idx = np.empty((max(boot, 0), labels.size), dtype=np.int64)
+    for g in np.unique(labels):
+        members = np.flatnonzero(labels == g)
+        idx[:, members] = members[rng.integers(0, members.size, size=(max(boot, 0), members.size))]
+    return idx

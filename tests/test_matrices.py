@@ -1,0 +1,70 @@
+"""Every shipped matrix loads and expands to the job counts the paper implies (README)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from orchestrator.graph import expand
+from orchestrator.spec import load_matrix
+
+MATRICES = Path(__file__).resolve().parent.parent / "matrices"
+
+# (datasets, training cells, evaluations)
+EXPECTED = {
+    "laptop": (1, 4, 30),
+    "laptop-4task": (4, 16, 72),
+    # 6 cells x 3 seeds, one shared-encoder cell each; (5 Direct + 6 CEM) x 3 seeds x
+    # 5 epochs x 4 tasks x 3 evaluation seeds
+    "paper-factorial": (4, 18, 1980),
+    # 4 tasks x 2 cells x 3 seeds; x 2 planners x 3 evaluation seeds
+    "paper-goal-vs-waypoint": (4, 24, 144),
+    # 6 designs x 3 seeds, Direct x 3 evaluation seeds
+    "paper-sharing": (1, 18, 54),
+    # A-G x 3 seeds, Direct x 3 evaluation seeds
+    "paper-grammar": (1, 21, 63),
+    # 5 linearity cells x 3 seeds; Direct for all, CEM 30x10 for 4 of them
+    "paper-linearity": (1, 15, 81),
+    "paper-controls": (1, 30, 90),
+    "laptop-factorial": (4, 6, 44),
+    "laptop-sharing": (1, 12, 36),
+    # 16 planner settings x 4 tasks x 3 checkpoints x 3 evaluation seeds
+    "planner-matrix": (4, 12, 576),
+    "planner-matrix-laptop": (1, 2, 96),
+}
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_matrix_job_counts(name):
+    spec = load_matrix(MATRICES / f"{name}.yaml").spec
+    counts = expand(spec, "c0").counts()
+    assert (counts["dataset"], counts["train"], counts["evaluate"]) == EXPECTED[name]
+
+
+def test_every_shipped_matrix_is_checked():
+    shipped = {p.stem for p in MATRICES.glob("*.yaml")}
+    unchecked = shipped - set(EXPECTED)
+    assert not unchecked, f"add the job counts of {sorted(unchecked)} to EXPECTED"
+
+
+def test_the_multitask_paper_preset_builds_at_full_size():
+    from dataclasses import replace
+
+    from intact.models.multitask import MultiTaskWorldModel
+    from intact.presets import get_preset
+
+    p = get_preset("paper-multitask")
+    assert p.multitask and p.objective_defaults == {"sigreg_weight": 0.03}
+    assert (p.train.batch_size, p.train.lr, p.train.weight_decay, p.train.epochs) == (
+        256,
+        5e-4,
+        1e-3,
+        5,
+    )
+    assert p.train.schedule == "constant"
+    dims = {"cube": 5, "pusht": 2, "reacher": 2, "tworoom": 2}
+    model = MultiTaskWorldModel({t: replace(p.model, action_dim=d) for t, d in dims.items()})
+    shared = sum(x.numel() for x in model.shared_parameters())
+    assert shared == pytest.approx(6.29e6, rel=0.01)  # ViT-Tiny/14 + projector
+    assert model.head("cube").actor.block_dim == 25 and model.head("pusht").actor.block_dim == 10

@@ -1,0 +1,60 @@
+"""Task-centred correlations on an example small enough to compute by hand."""
+
+from __future__ import annotations
+
+import math
+
+import pyarrow as pa
+import pytest
+
+from results import ResultsError, load
+
+# (x = planning_ms, y = steps) per checkpoint, two tasks of three training seeds each.
+POINTS = {"a": [(1, 2), (2, 4), (3, 9)], "b": [(10, 50), (11, 50), (12, 53)]}
+
+
+def records():
+    out = []
+    for task, pts in POINTS.items():
+        for seed, (x, y) in enumerate(pts):
+            for es in (0, 1):  # two evaluation seeds with the same values: means unchanged
+                out.append(dict(task=task, objective="g" if seed < 2 else "l", planner="direct",
+                                protocol="official", epoch=1, train_seed=seed, eval_seed=es,
+                                episode=0, success=seed % 2 == 0, planning_ms=float(x),
+                                steps=y))  # fmt: skip
+    return out
+
+
+def test_task_centred_pearson_and_spearman_by_hand():
+    # centred x: a [-1, 0, 1], b [-1, 0, 1]; centred y: a [-3, -1, 4], b [-1, -1, 2]
+    # Pearson: sum xy = 7 + 3 = 10, sum x^2 = 4, sum y^2 = 26 + 6 = 32 -> 10 / sqrt(128)
+    # Spearman: ranks within task, centred: x [-1, 0, 1] twice; y a [-1, 0, 1], b [-.5, -.5, 1]
+    # -> (2 + 1.5) / sqrt(4 * 3.5)
+    c = load(records()).correlate("planning_ms", target="steps", boot=500)
+    assert c.pearson == pytest.approx(10 / math.sqrt(128))
+    assert c.spearman == pytest.approx(3.5 / math.sqrt(14))
+    assert c.n == 6 and c.groups == 2
+    assert c.pearson_ci[0] <= c.pearson <= c.pearson_ci[1] <= 1.0
+    assert c.points["x_centred"].to_pylist() == pytest.approx([-1, 0, 1, -1, 0, 1])
+
+
+def test_leave_one_group_out_and_an_external_metrics_table():
+    c = load(records()).correlate("planning_ms", target="steps", leave_out="task", boot=0)
+    out = {x["left_out"]: x for x in c.logo}
+    # without a: b alone: x [-1, 0, 1], y [-1, -1, 2] -> 3 / sqrt(2 * 6)
+    assert out["a"]["pearson"] == pytest.approx(3 / math.sqrt(12))
+    assert out["b"]["spearman"] == pytest.approx(1.0)
+    probe = pa.table({"task": ["a", "a", "a", "b", "b", "b"], "train_seed": [0, 1, 2] * 2,
+                      "probe_r2": [1.0, 2.0, 3.0, 10.0, 11.0, 12.0]})  # fmt: skip
+    ext = load(records()).correlate("probe_r2", target="steps", metrics=probe, boot=0)
+    assert ext.pearson == pytest.approx(10 / math.sqrt(128))
+
+
+def test_correlations_refuse_what_they_cannot_answer():
+    q = load(records())
+    with pytest.raises(ResultsError, match="does not vary"):
+        q.filter(task="a").correlate("episode", target="steps", boot=0)
+    with pytest.raises(ResultsError, match="at least 3"):
+        q.filter(train_seed=0).correlate("planning_ms", target="steps", boot=0)
+    with pytest.raises(ResultsError, match="cannot group by 'nope'"):
+        q.correlate("planning_ms", target="steps", center=("nope",), boot=0)
