@@ -146,6 +146,7 @@ def expand(spec: MatrixSpec, code: str) -> JobGraph:
         replace(preset.train, **spec.train.overrides) if spec.train.overrides else preset.train
     )
     epochs = _epochs(spec, train_cfg.epochs)
+    settings = _planner_settings(spec)
     datasets: list[Job] = []
     for task in spec.tasks:
         d_cfg = {"task": task, "preset": preset.name, "seed": spec.data.seed}
@@ -173,14 +174,14 @@ def expand(spec: MatrixSpec, code: str) -> JobGraph:
 
     if spec.train.is_multitask:
         inputs = {f"dataset:{ds.axes['task']}": ds.id for ds in datasets}
+        group = "+".join(spec.tasks)
         for objective in spec.train.axes.objective:
             for seed in spec.train.axes.seed:
                 t_cfg = {**_train_config(spec, objective, seed), "multitask": True}
-                group = "+".join(spec.tasks)
                 tr = add_train(t_cfg, inputs, {"task": group, "objective": objective, "seed": seed})
                 for task in spec.tasks:
                     axes = {"task": task, "objective": objective, "seed": seed}
-                    evals += _eval_slots(spec, tr, axes, epochs, {"task": task})
+                    evals += _eval_slots(spec, settings, tr, axes, epochs, {"task": task})
     else:
         for ds in datasets:
             task = ds.axes["task"]
@@ -188,7 +189,7 @@ def expand(spec: MatrixSpec, code: str) -> JobGraph:
                 for seed in spec.train.axes.seed:
                     axes = {"task": task, "objective": objective, "seed": seed}
                     tr = add_train(_train_config(spec, objective, seed), {"dataset": ds.id}, axes)
-                    evals += _eval_slots(spec, tr, axes, epochs, {})
+                    evals += _eval_slots(spec, settings, tr, axes, epochs, {})
     return JobGraph(datasets, trains, evals)
 
 
@@ -200,25 +201,35 @@ def dataset_inputs(train: Job) -> dict[str, str]:
     return {k.split(":", 1)[1]: v for k, v in train.inputs.items() if k.startswith("dataset:")}
 
 
+def _planner_settings(spec: MatrixSpec) -> list[tuple[str, str, dict[str, Any]]]:
+    """(setting name, class, non-default parameters) of every planner entry, resolved once
+    per matrix. The axis value is the setting's name; the config holds its class and
+    parameters (and the name only when it differs from the class, so an entry without a
+    `planner` key keeps its id)."""
+    from intact.planners import make_planner, resolve_setting
+
+    out = []
+    for planner, entry in spec.eval.planners.items():
+        cls_name, params = resolve_setting(planner, entry)
+        defaults = make_planner(cls_name).params()
+        out.append(
+            (planner, cls_name, non_default(make_planner(cls_name, **params).params(), defaults))
+        )
+    return out
+
+
 def _eval_slots(
     spec: MatrixSpec,
+    settings: list[tuple[str, str, dict[str, Any]]],
     tr: Job,
     axes: dict[str, Any],
     epochs: list[int],
     extra: dict[str, Any],
 ) -> list[EvalSlot]:
     """The evaluation slots of one trained cell (for one task of a multitask cell)."""
-    from intact.planners import make_planner, resolve_setting
-
     evals: list[EvalSlot] = []
     for epoch in epochs:
-        for planner, entry in spec.eval.planners.items():
-            # the axis value is the setting's name; the config holds its class
-            # and parameters (and the name only when it differs from the class,
-            # so an entry without a `planner` key keeps its id)
-            cls_name, params = resolve_setting(planner, entry)
-            defaults = make_planner(cls_name).params()
-            p = non_default(make_planner(cls_name, **params).params(), defaults)
+        for planner, cls_name, p in settings:
             for protocol, source, es in product(
                 spec.eval.protocol, spec.eval.pair_source, spec.eval.eval_seed
             ):
