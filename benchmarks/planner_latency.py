@@ -153,7 +153,7 @@ def _ctx(
         a_hist=a,
         a_prev=prev,
         z_goal=goal,
-        generator=torch.Generator().manual_seed(seed),
+        generators=[torch.Generator().manual_seed(seed)],
         action_low=-torch.ones(model.cfg.action_dim),
         action_high=torch.ones(model.cfg.action_dim),
     )
@@ -163,7 +163,12 @@ def _fresh(ctx: PlanningContext) -> PlanningContext:
     """The same pair with a new trace and a reseeded generator, so every planner solves it
     from the same state."""
     return _ctx(
-        ctx.model, ctx.z_hist, ctx.a_hist, ctx.a_prev, ctx.z_goal, int(ctx.generator.initial_seed())
+        ctx.model,
+        ctx.z_hist,
+        ctx.a_hist,
+        ctx.a_prev,
+        ctx.z_goal,
+        int(ctx.generators[0].initial_seed()),
     )
 
 

@@ -611,6 +611,25 @@ def _state(matrix: Path, store: Path | None):  # noqa: ANN202
     return loaded, graph, matrix_state(graph, st, code, epochs), st
 
 
+def _data_table(graph) -> Table:  # noqa: ANN001
+    """The size of every dataset the matrix generates, as its preset (or `data.episodes`)
+    sets it for that task: a paper-size run shows the public datasets' sizes here."""
+    from intact.presets import get_preset
+
+    table = Table(title="datasets", title_justify="left")
+    for col in ("task", "preset", "episodes", "max steps", "px", "split"):
+        table.add_column(col, justify="left" if col in ("task", "preset") else "right")
+    for job in graph.datasets:
+        cfg = job.config
+        d = get_preset(cfg["preset"]).data_for(cfg["task"])
+        split = "/".join(f"{f:g}" for f in d.split)
+        episodes = int(cfg.get("episodes", d.episodes))
+        table.add_row(
+            cfg["task"], cfg["preset"], f"{episodes:,}", str(d.max_steps), str(d.resolution), split
+        )
+    return table
+
+
 def _kinds_table(title: str, state) -> Table:  # noqa: ANN001
     table = Table(title=title, title_justify="left")
     for col in ("kind", "jobs", "done", "failed", "to run"):
@@ -623,8 +642,9 @@ def _kinds_table(title: str, state) -> Table:  # noqa: ANN001
 @app.command()
 def plan(matrix: MatrixArg, store: StoreOpt = None) -> None:
     """Validate a matrix and show the jobs it expands to per kind: done, failed, to run."""
-    loaded, _graph, state, st = _state(matrix, store)
+    loaded, graph, state, st = _state(matrix, store)
     console.print(_kinds_table(f"{matrix}: matrix {loaded.spec.name!r}, store {st.root}", state))
+    console.print(_data_table(graph))
     if state.waiting:
         console.print(
             f"{state.waiting} evaluations wait for checkpoints that training will write",

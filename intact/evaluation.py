@@ -18,7 +18,13 @@ import torch
 
 from intact.data.hdf5 import EpisodeDataset
 from intact.data.manifest import load_manifest, pair_set_name, sha256_file
-from intact.planners import PlanningContext, PlanTrace, make_planner, resolve_setting
+from intact.planners import (
+    PlanningContext,
+    PlanTrace,
+    episode_generator,
+    make_planner,
+    resolve_setting,
+)
 from intact.provenance import code_version
 from intact.tasks import TASKS
 from intact.train import load_checkpoint
@@ -72,6 +78,7 @@ def evaluate(
     eval_seed: int = 0,
     episodes: int | None = None,
     pair_source: str = "all",
+    history: int | None = None,
     device: str = "cpu",
     threads: int | None = None,
     progress: Callable[[int, int], None] | None = None,
@@ -81,7 +88,10 @@ def evaluate(
     `planner` and `planner_params` are a planner setting (see `intact.planners`): the
     records' `planner` is the setting's name and `planner_class` the class it names.
     `pair_source` "test" takes the pairs drawn from test episodes only (the paper's
-    episode-disjoint evaluation) instead of from all episodes.
+    episode-disjoint evaluation) instead of from all episodes. `history` is how many real
+    past latents (the current one included) planning conditions on, 1 to the model's
+    history; None takes the model's (3 for every preset: the Forward Predictor is trained on
+    3-latent contexts). The official LeWM evaluation uses 1. Every record carries it.
 
     Every episode's planner trace must match the planner's declared budget per solve times
     its planner calls; a mismatch raises InferenceIdentityError before any record exists."""
@@ -107,6 +117,12 @@ def evaluate(
 
     task = man.task
     model, meta = load_checkpoint(ckpt_path, device, task=task)
+    hist = model.cfg.history if history is None else history
+    if isinstance(hist, bool) or not isinstance(hist, int) or not 1 <= hist <= model.cfg.history:
+        raise ValueError(
+            f"history must be an integer in [1, {model.cfg.history}] (the model's history), "
+            f"got {history!r}"
+        )
     plan_obj = make_planner(planner, **(planner_params or {}))
     planner_class, _ = resolve_setting(planner, planner_params)
     env_cls = TASKS[task]
@@ -125,7 +141,10 @@ def evaluate(
     )
     low = torch.as_tensor(envs[0].action_space.low, dtype=torch.float32, device=device)
     high = torch.as_tensor(envs[0].action_space.high, dtype=torch.float32, device=device)
-    gen = torch.Generator(device=device).manual_seed(int(eval_seed))
+    # One sampling stream per episode, keyed by (eval seed, episode index in the pair list,
+    # planner seed) and kept across its planning calls: what an episode draws does not
+    # depend on the other episodes of the job (their number or which share a batch).
+    gens = [episode_generator(int(eval_seed), i, plan_obj.seed, device) for i in range(n)]
 
     cfg = model.cfg
     with torch.no_grad():
@@ -149,7 +168,7 @@ def evaluate(
         with torch.no_grad():
             z = model.encode(torch.from_numpy(np.stack([obs[i] for i in ids])).to(device))
         for j, i in enumerate(ids):
-            z_hist[i] = (z_hist[i] + [z[j]])[-cfg.history :]
+            z_hist[i] = (z_hist[i] + [z[j]])[-hist:]
 
     if active.any():
         encode_current(list(range(n)))
@@ -164,7 +183,7 @@ def evaluate(
                 ),
                 a_prev=torch.stack([a_prev[i] for i in ids]),
                 z_goal=z_goal[ids],
-                generator=gen,
+                generators=[gens[i] for i in ids],
                 action_low=low,
                 action_high=high,
             )
@@ -198,7 +217,7 @@ def evaluate(
                     break
             executed = model.normalize_block(raw)
             a_prev[i] = executed
-            a_hist[i] = (a_hist[i] + [executed])[-(cfg.history - 1) :] if cfg.history > 1 else []
+            a_hist[i] = (a_hist[i] + [executed])[-(hist - 1) :] if hist > 1 else []
             if success[i] or steps[i] >= budget:
                 active[i] = False
         still = [i for i in run if active[i]]
@@ -224,6 +243,7 @@ def evaluate(
         "protocol": protocol,
         "evaluator_version": EVALUATOR_VERSIONS[protocol],
         "pair_source": pair_source,
+        "history": hist,
         "hold": hold,
         "eval_seed": int(eval_seed),
         "budget": budget,

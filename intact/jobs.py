@@ -46,6 +46,7 @@ def dataset_job(
         seed=seed,
         max_steps=d.max_steps,
         pairs_per_seed=d.pairs_per_seed,
+        split_fractions=d.split,
         workers=workers,
         progress=progress,
     )
@@ -144,6 +145,7 @@ def evaluate_job(
     eval_seed: int = 0,
     episodes: int | None = None,
     pair_source: str = "all",
+    history: int | None = None,
     device: str = "cpu",
     threads: int | None = None,
 ) -> list[dict[str, Any]]:
@@ -158,6 +160,7 @@ def evaluate_job(
         eval_seed=eval_seed,
         episodes=episodes,
         pair_source=pair_source,
+        history=history,
         device=device,
         threads=threads,
     )

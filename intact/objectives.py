@@ -26,7 +26,15 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from intact.models.actor import CONDITIONS, INTERACTIONS, SHARING, gaussian_nll
+from intact.models.actor import (
+    CONDITIONS,
+    GOAL_INTENTS,
+    INTERACTIONS,
+    SHARING,
+    gaussian_nll,
+    goal_coordinate,
+    steps_left,
+)
 from intact.models.sigreg import sigreg
 from intact.models.world import WorldModel
 
@@ -35,7 +43,7 @@ GoalBranch = Literal["anchor_detached", "joint", "detached"]
 Linearity = Literal["flexible", "strict"]
 
 _CHOICES: dict[str, tuple[str, ...]] = {
-    "goal_intent": ("displacement", "waypoint"),
+    "goal_intent": GOAL_INTENTS,
     "goal_branch": ("anchor_detached", "joint", "detached"),
     "linearity_kind": ("flexible", "strict"),
     "actor_sharing": SHARING,
@@ -107,15 +115,30 @@ def _cell(name: str, **kw: Any) -> Objective:
     return Objective(name, **kw)
 
 
-# The six cells of the controlled factorial (NOTES.md section 2 weights).
+# The paper's waypoint experiments feed the actor the endpoint grammar
+# h = [z; q; z * q; A(a_prev)], q = z + m_waypoint (tex: "The waypoint experiments use"), so
+# that is the waypoint cells' default; `actor_condition: displacement` is grammar C (the
+# centred waypoint displacement, the grammar study's variant `grammar_c`).
+WAYPOINT_GRAMMAR: dict[str, Any] = {"actor_condition": "endpoint", "actor_interaction": "matched"}
+
+# The six cells of the controlled factorial (NOTES.md section 2 weights). The NLL weights
+# 0.1 (local) and 0.05 (goal) are the paper's, calibrated with the NLL averaged over the
+# action block's dimensions (`gaussian_nll`: mean, not sum), which keeps them comparable
+# across 10-D and 25-D blocks; a summed NLL would need them divided by the block size.
 CELLS: dict[str, Objective] = {
     o.name: o
     for o in (
         _cell("lewm"),
         _cell("inverse", local_weight=0.1),
-        _cell("waypoint_intent", goal_weight=0.05, goal_intent="waypoint"),
+        _cell("waypoint_intent", goal_weight=0.05, goal_intent="waypoint", **WAYPOINT_GRAMMAR),
         _cell("goal_intent", goal_weight=0.05),
-        _cell("waypoint_intact", local_weight=0.1, goal_weight=0.05, goal_intent="waypoint"),
+        _cell(
+            "waypoint_intact",
+            local_weight=0.1,
+            goal_weight=0.05,
+            goal_intent="waypoint",
+            **WAYPOINT_GRAMMAR,
+        ),
         _cell("goal_intact", local_weight=0.1, goal_weight=0.05),
     )
 }
@@ -183,19 +206,19 @@ def local_intent(z_k: Tensor, z_next: Tensor) -> Tensor:
 def goal_intent(
     z_k: Tensor, z_goal: Tensor, kind: GoalIntent, branch: GoalBranch = "anchor_detached"
 ) -> Tensor:
-    """Goal displacement, the goal occurrence detached unless `branch` is "joint" (and
-    divided by the remaining steps for the waypoint ablation); "detached" cuts the branch
-    from the encoder entirely."""
+    """Goal displacement of the H teacher steps z_k (B, H, d) towards z_goal (B, d), the
+    goal occurrence detached unless `branch` is "joint"; "detached" cuts the branch from the
+    encoder entirely. The coordinate itself (displacement, or the waypoint's share divided by
+    the steps left) is `goal_coordinate`, the same function planners deploy."""
     if branch == "detached":
         z_k, z_goal = z_k.detach(), z_goal.detach()
     elif branch == "anchor_detached":
         z_goal = z_goal.detach()
-    m = z_goal.unsqueeze(1) - z_k
-    if kind == "waypoint":
-        h = z_k.shape[1]
-        remaining = torch.arange(h, 0, -1, device=z_k.device, dtype=z_k.dtype).view(1, h, 1)
-        m = m / remaining
-    return m
+    h = z_k.shape[1]
+    remaining = torch.tensor(
+        [steps_left(h, k) for k in range(h)], device=z_k.device, dtype=z_k.dtype
+    ).view(1, h, 1)
+    return goal_coordinate(z_k, z_goal.unsqueeze(1), kind, remaining)
 
 
 def _act(

@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from intact.data.manifest import SPLIT_FRACTIONS
 from intact.models.world import ModelConfig
 from intact.train import TrainConfig
 
@@ -29,6 +30,7 @@ class DataConfig:
     noise_std: float | None = None  # None: the expert's default
     pairs_per_seed: int = 100
     source: dict[str, Any] = field(default_factory=dict)  # the task's data-source options
+    split: tuple[float, float, float] = SPLIT_FRACTIONS
 
     def source_kwargs(self) -> dict[str, Any]:
         kw = dict(self.source)
@@ -55,11 +57,20 @@ class Preset:
         return replace(self.data, **over) if over else self.data
 
 
+# The public datasets' sizes (NOTES section 6): TwoRoom 10,000 episodes of at most 100 steps;
+# Cube (OGBench's oracle) and Reacher (random policy) 10,000 x 200; PushT 18,685 training
+# episodes of ~196 steps on average from an earlier expert set. Our PushT expert ends an
+# episode when the T is placed, so its cap is 300 steps (the laptop preset's cap too).
 PAPER = Preset(
     name="paper",
     model=ModelConfig(),
     train=TrainConfig(epochs=1, batch_size=256, lr=5e-4, weight_decay=1e-3, precision="bf16"),
-    data=DataConfig(episodes=10_000, resolution=224),
+    data=DataConfig(episodes=10_000, resolution=224, max_steps=100),
+    task_data={
+        "cube": {"max_steps": 200},
+        "reacher": {"max_steps": 200},
+        "pusht": {"episodes": 18_685, "max_steps": 300},
+    },
 )
 
 # Chosen by measurement on 2 cores (goal_intact, Direct, official, 3 x 50 episodes, mean of

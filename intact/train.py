@@ -36,10 +36,10 @@ from intact.data.hdf5 import atomic_target
 from intact.data.manifest import sha256_file, write_text_atomic
 from intact.data.windows import action_stats, build_windows, gather_window
 from intact.diagnostics import actor_diagnostics
-from intact.models.multitask import MultiTaskWorldModel, head_config
+from intact.models.multitask import MultiTaskWorldModel, head_config, head_state_dict
 from intact.models.world import ModelConfig, WorldModel
 from intact.objectives import Objective, compute_losses
-from intact.provenance import code_identity, code_version, sha256_bytes
+from intact.provenance import code_identity, sha256_bytes
 
 CHECKPOINT_FORMAT = "intact-checkpoint/1"
 STATE_FORMAT = "intact-train-state/1"
@@ -169,17 +169,22 @@ def load_checkpoint(
                 f"{path}: a multitask checkpoint needs a task ({sorted(meta['tasks'])})"
             )
         cfg = head_config({t: v["model"] for t, v in meta["tasks"].items()}, task)
-        prefix = f"heads.{task}."
-        state = {
-            **{k: v for k, v in state.items() if k.startswith(("encoder.", "projector."))},
-            **{k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)},
-        }
+        # the shared weights, the head's own, and the head's BatchNorm statistics as the
+        # plain model's `projector.bn.*` (each task normalises with its own)
+        state = head_state_dict(state, task)
         meta = {**meta, **meta["tasks"][task], "task": task}
     else:
         cfg = ModelConfig.from_dict(meta["model"])
     model = WorldModel(cfg)
     model.load_state_dict(state, strict=True)
+    model.set_goal_intent(*trained_goal_intent(meta))
     return model.to(device).eval(), meta
+
+
+def trained_goal_intent(meta: dict[str, Any]) -> tuple[str, int]:
+    """(goal intent kind, H) of a checkpoint: its objective's coordinate and the number of
+    transitions of its training windows, which the deployed waypoint divides by."""
+    return str(meta["objective"]["goal_intent"]), int(meta["train"]["frames"]) - 1
 
 
 def run_fingerprint(meta_base: dict[str, Any]) -> str:
@@ -190,10 +195,9 @@ def run_fingerprint(meta_base: dict[str, Any]) -> str:
     Why all of it, not only the configs: a resumed run must write the bytes an uninterrupted
     run would, and any difference in these fields would show up in the checkpoint (or in
     its weights), so a state file from any other run must never be picked up."""
-    # The science code's identity, not the commit: a commit of docs or tests between a kill
-    # and the restart must not throw the finished epochs away.
-    ident = {**meta_base, "code_version": code_identity().kinds["train"]}
-    text = json.dumps(ident, sort_keys=True, separators=(",", ":"))
+    # meta_base records the science code's identity, not the commit: a commit of docs or
+    # tests between a kill and the restart must not throw the finished epochs away.
+    text = json.dumps(meta_base, sort_keys=True, separators=(",", ":"))
     return sha256_bytes(text.encode("utf-8"))
 
 
@@ -568,7 +572,10 @@ def _train(
         "train": train_cfg.to_dict(),
         "objective": objective.to_dict(),
         "seed": seed,
-        "code_version": code_version(),
+        # the identity of the science code the checkpoint rests on (the job id hashes the
+        # same), not the commit: a docs or orchestrator commit must not change the bytes
+        # of a checkpoint whose id it leaves unchanged
+        "code_version": code_identity().kinds["train"],
         "torch": torch.__version__,
         "deterministic": True,
         "attention": "math",
@@ -608,6 +615,8 @@ def _train(
     heads: list[WorldModel] = (
         [model.head(d.name) for d in datas] if multitask else [model]  # type: ignore[attr-defined]
     )
+    for head in heads:  # the in-memory model deploys what the checkpoint will
+        head.set_goal_intent(objective.goal_intent, train_cfg.frames - 1)
     groups = (
         [model.shared_parameters(), *(model.task_parameters(d.name) for d in datas)]  # type: ignore[attr-defined]
         if multitask

@@ -32,6 +32,18 @@ def job_id(kind: str, config: dict[str, Any], inputs: dict[str, str], code: str)
     return f"{kind}-{hashlib.sha256(blob.encode()).hexdigest()[:20]}"
 
 
+# torch's intra-op thread count changes the order of float reductions (MKL GEMM, ATen
+# kernels split their work by thread), so a training job's checkpoint bytes depend on it:
+# it is part of the job's config, derived from the CPUs the job declares, and both
+# executors train with exactly that many threads. The default stays out of the id.
+DEFAULT_THREADS = 1
+
+
+def torch_threads(res: Resources) -> int:
+    """The intra-op threads of a job holding `res`: its whole CPUs, at least one."""
+    return max(1, int(res.cpus))
+
+
 def non_default(values: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
     """Only the entries that differ from their defaults (unknown keys are kept)."""
     return {k: v for k, v in sorted(values.items()) if k not in defaults or defaults[k] != v}
@@ -74,6 +86,7 @@ class EvalSlot:
             "eval_seed": c["eval_seed"],
             "episodes": c["episodes"],
             "pair_source": c.get("pair_source", "all"),
+            "history": c.get("history"),
         }
 
     def job(self, checkpoint_sha256: str, code: str) -> Job:
@@ -114,7 +127,7 @@ def _epochs(spec: MatrixSpec, total: int) -> list[int]:
 def _train_config(spec: MatrixSpec, objective: str, seed: int) -> dict[str, Any]:
     """A training job's canonical config: the preset, the objective's cell (and its variant
     name), the options that differ from the cell's defaults, the seed, non-default
-    training overrides."""
+    training overrides, and torch's thread count unless it is the default one."""
     from intact.objectives import CELLS
     from intact.presets import get_preset
 
@@ -129,6 +142,8 @@ def _train_config(spec: MatrixSpec, objective: str, seed: int) -> dict[str, Any]
         t_cfg["objective_overrides"] = weights
     if overrides:
         t_cfg["train_overrides"] = overrides
+    if (threads := torch_threads(spec.train.resources)) != DEFAULT_THREADS:
+        t_cfg["threads"] = threads
     return t_cfg
 
 
@@ -252,6 +267,8 @@ def _eval_slots(
                 }
                 if source != "all":  # the default stays out of the id
                     e_cfg["pair_source"] = source
+                if spec.eval.history is not None:  # so does the model's own history
+                    e_cfg["history"] = spec.eval.history
                 if p:
                     e_cfg["planner_params"] = p
                 if cls_name != planner:

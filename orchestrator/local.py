@@ -15,7 +15,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from orchestrator.graph import EvalSlot, Job, JobGraph, dataset_inputs, expand
+from orchestrator.graph import (
+    DEFAULT_THREADS,
+    EvalSlot,
+    Job,
+    JobGraph,
+    dataset_inputs,
+    expand,
+    torch_threads,
+)
 from orchestrator.monitor import METRICS_FILE, MetricsTail, RunProgress
 from orchestrator.spec import LoadedMatrix, MatrixSpec
 from orchestrator.store import Store
@@ -54,7 +62,8 @@ def dataset_kwargs(ds: Job) -> dict[str, Any]:
 
 def train_kwargs(train: Job, ds_dir: dict[str, Path], store: Store) -> dict[str, Any]:
     """`intact.jobs.train_job` arguments with the preset and objective resolved; `ds_dir`
-    maps dataset job ids to their directories."""
+    maps dataset job ids to their directories. The torch thread count comes from the job's
+    config (its id), never from the process or executor it runs in: it changes the bytes."""
     from intact.objectives import resolve_objective
     from intact.presets import get_preset
 
@@ -71,6 +80,7 @@ def train_kwargs(train: Job, ds_dir: dict[str, Path], store: Store) -> dict[str,
         ),
         "seed": cfg["seed"],
         "train_overrides": cfg.get("train_overrides"),
+        "threads": cfg.get("threads", DEFAULT_THREADS),
     }
     if cfg.get("multitask"):
         kw["dataset_dirs"] = dirs
@@ -157,6 +167,8 @@ def run_matrix(
     progress: RunProgress | None = None,
     tracker: Tracker | None = None,
 ) -> RunReport:
+    import torch
+
     from intact.jobs import dataset_job, evaluate_job, train_job
 
     spec = loaded.spec
@@ -185,9 +197,12 @@ def run_matrix(
         if store.dataset_done(ds.id):
             report.skipped["dataset"] += 1
         else:
-            attempt(
-                ds.id, "dataset", lambda ds=ds: dataset_job(ds_dir[ds.id], **dataset_kwargs(ds))
-            )
+
+            def generate(ds: Job = ds) -> None:
+                torch.set_num_threads(torch_threads(ds.resources))  # as a Ray task does
+                dataset_job(ds_dir[ds.id], **dataset_kwargs(ds))
+
+            attempt(ds.id, "dataset", generate)
         prog.advance("dataset")
 
     for tr in graph.trains:
@@ -233,7 +248,12 @@ def run_matrix(
         ) -> None:
             from intact.evaluation import summarize
 
-            recs = evaluate_job(checkpoint=ck, dataset_dir=ds, **slot.evaluate_kwargs())
+            recs = evaluate_job(
+                checkpoint=ck,
+                dataset_dir=ds,
+                threads=torch_threads(slot.resources),  # as a Ray task does
+                **slot.evaluate_kwargs(),
+            )
             store.write_records(job.id, recs, records_meta(slot, job))
             summary.update(summarize(recs))
 

@@ -5,7 +5,8 @@ as coarse Ray tasks submitted as soon as their training cell's checkpoints are i
 (retried a bounded number of times if a worker dies). An application error fails that job
 only: it is recorded in the ledger with its traceback and the rest of the matrix goes on.
 The driver resolves names to configs; workers receive resolved objects, never names to
-look up, and set torch's threads to the CPUs their job holds.
+look up, and set torch's threads to the CPUs their job holds (a training job: to the count
+its config names, which `orchestrator.local` uses too, so both write the same bytes).
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 
 import ray  # noqa: E402
 
-from orchestrator.graph import EvalSlot, Job, dataset_inputs, expand  # noqa: E402
+from orchestrator.graph import EvalSlot, Job, dataset_inputs, expand, torch_threads  # noqa: E402
 from orchestrator.local import (  # noqa: E402
     RunReport,
     dataset_kwargs,
@@ -40,7 +41,7 @@ from orchestrator.local import (  # noqa: E402
     train_params,
 )
 from orchestrator.monitor import METRICS_FILE, MetricsTail, RunProgress  # noqa: E402
-from orchestrator.spec import LoadedMatrix, Resources  # noqa: E402
+from orchestrator.spec import LoadedMatrix  # noqa: E402
 from orchestrator.store import Store  # noqa: E402
 from orchestrator.tracking import Tracker  # noqa: E402
 
@@ -65,10 +66,6 @@ def start_ray(address: str | None = None, num_cpus: int | None = None) -> None:
         )
 
 
-def _threads(res: Resources) -> int:
-    return max(1, int(res.cpus))
-
-
 @ray.remote
 def _dataset_task(threads: int, out_dir: str, **kwargs: Any) -> str:
     import torch
@@ -90,7 +87,7 @@ class TrainActor:
     def train(self, **kwargs: Any) -> list[tuple[int, str]]:
         from intact.jobs import train_job
 
-        res = train_job(threads=self.threads, **kwargs)
+        res = train_job(**kwargs)  # kwargs["threads"]: the job's own, as in the serial executor
         return [(c.epoch, c.sha256) for c in res.checkpoints]
 
 
@@ -150,7 +147,7 @@ def run_matrix_ray(
     prog.stage("dataset", len(graph.datasets), len(graph.datasets) - len(todo_ds))
     refs = {
         _dataset_task.options(num_cpus=ds.resources.cpus).remote(
-            _threads(ds.resources), str(ds_dir[ds.id]), **dataset_kwargs(ds)
+            torch_threads(ds.resources), str(ds_dir[ds.id]), **dataset_kwargs(ds)
         ): ds
         for ds in todo_ds
     }
@@ -184,7 +181,7 @@ def run_matrix_ray(
             ref = _eval_task.options(
                 num_cpus=slot.resources.cpus, num_gpus=slot.resources.gpus
             ).remote(
-                _threads(slot.resources),
+                torch_threads(slot.resources),
                 store.root,
                 job.id,
                 records_meta(slot, job),
@@ -209,10 +206,10 @@ def run_matrix_ray(
             for epoch in epochs_of.get(tr.id, []):
                 submit_evals(tr, epoch)
             continue
-        actor = TrainActor.options(num_cpus=tr.resources.cpus, num_gpus=tr.resources.gpus).remote(
-            _threads(tr.resources)
-        )
         kw = train_kwargs(tr, ds_dir, store)
+        actor = TrainActor.options(num_cpus=tr.resources.cpus, num_gpus=tr.resources.gpus).remote(
+            kw["threads"]
+        )
         trk.start_train(tr.id, train_name(tr), train_params(tr))
         ref = actor.train.remote(**kw)
         actors[tr.id] = actor

@@ -127,6 +127,9 @@ class EvalSpec(_Model):
     pair_source: list[Literal["all", "test"]] = Field(["all"], min_length=1)
     eval_seed: list[int] = Field(min_length=1)
     episodes: int = Field(100, ge=1)
+    # real past latents planning conditions on (1 = the official LeWM evaluation); null =
+    # the model's history (3): what its Forward Predictor was trained on
+    history: int | None = Field(None, ge=1)
     # setting name -> constructor parameters; an optional `planner` key names the class
     # (default: the setting's name), so one class can run under several settings
     planners: dict[str, dict[str, Scalar]] = Field(min_length=1)
@@ -322,6 +325,14 @@ def _check_names(spec: MatrixSpec, file: str, lines: dict[tuple[str | int, ...],
                 f"{spec.eval.episodes} episodes but preset {spec.train.preset!r} datasets hold "
                 f"{pairs} pairs per evaluation seed",
                 f"1 to {pairs}",
+            )
+        most = PRESETS[spec.train.preset].model.history
+        if spec.eval.history is not None and spec.eval.history > most:
+            fail(
+                ("eval", "history"),
+                f"history {spec.eval.history} exceeds preset {spec.train.preset!r}'s model "
+                f"history {most}",
+                f"1 to {most}",
             )
     names(("eval", "protocol"), spec.eval.protocol, EVALUATOR_VERSIONS)
     names(("eval", "pair_source"), list(spec.eval.pair_source), None)

@@ -4,7 +4,12 @@ import pytest
 import torch
 
 from intact.models.world import WorldModel
-from intact.planners import InferenceIdentityError, PlanningContext, make_planner
+from intact.planners import (
+    InferenceIdentityError,
+    PlanningContext,
+    episode_generator,
+    make_planner,
+)
 
 
 def _ctx(model, b=3, n=2):
@@ -16,7 +21,7 @@ def _ctx(model, b=3, n=2):
         a_hist=torch.randn(b, n - 1, blk, generator=g),
         a_prev=torch.randn(b, blk, generator=g),
         z_goal=torch.randn(b, d, generator=g),
-        generator=torch.Generator().manual_seed(1),
+        generators=[episode_generator(1, i) for i in range(b)],
         action_low=-torch.ones(model.cfg.action_dim),
         action_high=torch.ones(model.cfg.action_dim),
     )
@@ -85,7 +90,7 @@ def test_cem_finds_the_minimum_of_a_known_quadratic():
         a_hist=torch.zeros(1, 0, 2),
         a_prev=torch.zeros(1, 2),
         z_goal=target,
-        generator=torch.Generator().manual_seed(0),
+        generators=[episode_generator(0, 0)],
         action_low=-torch.ones(1),
         action_high=torch.ones(1),
     )
@@ -104,7 +109,7 @@ def test_cem_candidate_zero_is_the_mean(tiny_cfg):
         a_hist=torch.zeros(1, 0, 2),
         a_prev=torch.zeros(1, 2),
         z_goal=torch.zeros(1, 4),
-        generator=torch.Generator().manual_seed(0),
+        generators=[episode_generator(0, 0)],
         action_low=-torch.ones(1),
         action_high=torch.ones(1),
     )

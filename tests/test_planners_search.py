@@ -15,6 +15,7 @@ from intact.planners import (
     Budget,
     InferenceIdentityError,
     PlanningContext,
+    episode_generator,
     make_planner,
     resolve_setting,
 )
@@ -51,7 +52,7 @@ def _ctx(model, b: int = 2, n: int = 2, seed: int = 0, gen_seed: int = 1) -> Pla
         a_hist=torch.randn(b, n - 1, blk, generator=g),
         a_prev=torch.randn(b, blk, generator=g),
         z_goal=torch.randn(b, d, generator=g),
-        generator=torch.Generator().manual_seed(gen_seed),
+        generators=[episode_generator(gen_seed, i) for i in range(b)],
         action_low=-torch.ones(model.cfg.action_dim),
         action_high=torch.ones(model.cfg.action_dim),
     )
@@ -157,6 +158,9 @@ class LinearWorld:
     def predict_next(self, z_hist, a_hist):
         return z_hist[:, -1]
 
+    def goal_intent_at(self, z, z_goal, step):
+        return z_goal - z
+
     def act(self, z, m, a_prev):
         mean = self.proposal.expand(z.shape[0], -1)
         return mean, torch.full_like(mean, 0.5).log()
@@ -173,7 +177,7 @@ def _linear_ctx(world: LinearWorld, goal: torch.Tensor, seed: int = 0) -> Planni
         a_hist=torch.zeros(1, 0, world.block),
         a_prev=torch.zeros(1, world.block),
         z_goal=goal.unsqueeze(0),
-        generator=torch.Generator().manual_seed(seed),
+        generators=[episode_generator(seed, 0)],
         action_low=-torch.ones(1),
         action_high=torch.ones(1),
     )

@@ -132,3 +132,10 @@ def test_an_epoch_that_is_never_trained_is_an_error(tmp_path):
     text = GOOD.replace("eval:\n", "eval:\n  epochs: [1, 9]\n")
     err = _error(tmp_path, text)
     assert err.key == "eval.epochs[1]" and "never trained" in err.problem
+
+
+def test_planning_history_must_fit_the_presets_model(tmp_path):
+    err = _error(tmp_path, GOOD.replace("episodes: 5", "episodes: 5\n  history: 4"))
+    assert err.key == "eval.history" and err.allowed == "1 to 3"
+    err = _error(tmp_path, GOOD.replace("episodes: 5", "episodes: 5\n  history: 0"))
+    assert err.key == "eval.history"

@@ -29,6 +29,7 @@ import numpy as np
 
 from intact.data.hdf5 import LAYOUT, DatasetWriter, canonical_names, pixel_chunk_rows
 from intact.data.manifest import (
+    SPLIT_FRACTIONS,
     ContentHasher,
     build_manifest,
     manifest_text,
@@ -155,7 +156,7 @@ def generate_dataset(
     resolution: int,
     seed: int,
     max_steps: int = 100,
-    split_fractions: Sequence[float] = (0.9, 0.05, 0.05),
+    split_fractions: Sequence[float] = SPLIT_FRACTIONS,
     eval_seeds: Sequence[int] = OFFICIAL_EVAL_SEEDS,
     pairs_per_seed: int = 100,
     goal_offset: int = 25,

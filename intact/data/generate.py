@@ -16,6 +16,7 @@ from intact.data.collect import (
     episode_rng,
     generate_dataset,
 )
+from intact.data.manifest import SPLIT_FRACTIONS
 from intact.data.sources import source_factory
 from intact.experts.tworoom import DEFAULT_NOISE_STD
 
@@ -44,7 +45,7 @@ def generate_tworoom(
     seed: int,
     noise_std: float = DEFAULT_NOISE_STD,
     max_steps: int = 100,
-    split_fractions: Sequence[float] = (0.9, 0.05, 0.05),
+    split_fractions: Sequence[float] = SPLIT_FRACTIONS,
     eval_seeds: Sequence[int] = OFFICIAL_EVAL_SEEDS,
     pairs_per_seed: int = 100,
     goal_offset: int = 25,

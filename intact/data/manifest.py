@@ -35,6 +35,12 @@ def pair_set_name(protocol: str, source: str = "all") -> str:
 
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
+# The default episode-disjoint split (train, val, test): NOTES' 90/10 (LeWM trains on 90%
+# of the episodes), the held-out 10% being the test episodes of the paper's anti-retrieval
+# audit ("the held-out 10% episode split"). Nothing here selects checkpoints, so there is no
+# validation split by default; a preset's `DataConfig.split` may set one. The manifest
+# records the fractions, the split seed and the episode ids of each split.
+SPLIT_FRACTIONS: tuple[float, float, float] = (0.9, 0.0, 0.1)
 
 
 # --- Hashing ---------------------------------------------------------------------------------

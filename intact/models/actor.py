@@ -51,6 +51,30 @@ SHARING: tuple[str, ...] = (
 )
 CONDITIONS: tuple[str, ...] = ("displacement", "endpoint")
 INTERACTIONS: tuple[str, ...] = ("matched", "centred", "omitted")
+GOAL_INTENTS: tuple[str, ...] = ("displacement", "waypoint")
+
+
+def steps_left(horizon: int, step: int) -> int:
+    """Steps left of an H-step segment at step k (0-based): H - k, and never below 1.
+
+    The waypoint goal call divides the goal displacement by it. Training uses it at teacher
+    step k of an H-transition window; planning uses it at rollout step k of a plan, the
+    phase restarting at every re-plan (the paper: "every reset also restarts its 1/h
+    phase"). A plan longer than the trained H keeps dividing by 1 past the segment."""
+    return max(int(horizon) - int(step), 1)
+
+
+def goal_coordinate(z: Tensor, z_goal: Tensor, kind: str, remaining: Tensor | int = 1) -> Tensor:
+    """The goal call's intent m for latents z and (broadcastable) goal latents z_goal.
+
+    `displacement`: m = z_g - z (the final INTACT route). `waypoint`: the equal-progress
+    share m = (z_g - z) / remaining, `remaining` from `steps_left`. The one definition both
+    training (`intact.objectives.goal_intent`) and every planner that calls the actor
+    (`WorldModel.goal_intent_at`) use, so what is deployed is what was trained."""
+    if kind not in GOAL_INTENTS:
+        raise ValueError(f"unknown goal intent {kind!r}; allowed: {', '.join(GOAL_INTENTS)}")
+    m = z_goal - z
+    return m / remaining if kind == "waypoint" else m
 
 
 def _slots(interaction: str) -> int:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from torch import Tensor, nn
 
@@ -65,16 +67,28 @@ class ViTEncoder(nn.Module):
 
 
 class Projector(nn.Module):
-    """MLP in -> hidden (BatchNorm1d, GELU) -> out, applied to any leading shape."""
+    """MLP in -> hidden (BatchNorm1d, GELU) -> out, applied to any leading shape.
 
-    def __init__(self, dim_in: int, hidden: int, dim_out: int) -> None:
+    `track_running_stats=False` is for a projector shared by several task heads (see
+    `intact.models.multitask.TaskProjector`): its BatchNorm then keeps only the shared
+    affine weight and bias, and each head brings its own running statistics through
+    `project`, because one running average over every task's batches matches none of
+    the per-task batch statistics the projector trains under."""
+
+    def __init__(
+        self, dim_in: int, hidden: int, dim_out: int, track_running_stats: bool = True
+    ) -> None:
         super().__init__()
         self.fc1 = nn.Linear(dim_in, hidden)
-        self.bn = nn.BatchNorm1d(hidden)
+        self.bn = nn.BatchNorm1d(hidden, track_running_stats=track_running_stats)
         self.act = nn.GELU()
         self.fc2 = nn.Linear(hidden, dim_out)
 
     def forward(self, x: Tensor) -> Tensor:
+        return self.project(x, self.bn)
+
+    def project(self, x: Tensor, norm: Callable[[Tensor], Tensor]) -> Tensor:
+        """The projector with `norm` in place of its BatchNorm (`self.bn` in `forward`)."""
         lead = x.shape[:-1]
-        h = self.act(self.bn(self.fc1(x.reshape(-1, x.shape[-1]))))
+        h = self.act(norm(self.fc1(x.reshape(-1, x.shape[-1]))))
         return self.fc2(h).reshape(*lead, -1)

@@ -9,7 +9,13 @@ from torch import Tensor, nn
 
 from intact.configs import from_dict
 from intact.models.action import ActionEmbedder
-from intact.models.actor import Call, IntactPredictor
+from intact.models.actor import (
+    GOAL_INTENTS,
+    Call,
+    IntactPredictor,
+    goal_coordinate,
+    steps_left,
+)
 from intact.models.encoder import Projector, ViTEncoder
 from intact.models.predictor import ForwardPredictor
 
@@ -113,6 +119,18 @@ class WorldModel(nn.Module):
         )
         self.register_buffer("action_mean", torch.zeros(cfg.action_dim))
         self.register_buffer("action_std", torch.ones(cfg.action_dim))
+        # The goal call's coordinate as trained (set from the checkpoint's objective and
+        # window by `set_goal_intent`): every planner deploys `goal_intent_at`.
+        self.goal_intent = "displacement"
+        self.intent_horizon = 1
+
+    def set_goal_intent(self, kind: str, horizon: int) -> None:
+        """The objective's goal intent and the H of its training windows (frames - 1)."""
+        if kind not in GOAL_INTENTS:
+            raise ValueError(f"unknown goal intent {kind!r}; allowed: {', '.join(GOAL_INTENTS)}")
+        if int(horizon) < 1:
+            raise ValueError(f"intent horizon must be >= 1, got {horizon!r}")
+        self.goal_intent, self.intent_horizon = kind, int(horizon)
 
     # -- parameter bookkeeping -------------------------------------------------------------
     def backbone_parameters(self) -> int:
@@ -225,6 +243,13 @@ class WorldModel(nn.Module):
             latents.append(z_next)
             out.append(z_next)
         return torch.stack(out, dim=1).view(b, k, horizon, -1)
+
+    def goal_intent_at(self, z: Tensor, z_goal: Tensor, step: int) -> Tensor:
+        """The deployed goal intent at step k of a plan (0 = the current observation): the
+        training coordinate, with the waypoint's steps left H - k restarting at every
+        re-plan. Displacement models ignore the step."""
+        remaining = steps_left(self.intent_horizon, step)
+        return goal_coordinate(z, z_goal, self.goal_intent, remaining)
 
     def act(
         self, z: Tensor, m: Tensor, a_prev: Tensor, call: Call = "goal"

@@ -16,6 +16,8 @@ from intact.planners.base import (
     Planner,
     PlanningContext,
     PlanTrace,
+    episode_generator,
+    episode_seed,
 )
 from intact.planners.cem import ActorCEMPlanner, PlanCEMPlanner, PureCEMPlanner
 from intact.planners.direct import DirectPlanner
@@ -68,6 +70,8 @@ __all__ = [
     "Planner",
     "PlanningContext",
     "PlanTrace",
+    "episode_generator",
+    "episode_seed",
     "make_planner",
     "resolve_setting",
 ]

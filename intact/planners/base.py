@@ -6,6 +6,11 @@ every candidate sequence goes through `score` (the only way to a cost) and every
 sequence through `noise` (the only source of search randomness). Each planner declares its
 budget per solve from its parameters, and `check_trace` turns any disagreement between that
 declaration and the trace into an error, never a warning.
+
+Randomness is per episode: the context holds one generator per episode row, and `noise` and
+`uniform` draw each row from its own episode's stream, so what an episode samples does not
+depend on which other episodes share the batched call (`episode_generator` derives each
+episode's stream from the evaluation seed, the episode index and the planner's seed).
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -62,13 +68,37 @@ class PlanTrace:
         self.ms += other.ms
 
 
+def episode_seed(eval_seed: int, episode: int, planner_seed: int = 0) -> int:
+    """The 64-bit seed of one episode's sampling stream: numpy's SeedSequence hash of
+    (evaluation seed, episode index in the manifest's pair list, planner seed), so nearby
+    keys (episode 3 vs 4, seed 0 vs 1) give unrelated streams and the stream depends on
+    nothing else (not on the batch, not on the number of episodes in the job)."""
+    key = [
+        check_int("eval_seed", int(eval_seed), 0),
+        check_int("episode", int(episode), 0),
+        check_int("seed", int(planner_seed), 0),
+    ]
+    return int(np.random.SeedSequence(key).generate_state(1, dtype=np.uint64)[0])
+
+
+def episode_generator(
+    eval_seed: int, episode: int, planner_seed: int = 0, device: str | torch.device = "cpu"
+) -> torch.Generator:
+    """A fresh torch generator on `device` seeded by `episode_seed`: one per episode,
+    created once and drawn from by every planning call of that episode."""
+    seed = episode_seed(eval_seed, episode, planner_seed)
+    return torch.Generator(device=device).manual_seed(seed)
+
+
 @dataclass
 class PlanningContext:
     """One batched planning call for B episodes.
 
     z_hist (B, n, d) ends with the current latent; a_hist (B, n-1, block) holds the
     executed blocks between them; a_prev (B, block) is the last executed block (the
-    z-scored zero block at an episode start); z_goal (B, d).
+    z-scored zero block at an episode start); z_goal (B, d). generators holds one generator
+    per row, the row's episode's own stream (see `episode_generator`): row b of every draw
+    comes from generators[b] alone.
     """
 
     model: WorldModel
@@ -76,10 +106,17 @@ class PlanningContext:
     a_hist: Tensor
     a_prev: Tensor
     z_goal: Tensor
-    generator: torch.Generator
+    generators: list[torch.Generator]
     action_low: Tensor  # raw bounds (action_dim,)
     action_high: Tensor
     trace: PlanTrace = field(default_factory=PlanTrace)
+
+    def __post_init__(self) -> None:
+        if len(self.generators) != self.batch:
+            raise ValueError(
+                f"need one generator per episode row: {self.batch} rows, "
+                f"{len(self.generators)} generators"
+            )
 
     @property
     def batch(self) -> int:
@@ -103,14 +140,26 @@ class PlanningContext:
         self.trace.cost_calls += 1
         return cost
 
+    def _per_row(self, draw: Callable[..., Tensor], shape: tuple[int, ...]) -> Tensor:
+        """(B, *shape): row b drawn by `draw` from generators[b] alone."""
+        dev = self.z_hist.device
+        if not self.generators:
+            return torch.empty(0, *shape, device=dev)
+        return torch.stack([draw(*shape, generator=g, device=dev) for g in self.generators])
+
     def noise(self, k: int, horizon: int) -> Tensor:
-        """Standard-normal noise for k sequences per episode, (B, k, horizon, block), drawn
-        from the call's generator; counts k sampled sequences."""
-        out = torch.randn(
-            self.batch, k, horizon, self.block, generator=self.generator, device=self.z_hist.device
-        )
+        """Standard-normal noise for k sequences per episode, (B, k, horizon, block), each
+        episode's (k, horizon, block) drawn from its own generator; counts k sampled
+        sequences."""
+        out = self._per_row(torch.randn, (k, horizon, self.block))
         self.trace.sampled += k
         return out
+
+    def uniform(self, shape: tuple[int, ...]) -> Tensor:
+        """U[0, 1) draws of `shape` per episode, (B, *shape), each episode's from its own
+        generator. Counts nothing: no search distribution is sampled (the random policy's
+        floor draws its actions here and declares a zero budget)."""
+        return self._per_row(torch.rand, tuple(shape))
 
     def clip(self, blocks: Tensor) -> Tensor:
         """z-scored blocks (..., block) moved into the raw action box, as executed."""
@@ -137,9 +186,10 @@ def actor_rollout(
     horizon: int,
     noise: Tensor | None = None,
 ) -> ActorRollout:
-    """The Direct recursion for N rows at once: z~_0 = z_t; for k < H, m_k = z_g - z~_k,
-    (mu_k, log_std_k) = actor(z~_k, m_k, a_{k-1}), a_k = mu_k (+ exp(log_std_k) * noise_k),
-    z~_{k+1} = F(history, a_k).
+    """The Direct recursion for N rows at once: z~_0 = z_t; for k < H, m_k = the model's
+    trained goal intent at step k (z_g - z~_k; for a waypoint model (z_g - z~_k) / (H - k),
+    the phase restarting at every re-plan), (mu_k, log_std_k) = actor(z~_k, m_k, a_{k-1}),
+    a_k = mu_k (+ exp(log_std_k) * noise_k), z~_{k+1} = F(history, a_k).
 
     With `noise` (N, H, block) every row samples its own action from the actor's Gaussian
     at its own imagined state (actor particles); without, the plan is the sequence of means
@@ -149,7 +199,7 @@ def actor_rollout(
     z_tilde = zs[:, -1]
     actions, means, log_stds = [], [], []
     for k in range(horizon):
-        mean, log_std = model.act(z_tilde, z_goal - z_tilde, a_prev)
+        mean, log_std = model.act(z_tilde, model.goal_intent_at(z_tilde, z_goal, k), a_prev)
         a = mean if noise is None else mean + log_std.exp() * noise[:, k]
         actions.append(a)
         means.append(mean)
@@ -183,18 +233,22 @@ def l2_trust(reference: Tensor, weight: float) -> Penalty:
 def actor_nll_trust(ctx: PlanningContext, weight: float) -> Penalty:
     """weight * the actor's negative log-likelihood of each candidate's blocks, each block
     judged at the state the candidate itself reaches (z~_k from its own imagined rollout,
-    m_k = z_g - z~_k, the candidate's previous block): a trust region in the actor's own
-    coordinates. One batched actor call over all B x K x H blocks."""
+    m_k = the model's goal intent at step k, the candidate's previous block): a trust region
+    in the actor's own coordinates. One batched actor call over all B x K x H blocks."""
 
     def penalty(candidates: Tensor, z_pred: Tensor) -> Tensor:
         b, k, h, blk = candidates.shape
+        model = ctx.model
         z_now = ctx.z_hist[:, -1].unsqueeze(1).expand(b, k, -1).unsqueeze(2)
         states = torch.cat([z_now, z_pred[:, :, :-1]], dim=2)  # (B, K, H, d)
         first = ctx.a_prev.unsqueeze(1).expand(b, k, -1).unsqueeze(2)
         prevs = torch.cat([first, candidates[:, :, :-1]], dim=2)  # (B, K, H, block)
-        goal = ctx.z_goal[:, None, None].expand_as(states)
+        goal = ctx.z_goal[:, None, None]
+        intents = torch.stack(
+            [model.goal_intent_at(states[:, :, s], goal[:, :, 0], s) for s in range(h)], dim=2
+        )
         flat = states.reshape(-1, states.shape[-1])
-        mean, log_std = ctx.model.act(flat, goal.reshape(flat.shape) - flat, prevs.reshape(-1, blk))
+        mean, log_std = model.act(flat, intents.reshape(flat.shape), prevs.reshape(-1, blk))
         z = (candidates.reshape(-1, blk) - mean) * torch.exp(-log_std)
         nll = (0.5 * z.pow(2) + log_std + 0.5 * math.log(2 * math.pi)).sum(dim=-1)
         return weight * nll.view(b, k, h).sum(dim=-1)
@@ -229,12 +283,18 @@ def check_choice(name: str, value: Any, allowed: Sequence[str]) -> str:
 class Planner:
     """A planner returns (B, horizon, block) z-scored action blocks; the evaluator executes
     the first `execute_blocks` of them before it re-encodes the next observation and
-    replans (so `execute_blocks` is the re-encode interval)."""
+    replans (so `execute_blocks` is the re-encode interval).
+
+    A planner that draws random numbers (`draws`) takes a `seed` (int >= 0, default 0): the
+    third key of every episode's stream (`episode_generator`), so repeated searches of the
+    same episodes can be told apart. It is one of its `params()`; at its default it stays
+    out of job ids like every other default. A planner that draws nothing has no seed."""
 
     name: ClassVar[str] = "planner"
     needs_actor: ClassVar[bool] = False
+    draws: ClassVar[bool] = False  # samples from the context's per-episode streams
 
-    def __init__(self, horizon: int = 5, execute_blocks: int = 1) -> None:
+    def __init__(self, horizon: int = 5, execute_blocks: int = 1, seed: int = 0) -> None:
         check_int("horizon", horizon)
         check_int("execute_blocks", execute_blocks)
         if not 1 <= execute_blocks <= horizon:
@@ -242,11 +302,18 @@ class Planner:
                 "need horizon >= 1 and 1 <= execute_blocks <= horizon, "
                 f"got horizon={horizon}, execute_blocks={execute_blocks}"
             )
+        check_int("seed", seed, 0)
+        if seed and not self.draws:
+            raise ValueError(f"planner {self.name!r} draws no random numbers: it takes no seed")
         self.horizon = horizon
         self.execute_blocks = execute_blocks
+        self.seed = seed
 
     def params(self) -> dict[str, Any]:
-        return {"horizon": self.horizon, "execute_blocks": self.execute_blocks}
+        p: dict[str, Any] = {"horizon": self.horizon, "execute_blocks": self.execute_blocks}
+        if self.draws:
+            p["seed"] = self.seed
+        return p
 
     def budget(self) -> Budget:
         """The spend of one solve per episode, from the parameters alone."""

@@ -39,6 +39,15 @@ TRUSTS: tuple[str, ...] = ("none", "l2", "actor_nll")
 STD_SOURCES: tuple[str, ...] = ("fixed", "actor")
 
 
+def elite_std(elite: Tensor) -> Tensor:
+    """The refit standard deviation of (B, E, H, block) elites over the E axis: the sample
+    std (Bessel-corrected, divisor E - 1), as the public LeWM / stable-worldmodel CEM solver
+    refits it (`Tensor.std`'s default), so our pure CEM 300x30 reproduces the baseline the
+    paper compares against; with E = 30 it is 1.7% wider than the population std. Every
+    refit in this package (CEM, guarded, actor particles) uses it. Needs E >= 2."""
+    return elite.std(dim=1, correction=1)
+
+
 @dataclass(frozen=True)
 class SearchResult:
     mean: Tensor  # (B, H, block) the final refit mean
@@ -94,7 +103,7 @@ def cem_search(
         idx = cost.topk(elites, dim=1, largest=False).indices
         elite = torch.gather(cand, 1, idx[:, :, None, None].expand(-1, -1, horizon, blk))
         new_mean = elite.mean(dim=1)
-        new_std = elite.std(dim=1, unbiased=False).clamp_min(min_std) if elites > 1 else std
+        new_std = elite_std(elite).clamp_min(min_std) if elites > 1 else std
         if smoothing > 0.0:
             new_mean = smoothing * mean + (1.0 - smoothing) * new_mean
             new_std = smoothing * std + (1.0 - smoothing) * new_std
@@ -120,10 +129,18 @@ class _CEMBase(Planner):
     """Samples, iterations and elites, validated; the budget of a CEM that scores exactly its
     samples each iteration (candidate 0 being the mean)."""
 
+    draws: ClassVar[bool] = True
+
     def __init__(
-        self, samples: int, iterations: int, elites: int, horizon: int, execute_blocks: int
+        self,
+        samples: int,
+        iterations: int,
+        elites: int,
+        horizon: int,
+        execute_blocks: int,
+        seed: int = 0,
     ) -> None:
-        super().__init__(horizon, execute_blocks)
+        super().__init__(horizon, execute_blocks, seed)
         check_int("samples", samples)
         check_int("iterations", iterations)
         check_int("elites", elites)
@@ -156,6 +173,7 @@ class PureCEMPlanner(_CEMBase):
         execute_blocks: int | None = None,
         init_std: float = 1.0,
         min_std: float = 0.0,
+        seed: int = 0,
     ) -> None:
         super().__init__(
             samples,
@@ -163,6 +181,7 @@ class PureCEMPlanner(_CEMBase):
             elites,
             horizon,
             horizon if execute_blocks is None else execute_blocks,
+            seed,
         )
         self.init_std = check_float("init_std", init_std, 0.0)
         self.min_std = check_float("min_std", min_std, 0.0)
@@ -200,8 +219,11 @@ class ActorCEMPlanner(PureCEMPlanner):
         std_source: str = "actor",
         init_std: float = 1.0,
         min_std: float = 0.0,
+        seed: int = 0,
     ) -> None:
-        super().__init__(samples, iterations, elites, horizon, execute_blocks, init_std, min_std)
+        super().__init__(
+            samples, iterations, elites, horizon, execute_blocks, init_std, min_std, seed
+        )
         self.std_source = check_choice("std_source", std_source, STD_SOURCES)
 
     def params(self) -> dict[str, Any]:
@@ -239,8 +261,9 @@ class PlanCEMPlanner(_CEMBase):
         horizon: int = 5,
         execute_blocks: int = 1,
         min_std: float = 0.0,
+        seed: int = 0,
     ) -> None:
-        super().__init__(samples, iterations, elites, horizon, execute_blocks)
+        super().__init__(samples, iterations, elites, horizon, execute_blocks, seed)
         self.sigma0 = check_float("sigma0", sigma0, 0.0)
         self.trust = check_choice("trust", trust, TRUSTS)
         self.trust_weight = check_float("trust_weight", trust_weight, 0.0)

@@ -62,6 +62,7 @@ class GuardedPlanner(Planner):
 
     name: ClassVar[str] = "guarded"
     needs_actor: ClassVar[bool] = True
+    draws: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -76,8 +77,9 @@ class GuardedPlanner(Planner):
         trust_weight: float | None = None,
         horizon: int = 5,
         execute_blocks: int = 1,
+        seed: int = 0,
     ) -> None:
-        super().__init__(horizon, execute_blocks)
+        super().__init__(horizon, execute_blocks, seed)
         self.variant = check_choice("variant", variant, tuple(VARIANTS))
         given = {
             "samples": samples,
@@ -155,11 +157,17 @@ class GuardedPlanner(Planner):
 class OneShotPlanner(Planner):
     name: ClassVar[str] = "one_shot"
     needs_actor: ClassVar[bool] = True
+    draws: ClassVar[bool] = True
 
     def __init__(
-        self, samples: int = 128, sigma: float = 0.25, horizon: int = 5, execute_blocks: int = 1
+        self,
+        samples: int = 128,
+        sigma: float = 0.25,
+        horizon: int = 5,
+        execute_blocks: int = 1,
+        seed: int = 0,
     ) -> None:
-        super().__init__(horizon, execute_blocks)
+        super().__init__(horizon, execute_blocks, seed)
         self.samples = check_int("samples", samples)
         self.sigma = check_float("sigma", sigma, 0.0)
 

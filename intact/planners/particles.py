@@ -23,11 +23,13 @@ from intact.planners.base import (
     actor_rollout,
     check_int,
 )
+from intact.planners.cem import elite_std
 
 
 class ActorParticlesPlanner(Planner):
     name: ClassVar[str] = "actor_particles"
     needs_actor: ClassVar[bool] = True
+    draws: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -36,8 +38,9 @@ class ActorParticlesPlanner(Planner):
         elites: int = 16,
         horizon: int = 5,
         execute_blocks: int = 1,
+        seed: int = 0,
     ) -> None:
-        super().__init__(horizon, execute_blocks)
+        super().__init__(horizon, execute_blocks, seed)
         self.samples = check_int("samples", samples)
         self.iterations = check_int("iterations", iterations)
         self.elites = check_int("elites", elites)
@@ -87,5 +90,5 @@ class ActorParticlesPlanner(Planner):
                 elite = torch.gather(e, 1, idx[:, :, None, None].expand(-1, -1, h, blk))
                 nu = elite.mean(dim=1)
                 if self.elites > 1:
-                    tau = elite.std(dim=1, unbiased=False)
+                    tau = elite_std(elite)
         return best

@@ -1,10 +1,10 @@
-"""The floor: uniformly random raw actions within the action space, no model call."""
+"""The floor: uniformly random raw actions within the action space, no model call. Each
+episode's actions come from its own stream (`PlanningContext.uniform`)."""
 
 from __future__ import annotations
 
 from typing import ClassVar
 
-import torch
 from torch import Tensor
 
 from intact.planners.base import Planner, PlanningContext
@@ -12,19 +12,13 @@ from intact.planners.base import Planner, PlanningContext
 
 class RandomPlanner(Planner):
     name: ClassVar[str] = "random"
+    draws: ClassVar[bool] = True
 
-    def __init__(self, horizon: int = 1, execute_blocks: int = 1) -> None:
-        super().__init__(horizon, execute_blocks)
+    def __init__(self, horizon: int = 1, execute_blocks: int = 1, seed: int = 0) -> None:
+        super().__init__(horizon, execute_blocks, seed)
 
     def _plan(self, ctx: PlanningContext) -> Tensor:
         cfg = ctx.model.cfg
-        u = torch.rand(
-            ctx.batch,
-            self.horizon,
-            cfg.action_block,
-            cfg.action_dim,
-            generator=ctx.generator,
-            device=ctx.z_hist.device,
-        )
+        u = ctx.uniform((self.horizon, cfg.action_block, cfg.action_dim))
         raw = ctx.action_low + (ctx.action_high - ctx.action_low) * u
         return ctx.model.normalize_block(raw)
