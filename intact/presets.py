@@ -73,17 +73,18 @@ PAPER = Preset(
     },
 )
 
-# Chosen by measurement on 2 cores (goal_intact, Direct, official, 3 x 50 episodes, mean of
-# training seeds 0 and 42; the README has the table): 32 px frames with 8 px patches (16
-# tokens) make the encoder the only real cost (~90 ms per step of 64 windows x 6 frames);
-# width 48 trained as well as 64 and is faster; depth 2 lost ~40 points on seed 0; 64 px
-# with 16 px patches cost 131 against 84 ms per step and was no better at 4 epochs; success
-# climbs steadily with epochs, and 8 epochs (2,456 steps) fit the five-minute budget.
+# Chosen by measurement on 2 cores (goal_intact, Direct, official, 3 x 50 episodes; the
+# README has the table): 32 px frames cut into 16 px patches (4 tokens + CLS) train TwoRoom
+# better and 2.2x cheaper than 8 px patches (16 tokens): 88.7% against 73.3% Direct at 8
+# epochs (training seed 0), 252 s against ~565 s per cell with two cells sharing the 2
+# cores; 7 epochs give 88.0 / 86.0% on training seeds 0 / 42 (the demo's budget). Width 48
+# trained as well as 64 and is faster; depth 2 lost ~40 points; batch 32 at the same
+# number of steps reached 44%.
 LAPTOP = Preset(
     name="laptop",
     model=ModelConfig(
         image_size=32,
-        patch=8,
+        patch=16,
         enc_width=48,
         enc_depth=3,
         enc_heads=4,
@@ -109,7 +110,7 @@ LAPTOP = Preset(
     # Sized so the four-task laptop matrix fits an hour on 2 cores: Cube's MuJoCo frames cost
     # ~36 ms a row (oracle step + render), Reacher's ~2 ms, TwoRoom's ~0.1 ms.
     task_data={
-        "reacher": {"episodes": 500, "max_steps": 100},
+        "reacher": {"episodes": 1000, "max_steps": 100},
         "cube": {"episodes": 200, "max_steps": 100, "source": {"style": "play"}},
         "pusht": {"episodes": 400, "max_steps": 300},  # the expert needs ~125 rows a task
     },

@@ -1,5 +1,6 @@
-# TwoRoom on a 2-core laptop: LeWM and goal-INTACT x two training seeds, evaluated with
-# Direct, pure CEM 300x30 and the random floor on three evaluation seeds.
+# TwoRoom on a 2-core laptop: LeWM and goal-INTACT x two training seeds; goal-INTACT
+# evaluated with Direct and the random floor (on its checkpoints; the random planner ignores
+# the model), LeWM with pure CEM 300x30, on three evaluation seeds x 50 episodes.
 name: laptop
 store: runs/laptop
 executor:
@@ -8,7 +9,7 @@ tasks: [tworoom]
 data: {seed: 0}
 train:
   preset: laptop
-  overrides: {epochs: 3}        # the demo's budget: 3 of the preset's 8 epochs (README)
+  overrides: {epochs: 7}        # 7 of the preset's 8 epochs: the 15-minute budget (README)
   axes:
     seed: [0, 42]
     objective: [lewm, goal_intact]
@@ -23,5 +24,6 @@ eval:
     pure_cem: {samples: 300, iterations: 30, elites: 30}
     random: {}
   except:
-    - {objective: lewm, planner: direct}      # LeWM has no actor to use
+    - {objective: lewm, planner: [direct, random]}   # LeWM has no actor; random ignores the model
+    - {objective: goal_intact, planner: pure_cem}    # the budget: 6 CEM 300x30 jobs, not 12
   resources: {cpus: 1}

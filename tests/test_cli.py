@@ -25,7 +25,7 @@ def test_bad_seeds_exit_2(tmp_path):
 def test_plan_counts_the_laptop_matrix():
     res = runner.invoke(app, ["plan", "matrices/laptop.yaml"])
     assert res.exit_code == 0, res.output
-    assert "evaluate" in res.output and "30" in res.output
+    assert "evaluate" in res.output and "18" in res.output
 
 
 def test_plan_rejects_a_malformed_matrix_with_exit_2(tmp_path):

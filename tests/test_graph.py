@@ -22,11 +22,15 @@ BASE = (ROOT / "matrices" / "laptop.yaml").read_text()
 
 def test_laptop_matrix_expands_to_the_expected_jobs():
     g = expand(load_matrix(ROOT / "matrices" / "laptop.yaml").spec, code="c0")
-    assert g.counts() == {"dataset": 1, "train": 4, "evaluate": 2 * 3 * 3 + 2 * 2 * 3}
-    assert not [
-        e for e in g.evals if e.axes["objective"] == "lewm" and e.axes["planner"] == "direct"
-    ]
-    assert {e.epoch for e in g.evals} == {3}  # "last" = the final epoch of the override
+    # goal_intact: Direct + random, LeWM: pure CEM; 2 training x 3 evaluation seeds
+    assert g.counts() == {"dataset": 1, "train": 4, "evaluate": 2 * 3 * 2 + 2 * 3 * 1}
+    by_objective = {(e.axes["objective"], e.axes["planner"]) for e in g.evals}
+    assert by_objective == {
+        ("goal_intact", "direct"),
+        ("goal_intact", "random"),
+        ("lewm", "pure_cem"),
+    }
+    assert {e.epoch for e in g.evals} == {7}  # "last" = the final epoch of the override
     assert len({j.id for j in g.trains}) == 4 and len({j.id for j in g.datasets}) == 1
 
 
@@ -48,7 +52,8 @@ def test_spelled_out_defaults_do_not_change_ids(tmp_path):
         "pure_cem: {samples: 300, iterations: 30, elites: 30}",
         "pure_cem: {samples: 300, iterations: 30, elites: 30, horizon: 5, init_std: 1.0}",
     ).replace("direct: {}", "direct: {horizon: 5, execute_blocks: 1}")
-    explicit = explicit.replace("overrides: {epochs: 3}", "overrides: {epochs: 3, batch_size: 64}")
+    explicit = explicit.replace("overrides: {epochs: 7}", "overrides: {epochs: 7, batch_size: 64}")
+    assert "batch_size: 64" in explicit
     b = expand(_load(tmp_path, explicit), code="c0")
     assert [j.id for j in a.trains] == [j.id for j in b.trains]
     assert [e.job("00" * 32, "c0").id for e in a.evals] == [
@@ -73,5 +78,5 @@ def test_only_rules_and_epoch_lists(tmp_path):
     g = expand(_load(tmp_path, text), code="c0")
     assert {e.axes["planner"] for e in g.evals} == {"direct", "random"}
     assert {e.epoch for e in g.evals} == {2, 3}
-    # goal_intact: 2 seeds x 2 epochs x 2 planners x 3; lewm: random only
-    assert len(g.evals) == 2 * 2 * 2 * 3 + 2 * 2 * 1 * 3
+    # goal_intact: 2 seeds x 2 epochs x 2 planners x 3; lewm has neither (except rules)
+    assert len(g.evals) == 2 * 2 * 2 * 3

@@ -13,7 +13,7 @@ MATRICES = Path(__file__).resolve().parent.parent / "matrices"
 
 # (datasets, training cells, evaluations)
 EXPECTED = {
-    "laptop": (1, 4, 30),
+    "laptop": (1, 4, 18),
     "laptop-4task": (4, 16, 72),
     # 6 cells x 3 seeds, one shared-encoder cell each; (5 Direct + 6 CEM) x 3 seeds x
     # 5 epochs x 4 tasks x 3 evaluation seeds

@@ -106,6 +106,7 @@ def test_each_task_evaluates_under_its_own_batchnorm_statistics(trained):
         with torch.no_grad():  # the loaded head is the in-memory one, bit for bit
             assert torch.equal(head.encode(px), in_memory.head(t).encode(px)), t
     for t, (mt, st) in gaps.items():
+        print(f"{t}: relative eval/train gap multitask {mt:.4f}, single-task {st:.4f}")
         assert mt <= FACTOR * st + SLACK, f"{t}: multitask {mt:.4f} vs single-task {st:.4f}"
 
 
