@@ -1,0 +1,90 @@
+"""Probe a laptop-preset change on one task: train one cell with model / training overrides,
+then Direct success of every epoch's checkpoint on the official pairs (3 x 50 episodes).
+
+This is how the laptop preset's rows in the README ("Choosing the laptop preset") were
+measured: each probe trains in its own process with one thread, two probes side by side on
+the two cores (as the demo's cells run), so the time per cell is the demo's.
+
+    python -m benchmarks.preset_probe --dataset runs/laptop/datasets/<id> --out /tmp/p16 \
+        --model patch=16 --train epochs=7 --seed 42
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import fields, replace
+from typing import Any
+
+import torch
+
+from intact.evaluation import summarize
+from intact.jobs import evaluate_job, train_job
+from intact.models.world import ModelConfig
+from intact.presets import get_preset
+from intact.train import TrainConfig
+
+
+def _overrides(items: list[str], cls: type) -> dict[str, Any]:
+    """KEY=VALUE pairs typed by the dataclass's field types (int, float, str)."""
+    types = {f.name: f.type for f in fields(cls)}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, _, value = item.partition("=")
+        if key not in types:
+            raise SystemExit(f"unknown {cls.__name__} field {key!r}; allowed: {sorted(types)}")
+        kind = str(types[key])
+        out[key] = int(value) if "int" in kind else float(value) if "float" in kind else value
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--dataset", required=True, help="a dataset directory (manifest.json)")
+    ap.add_argument("--out", required=True, help="where the cell's checkpoints go")
+    ap.add_argument("--preset", default="laptop")
+    ap.add_argument("--objective", default="goal_intact")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--model", nargs="*", default=[], help="ModelConfig KEY=VALUE")
+    ap.add_argument("--train", nargs="*", default=[], help="TrainConfig KEY=VALUE")
+    ap.add_argument("--from-epoch", type=int, default=1, help="first epoch to evaluate")
+    ap.add_argument("--episodes", type=int, default=50)
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    base = get_preset(args.preset)
+    preset = replace(
+        base,
+        model=replace(base.model, **_overrides(args.model, ModelConfig)),
+        train=replace(base.train, **_overrides(args.train, TrainConfig)),
+    )
+    t0 = time.perf_counter()
+    res = train_job(
+        out_dir=args.out,
+        dataset_dir=args.dataset,
+        preset=preset,
+        objective=args.objective,
+        seed=args.seed,
+        threads=1,
+    )
+    print(f"train {time.perf_counter() - t0:.1f} s, {res.steps} steps", flush=True)
+    for ck in res.checkpoints[args.from_epoch - 1 :]:
+        rates = [
+            100
+            * summarize(
+                evaluate_job(
+                    checkpoint=ck.path,
+                    dataset_dir=args.dataset,
+                    planner="direct",
+                    eval_seed=es,
+                    episodes=args.episodes,
+                    threads=1,
+                )
+            )["success"]
+            for es in (0, 1, 42)
+        ]
+        per = ", ".join(f"{r:.1f}" for r in rates)
+        print(f"epoch {ck.epoch}: Direct {sum(rates) / 3:.2f}% (eval seeds 0, 1, 42: {per})")
+
+
+if __name__ == "__main__":
+    main()
