@@ -68,3 +68,47 @@ def test_the_multitask_paper_preset_builds_at_full_size():
     shared = sum(x.numel() for x in model.shared_parameters())
     assert shared == pytest.approx(6.29e6, rel=0.01)  # ViT-Tiny/14 + projector
     assert model.head("cube").actor.block_dim == 25 and model.head("pusht").actor.block_dim == 10
+
+
+def test_paper_presets_size_each_tasks_data_as_the_public_datasets():
+    """NOTES section 6: TwoRoom 10,000 x 100, Cube and Reacher 10,000 x 200, PushT 18,685
+    episodes (~196 steps; our expert's cap is 300)."""
+    from intact.presets import get_preset
+
+    for name in ("paper", "paper-multitask"):
+        p = get_preset(name)
+        sizes = {t: (p.data_for(t).episodes, p.data_for(t).max_steps) for t in EXPECTED_TASKS}
+        assert sizes == {
+            "tworoom": (10_000, 100),
+            "cube": (10_000, 200),
+            "reacher": (10_000, 200),
+            "pusht": (18_685, 300),
+        }, name
+
+
+def test_plan_prints_the_paper_data_sizes():
+    from typer.testing import CliRunner
+
+    from intact.cli import app
+
+    res = CliRunner().invoke(app, ["plan", str(MATRICES / "paper-factorial.yaml")])
+    assert res.exit_code == 0, res.output
+    rows = {line.split()[1]: line for line in res.output.splitlines() if line.startswith("│ ")}
+    assert "18,685" in rows["pusht"] and "300" in rows["pusht"]
+    assert "10,000" in rows["cube"] and "200" in rows["cube"]
+    assert "10,000" in rows["tworoom"] and "100" in rows["tworoom"]
+
+
+def test_the_waypoint_row_of_goal_vs_waypoint_uses_sigreg_003():
+    """The paper's table `single_chain`: "Waypoint INTACT, SIGReg 0.03"; goal INTACT keeps
+    the single-task 0.02."""
+    spec = load_matrix(MATRICES / "paper-goal-vs-waypoint.yaml").spec
+    g = expand(spec, "c0")
+    sig = {
+        j.axes["objective"]: j.config.get("objective_overrides", {}).get("sigreg_weight")
+        for j in g.trains
+    }
+    assert sig == {"waypoint_intact": 0.03, "goal_intact": None}
+
+
+EXPECTED_TASKS = ("pusht", "cube", "reacher", "tworoom")
