@@ -26,10 +26,14 @@ EPISODES = 4
 
 
 PLANNERS = "{direct: {}, pure_cem: {samples: 200, iterations: 10, elites: 20}, random: {}}"
+# The SIGINT test needs evaluations slow enough that the signal lands mid-run on a loaded
+# machine (with the fast CEM above, a busy CI box finished all 36 jobs in the window between
+# the third record and the signal): LeWM's CEM 300x30 takes seconds per job even here.
+SLOW_PLANNERS = "{direct: {}, pure_cem: {samples: 300, iterations: 30, elites: 30}, random: {}}"
 JOBS = 2 * 2 * 3 * 3  # cells x epochs x eval seeds x planners
 
 
-def _matrix(store: Path) -> str:
+def _matrix(store: Path, planners: str = PLANNERS) -> str:
     return f"""\
 name: interrupts
 store: {store}
@@ -44,7 +48,7 @@ eval:
   epochs: all
   eval_seed: [0, 1, 42]
   episodes: {EPISODES}
-  planners: {PLANNERS}
+  planners: {planners}
   resources: {{cpus: 1}}
 """
 
@@ -71,7 +75,7 @@ def _intact(*args: str) -> subprocess.Popen:
 def test_sigint_mid_evaluation_then_rerun_completes_exactly(tmp_path):
     store_dir = tmp_path / "store"
     path = tmp_path / "m.yaml"
-    path.write_text(_matrix(store_dir))
+    path.write_text(_matrix(store_dir, SLOW_PLANNERS))
     proc = _intact("run", str(path), "--no-progress")
     records = store_dir / "records"
     deadline = time.monotonic() + 240
