@@ -26,14 +26,10 @@ EPISODES = 4
 
 
 PLANNERS = "{direct: {}, pure_cem: {samples: 200, iterations: 10, elites: 20}, random: {}}"
-# The SIGINT test needs evaluations slow enough that the signal lands mid-run on a loaded
-# machine (with the fast CEM above, a busy CI box finished all 36 jobs in the window between
-# the third record and the signal): LeWM's CEM 300x30 takes seconds per job even here.
-SLOW_PLANNERS = "{direct: {}, pure_cem: {samples: 300, iterations: 30, elites: 30}, random: {}}"
 JOBS = 2 * 2 * 3 * 3  # cells x epochs x eval seeds x planners
 
 
-def _matrix(store: Path, planners: str = PLANNERS) -> str:
+def _matrix(store: Path) -> str:
     return f"""\
 name: interrupts
 store: {store}
@@ -48,7 +44,7 @@ eval:
   epochs: all
   eval_seed: [0, 1, 42]
   episodes: {EPISODES}
-  planners: {planners}
+  planners: {PLANNERS}
   resources: {{cpus: 1}}
 """
 
@@ -61,6 +57,14 @@ def _check_rows(store: Store, jobs: int) -> None:
     assert len(rows) == jobs * EPISODES
 
 
+def _default_sigint() -> None:
+    """In the child, before exec: SIGINT back to its default disposition. A test run started
+    in the background of a non-interactive shell (`cmd &` in a script, as some CI runners
+    do) inherits SIGINT ignored, and Python then never raises KeyboardInterrupt: the
+    interrupted run would finish and exit 0."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _intact(*args: str) -> subprocess.Popen:
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "MLFLOW_DISABLE_TELEMETRY": "true"}
     return subprocess.Popen(
@@ -69,13 +73,14 @@ def _intact(*args: str) -> subprocess.Popen:
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
+        preexec_fn=_default_sigint,
     )
 
 
 def test_sigint_mid_evaluation_then_rerun_completes_exactly(tmp_path):
     store_dir = tmp_path / "store"
     path = tmp_path / "m.yaml"
-    path.write_text(_matrix(store_dir, SLOW_PLANNERS))
+    path.write_text(_matrix(store_dir))
     proc = _intact("run", str(path), "--no-progress")
     records = store_dir / "records"
     deadline = time.monotonic() + 240
