@@ -110,7 +110,7 @@ LAPTOP = Preset(
     # Sized so the four-task laptop matrix fits an hour on 2 cores: Cube's MuJoCo frames cost
     # ~36 ms a row (oracle step + render), Reacher's ~2 ms, TwoRoom's ~0.1 ms.
     task_data={
-        "reacher": {"episodes": 500, "max_steps": 100},
+        "reacher": {"episodes": 1000, "max_steps": 100},
         "cube": {"episodes": 200, "max_steps": 100, "source": {"style": "play"}},
         "pusht": {"episodes": 400, "max_steps": 300},  # the expert needs ~125 rows a task
     },

@@ -1,7 +1,7 @@
 # The laptop preset on all four tasks: single-task cells, LeWM and goal-INTACT x two training
 # seeds; goal-INTACT evaluated with Direct, LeWM with pure CEM 300x30, and the random floor
 # (on the goal-INTACT checkpoints; the random planner ignores the model), official protocol.
-# Sized for about an hour on 2 cores (README).
+# 2,700 steps per cell: projected at ~76 minutes on 2 cores from the cells measured (README).
 name: laptop-4task
 store: runs/laptop-4task
 executor:
@@ -12,7 +12,7 @@ data:
   resources: {cpus: 2}          # rendering workers per dataset
 train:
   preset: laptop
-  overrides: {epochs: 3, max_steps_per_epoch: 300}   # 900 steps per cell, whatever the data size
+  overrides: {epochs: 9, max_steps_per_epoch: 300}   # 2,700 steps per cell, whatever the data size
   axes:
     seed: [0, 42]
     objective: [lewm, goal_intact]
