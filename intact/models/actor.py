@@ -54,6 +54,12 @@ INTERACTIONS: tuple[str, ...] = ("matched", "centred", "omitted")
 GOAL_INTENTS: tuple[str, ...] = ("displacement", "waypoint")
 
 
+def check_goal_intent(kind: str) -> str:
+    if kind not in GOAL_INTENTS:
+        raise ValueError(f"unknown goal intent {kind!r}; allowed: {', '.join(GOAL_INTENTS)}")
+    return kind
+
+
 def steps_left(horizon: int, step: int) -> int:
     """Steps left of an H-step segment at step k (0-based): H - k, and never below 1.
 
@@ -70,9 +76,8 @@ def goal_coordinate(z: Tensor, z_goal: Tensor, kind: str, remaining: Tensor | in
     `displacement`: m = z_g - z (the final INTACT route). `waypoint`: the equal-progress
     share m = (z_g - z) / remaining, `remaining` from `steps_left`. The one definition both
     training (`intact.objectives.goal_intent`) and every planner that calls the actor
-    (`WorldModel.goal_intent_at`) use, so what is deployed is what was trained."""
-    if kind not in GOAL_INTENTS:
-        raise ValueError(f"unknown goal intent {kind!r}; allowed: {', '.join(GOAL_INTENTS)}")
+    (`WorldModel.goal_intent_at`) use, so what is deployed is what was trained. `kind` is
+    checked where it enters (`check_goal_intent`), not on this per-step path."""
     m = z_goal - z
     return m / remaining if kind == "waypoint" else m
 

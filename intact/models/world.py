@@ -10,9 +10,9 @@ from torch import Tensor, nn
 from intact.configs import from_dict
 from intact.models.action import ActionEmbedder
 from intact.models.actor import (
-    GOAL_INTENTS,
     Call,
     IntactPredictor,
+    check_goal_intent,
     goal_coordinate,
     steps_left,
 )
@@ -126,8 +126,7 @@ class WorldModel(nn.Module):
 
     def set_goal_intent(self, kind: str, horizon: int) -> None:
         """The objective's goal intent and the H of its training windows (frames - 1)."""
-        if kind not in GOAL_INTENTS:
-            raise ValueError(f"unknown goal intent {kind!r}; allowed: {', '.join(GOAL_INTENTS)}")
+        check_goal_intent(kind)
         if int(horizon) < 1:
             raise ValueError(f"intent horizon must be >= 1, got {horizon!r}")
         self.goal_intent, self.intent_horizon = kind, int(horizon)
