@@ -1,7 +1,7 @@
 """How fast `results` answers over a large store: 10 million synthetic episode rows.
 
 Writes a hive-partitioned Parquet store (`task=<t>/objective=<o>/part-0.parquet`, every
-record field of `intact.evaluation.RECORD_FIELDS` plus planner_params, evaluator_version and
+record field of `intact.contract.RECORD_FIELDS` plus planner_params, evaluator_version and
 pair_source), then times, each the best of `--repeat` runs after one warm-up:
 
 - load: `results.load(store)` (reads every file's footer);

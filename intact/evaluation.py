@@ -3,7 +3,7 @@
 All episodes of the call run in lockstep so each planner call is batched over the episodes
 still running; an episode stops at its first success (the official "first hit" rule) or
 when its step budget is spent. One record per episode carries the fields of the record
-contract (`RECORD_FIELDS`) that the orchestrator and `results` rely on.
+contract (`intact.contract.RECORD_FIELDS`) that the orchestrator and `results` rely on.
 """
 
 from __future__ import annotations
@@ -28,30 +28,6 @@ from intact.planners import (
 from intact.provenance import code_version
 from intact.tasks import TASKS
 from intact.train import load_checkpoint
-
-# The contract: every record has at least these keys (more may follow).
-RECORD_FIELDS: tuple[str, ...] = (
-    "task",
-    "objective",
-    "train_seed",
-    "epoch",
-    "planner",
-    "protocol",
-    "eval_seed",
-    "episode",
-    "start_id",
-    "goal_id",
-    "success",
-    "steps",
-    "final_distance",
-    "planning_ms",
-    "candidates",
-    "cost_calls",
-    "checkpoint_sha256",
-    "dataset_sha256",
-    "manifest_sha256",
-    "code_version",
-)
 
 # Bumped whenever a protocol's predicate or pair rule changes, so old records never pool
 # silently with new ones.

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from intact.contract import MANIFEST_FILE
 from intact.data.collect import GeneratedDataset, generate_dataset
 from intact.data.hdf5 import EpisodeDataset
 from intact.data.manifest import load_manifest
@@ -21,8 +22,6 @@ from intact.evaluation import evaluate
 from intact.objectives import Objective, resolve_objective
 from intact.presets import Preset, get_preset
 from intact.train import MetricsCallback, TaskData, TrainResult, train, train_multitask
-
-MANIFEST_FILE = "manifest.json"
 
 
 def dataset_job(

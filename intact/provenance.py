@@ -41,15 +41,23 @@ def code_version() -> str:
 # What each job kind's outputs can depend on, as paths under intact/ (a directory stands for
 # every module in it). A dataset rests on the simulators, experts and data code; a checkpoint
 # also on the models, objectives and training loop; an episode record on all of that plus the
-# planners and the evaluator. Interface modules (the CLI, the in-process spine, this file)
+# planners and the evaluator. Interface modules (the `data` command, this file)
 # change no artifact and are left out, so editing them re-runs nothing.
 KIND_SOURCES: dict[str, tuple[str, ...]] = {
-    "dataset": ("__init__.py", "configs.py", "presets.py", "tasks", "experts", "data"),
+    "dataset": (
+        "__init__.py",
+        "configs.py",
+        "contract.py",
+        "presets.py",
+        "tasks",
+        "experts",
+        "data",
+    ),
     "train": ("models", "objectives.py", "diagnostics.py", "train.py", "jobs.py"),
     "evaluate": ("planners", "evaluation.py"),
 }
 KIND_ORDER: tuple[str, ...] = ("dataset", "train", "evaluate")
-INTERFACE_MODULES: tuple[str, ...] = ("cli.py", "spine.py", "provenance.py")
+INTERFACE_MODULES: tuple[str, ...] = ("commands.py", "provenance.py")
 
 
 class CodeIdentity(str):

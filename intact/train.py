@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from intact.configs import from_dict
+from intact.contract import DIAG_PREFIX, METRICS_FILE, SHA256_SUFFIX, checkpoint_name, state_name
 from intact.data.hdf5 import atomic_target
 from intact.data.manifest import sha256_file, write_text_atomic
 from intact.data.windows import action_stats, build_windows, gather_window
@@ -43,7 +44,6 @@ from intact.provenance import code_identity, sha256_bytes
 
 CHECKPOINT_FORMAT = "intact-checkpoint/1"
 STATE_FORMAT = "intact-train-state/1"
-METRICS_FILE = "metrics.jsonl"
 _STATE_NAME = re.compile(r"^epoch_(\d+)\.state\.pt$")
 
 MetricsCallback = Callable[[int, int, dict[str, float]], None]
@@ -133,7 +133,7 @@ def checkpoint_bytes(model: WorldModel, meta: dict[str, Any]) -> bytes:
 
 
 def _sidecar(path: Path) -> Path:
-    return path.with_name(path.name + ".sha256")
+    return path.with_name(path.name + SHA256_SUFFIX)
 
 
 def write_checkpoint_bytes(path: Path, data: bytes) -> str:
@@ -202,7 +202,7 @@ def run_fingerprint(meta_base: dict[str, Any]) -> str:
 
 
 def state_path(out_dir: str | Path, epoch: int) -> Path:
-    return Path(out_dir) / f"epoch_{epoch}.state.pt"
+    return Path(out_dir) / state_name(epoch)
 
 
 def save_train_state(
@@ -276,10 +276,10 @@ def _read_resume_point(out: Path, epoch: int, fingerprint: str) -> _ResumePoint:
     if sorted(digests) != list(range(1, epoch + 1)):
         raise ValueError("incomplete checkpoint list")
     for e in range(1, epoch):
-        path = out / f"epoch_{e}.pt"
+        path = out / checkpoint_name(e)
         if not (sha256_file(path) == digests[e] == _read_sidecar(path)):
             raise ValueError(f"{path.name} does not match")
-    path = out / f"epoch_{epoch}.pt"
+    path = out / checkpoint_name(epoch)
     data = path.read_bytes()
     if not (sha256_bytes(data) == digests[epoch] == _read_sidecar(path)):
         raise ValueError(f"{path.name} does not match")
@@ -607,7 +607,7 @@ def _train(
     fingerprint = run_fingerprint(meta_base)
     point, (model, opt, rng, sig_gen) = _resume(out, fingerprint, train_cfg.epochs, fresh, device)
     digests = dict(point.checkpoints) if point else {}
-    checkpoints = [Checkpoint(out / f"epoch_{e}.pt", d, e) for e, d in sorted(digests.items())]
+    checkpoints = [Checkpoint(out / checkpoint_name(e), d, e) for e, d in sorted(digests.items())]
     step = point.step if point else 0
     last: dict[str, float] = dict(point.final_metrics) if point else {}
     resumed_from = point.epoch if point else 0
@@ -643,7 +643,7 @@ def _train(
             a = head.normalize_block(torch.from_numpy(acts).to(device))
             a_prev = head.normalize_block(torch.from_numpy(prev).to(device))
             for k, v in actor_diagnostics(head, objective, z, a, a_prev).items():
-                out_d[f"diag/{pre}{k}"] = v
+                out_d[f"{DIAG_PREFIX}{pre}{k}"] = v
         model.train()
         return out_d
 
@@ -707,7 +707,7 @@ def _train(
                     if on_metrics:
                         on_metrics(step, epoch, last)
             model.eval()
-            path = out / f"epoch_{epoch}.pt"
+            path = out / checkpoint_name(epoch)
             data = checkpoint_bytes(model, {**meta_base, "epoch": epoch, "step": step})
             model.train()
             digests[epoch] = sha256_bytes(data)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from intact.contract import CHECKPOINTS_DIR, DATASETS_DIR, METRICS_FILE
 from orchestrator.graph import (
     DEFAULT_THREADS,
     EvalSlot,
@@ -24,7 +25,7 @@ from orchestrator.graph import (
     expand,
     torch_threads,
 )
-from orchestrator.monitor import METRICS_FILE, MetricsTail, RunProgress
+from orchestrator.monitor import MetricsTail, RunProgress
 from orchestrator.spec import LoadedMatrix, MatrixSpec
 from orchestrator.store import Store
 from orchestrator.tracking import Tracker
@@ -70,7 +71,7 @@ def train_kwargs(train: Job, ds_dir: dict[str, Path], store: Store) -> dict[str,
     cfg = train.config
     dirs = {task: str(ds_dir[i]) for task, i in dataset_inputs(train).items()}
     kw: dict[str, Any] = {
-        "out_dir": str(store.local_dir("checkpoints", train.id)),
+        "out_dir": str(store.local_dir(CHECKPOINTS_DIR, train.id)),
         "preset": get_preset(cfg["preset"]),
         # the config's overrides already hold the preset's objective defaults
         "objective": resolve_objective(
@@ -193,7 +194,7 @@ def run_matrix(
     prog.stage("train", len(graph.trains))
     prog.stage("evaluate", len(graph.evals))
     for ds in graph.datasets:
-        ds_dir[ds.id] = store.local_dir("datasets", ds.id)
+        ds_dir[ds.id] = store.local_dir(DATASETS_DIR, ds.id)
         if store.dataset_done(ds.id):
             report.skipped["dataset"] += 1
         else:

@@ -26,8 +26,6 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
-METRICS_FILE = "metrics.jsonl"
-
 
 class MetricsTail:
     """New complete JSON lines of one metrics file since the last call.

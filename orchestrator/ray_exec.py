@@ -25,6 +25,7 @@ os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 
 import ray  # noqa: E402
 
+from intact.contract import DATASETS_DIR, METRICS_FILE  # noqa: E402
 from orchestrator.graph import EvalSlot, Job, dataset_inputs, expand, torch_threads  # noqa: E402
 from orchestrator.local import (  # noqa: E402
     RunReport,
@@ -40,7 +41,7 @@ from orchestrator.local import (  # noqa: E402
     train_name,
     train_params,
 )
-from orchestrator.monitor import METRICS_FILE, MetricsTail, RunProgress  # noqa: E402
+from orchestrator.monitor import MetricsTail, RunProgress  # noqa: E402
 from orchestrator.spec import LoadedMatrix  # noqa: E402
 from orchestrator.store import Store  # noqa: E402
 from orchestrator.tracking import Tracker  # noqa: E402
@@ -141,7 +142,7 @@ def run_matrix_ray(
         say(f"[red]failed[/] {kind} {job_id}: {type(cause).__name__}: {cause}")
 
     # 1. datasets (every later job needs them)
-    ds_dir = {ds.id: store.local_dir("datasets", ds.id) for ds in graph.datasets}
+    ds_dir = {ds.id: store.local_dir(DATASETS_DIR, ds.id) for ds in graph.datasets}
     todo_ds = [ds for ds in graph.datasets if not store.dataset_done(ds.id)]
     report.skipped["dataset"] += len(graph.datasets) - len(todo_ds)
     prog.stage("dataset", len(graph.datasets), len(graph.datasets) - len(todo_ds))

@@ -8,9 +8,9 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from intact.contract import CHECKPOINTS_DIR, METRICS_FILE
 from orchestrator.graph import JobGraph
 from orchestrator.local import train_done, train_name
-from orchestrator.monitor import METRICS_FILE
 from orchestrator.store import Failure, Store
 
 
@@ -83,7 +83,7 @@ def matrix_state(graph: JobGraph, store: Store, code: str, epochs: int) -> Matri
         kinds["train"].done += done
         if not done:
             failed(tr.id, "train")
-        ck_dir = Path(store.local_dir("checkpoints", tr.id))
+        ck_dir = Path(store.local_dir(CHECKPOINTS_DIR, tr.id))
         got = sum(store.checkpoint(tr.id, e) is not None for e in range(1, epochs + 1))
         last = _last_metrics(ck_dir / METRICS_FILE) or {}
         state.cells.append(

@@ -26,8 +26,17 @@ import pyarrow as pa
 import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
-RECORDS_DIR = "records"
-LEDGER_DIR = "ledger"
+from intact.contract import (
+    CHECKPOINTS_DIR,
+    DATASETS_DIR,
+    LEDGER_DIR,
+    MANIFEST_FILE,
+    RECORDS_DIR,
+    SHA256_SUFFIX,
+    STORE_DIRS,
+    SUMS_FILE,
+    checkpoint_name,
+)
 
 
 @dataclass(frozen=True)
@@ -45,7 +54,7 @@ class Store:
             text = str(Path(text).resolve())
         self.fs, self.base = pafs.FileSystem.from_uri(text)
         self.root = text
-        for sub in (RECORDS_DIR, LEDGER_DIR, "datasets", "checkpoints"):
+        for sub in STORE_DIRS:
             self.fs.create_dir(self._p(sub), recursive=True)
 
     def _p(self, *parts: str) -> str:
@@ -60,13 +69,13 @@ class Store:
         return path
 
     def dataset_done(self, dataset_id: str) -> bool:
-        d = Path(self._p("datasets", dataset_id))
-        return (d / "manifest.json").exists() and (d / "SHA256SUMS").exists()
+        d = Path(self._p(DATASETS_DIR, dataset_id))
+        return (d / MANIFEST_FILE).exists() and (d / SUMS_FILE).exists()
 
     def checkpoint(self, train_id: str, epoch: int) -> tuple[Path, str] | None:
         """(path, sha256) of a finished epoch checkpoint, or None."""
-        path = Path(self._p("checkpoints", train_id, f"epoch_{epoch}.pt"))
-        side = path.with_name(path.name + ".sha256")
+        path = Path(self._p(CHECKPOINTS_DIR, train_id, checkpoint_name(epoch)))
+        side = path.with_name(path.name + SHA256_SUFFIX)
         if not (path.exists() and side.exists()):
             return None
         return path, side.read_text().split()[0]

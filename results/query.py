@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import duckdb
 import pyarrow as pa
 
+from intact.contract import RECORDS_DIR
 from results.errors import ResultsError
 
 if TYPE_CHECKING:
@@ -48,7 +49,7 @@ def to_arrow(con: duckdb.DuckDBPyConnection, sql: str, params: Sequence[Any] = (
 
 
 def load(source: Any, *, name: str | None = None) -> Results:
-    """Records from anything with the record columns (`intact.evaluation.RECORD_FIELDS`):
+    """Records from anything with the record columns (`intact.contract.RECORD_FIELDS`):
 
     - a store directory (its `records/*.parquet`), or any directory of Parquet files, hive
       partitions (`task=pusht/part.parquet`) included;
@@ -108,7 +109,7 @@ def _attach_path(con: duckdb.DuckDBPyConnection, path: Path) -> str:
     if not path.exists():
         raise ResultsError(f"{path}: no such file or directory")
     if path.is_dir():
-        store_records = path / "records"
+        store_records = path / RECORDS_DIR
         if store_records.is_dir():  # a store: one flat folder of evaluation files
             files = sorted(str(p) for p in store_records.glob("*.parquet"))
             if not files:

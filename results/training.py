@@ -15,16 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from intact.contract import DIAG_COLUMNS, DIAG_PREFIX
 from results.render import MISSING, csv_text, latex, markdown, text_table
-
-DIAG_COLUMNS: tuple[str, ...] = (
-    "shared_fraction",
-    "grad_cosine",
-    "shuffle_goal_mae",
-    "consistency_mse",
-    "local_nll",
-    "goal_nll",
-)
 
 
 @dataclass(frozen=True)
@@ -70,7 +62,7 @@ def diagnostics_rows(
             warnings.append(f"{c.objective} seed {c.seed}: epoch {e} not logged")
             continue
         for key, v in row.items():
-            if not key.startswith("diag/"):
+            if not key.startswith(DIAG_PREFIX):
                 continue
             parts = key.split("/")
             task, name = (parts[1], parts[2]) if len(parts) == 3 else ("", parts[1])
@@ -78,7 +70,7 @@ def diagnostics_rows(
             values.setdefault(group, {}).setdefault(name, []).append(float(v))
             if c.seed not in seeds.setdefault(group, []):
                 seeds[group].append(c.seed)
-        if not any(k.startswith("diag/") for k in row):
+        if not any(k.startswith(DIAG_PREFIX) for k in row):
             values.setdefault((c.objective, ""), {})
     multitask = any(task for _, task in values)
     header = ["objective", *(["task"] if multitask else []), *DIAG_COLUMNS, "seeds"]

@@ -1,25 +1,28 @@
 from typer.testing import CliRunner
 
-from intact.cli import app
+from cli.main import app
 
 runner = CliRunner()
 
 
-def test_bad_preset_exits_2_and_writes_nothing(tmp_path):
-    out = tmp_path / "run"
-    res = runner.invoke(app, ["tworoom", "--out", str(out), "--preset", "huge"])
+def test_bad_options_exit_2_on_stderr_all_at_once_and_write_nothing(tmp_path):
+    out = tmp_path / "data"
+    res = runner.invoke(
+        app, ["data", "nope", "--out", str(out), "--preset", "huge", "--episodes", "0"]
+    )
     assert res.exit_code == 2
-    assert "allowed" in res.output and "laptop" in res.output
+    assert res.stdout == ""
+    lines = res.stderr.splitlines()
+    assert any("TASK: unknown task 'nope'" in ln and "tworoom" in ln for ln in lines)
+    assert any("--preset: unknown preset 'huge'" in ln and "laptop" in ln for ln in lines)
+    assert any("--episodes: must be >= 1" in ln for ln in lines)
     assert not out.exists()
 
 
-def test_bad_seeds_exit_2(tmp_path):
-    out = tmp_path / "run"
-    res = runner.invoke(app, ["tworoom", "--out", str(out), "--train-seeds", "0,x"])
-    assert res.exit_code == 2 and "--train-seeds" in res.output
-    res = runner.invoke(app, ["tworoom", "--out", str(out), "--episodes", "0"])
-    assert res.exit_code == 2 and "--episodes" in res.output
-    assert not out.exists()
+def test_click_usage_errors_are_one_line_on_stderr():
+    res = runner.invoke(app, ["plan", "--no-such-option"])
+    assert res.exit_code == 2 and res.stdout == ""
+    assert res.stderr.strip().splitlines() == ["intact plan: No such option: --no-such-option"]
 
 
 def test_plan_counts_the_laptop_matrix():
@@ -36,16 +39,11 @@ def test_plan_rejects_a_malformed_matrix_with_exit_2(tmp_path):
         "eval: {eval_seed: [0], planners: {direct: {}}}\n"
     )
     res = runner.invoke(app, ["plan", str(bad)])
-    assert res.exit_code == 2
-    assert "bad.yaml:2: train.axes.objective[0]: unknown name 'nope'" in res.output
+    assert res.exit_code == 2 and res.stdout == ""
+    assert "bad.yaml:2: train.axes.objective[0]: unknown name 'nope'" in res.stderr
 
 
 def test_data_command_generates_a_task_dataset_with_progress(tmp_path):
-    from typer.testing import CliRunner
-
-    from intact.cli import app
-
-    runner = CliRunner()
     out = tmp_path / "pt"
     res = runner.invoke(
         app, ["data", "pusht", "--out", str(out), "--preset", "smoke", "--workers", "1"]

@@ -68,7 +68,7 @@ def _default_sigint() -> None:
 def _intact(*args: str) -> subprocess.Popen:
     env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "MLFLOW_DISABLE_TELEMETRY": "true"}
     return subprocess.Popen(
-        [sys.executable, "-m", "intact.cli", *args],
+        [sys.executable, "-m", "cli", *args],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,

@@ -84,7 +84,7 @@ def test_a_failing_job_is_recorded_and_the_rest_goes_on(toy_matrix, monkeypatch)
 def test_cli_run_resume_and_results_table(toy_matrix):
     from typer.testing import CliRunner
 
-    from intact.cli import app
+    from cli.main import app
 
     loaded, store = toy_matrix
     runner = CliRunner()
@@ -105,7 +105,7 @@ def test_cli_run_resume_and_results_table(toy_matrix):
 def test_the_cli_prints_one_table_per_protocol(toy_matrix, tmp_path):
     from typer.testing import CliRunner
 
-    from intact.cli import app
+    from cli.main import app
 
     loaded, store = toy_matrix
     text = loaded.path.read_text().replace("eval:\n", "eval:\n  protocol: [official, strict]\n")

@@ -89,7 +89,7 @@ def test_paper_presets_size_each_tasks_data_as_the_public_datasets():
 def test_plan_prints_the_paper_data_sizes():
     from typer.testing import CliRunner
 
-    from intact.cli import app
+    from cli.main import app
 
     res = CliRunner().invoke(app, ["plan", str(MATRICES / "paper-factorial.yaml")])
     assert res.exit_code == 0, res.output

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from intact.evaluation import RECORD_FIELDS
+from intact.contract import RECORD_FIELDS
 from intact.jobs import dataset_job, evaluate_job, train_job
 from intact.presets import Preset
 from results.table import success_table

@@ -54,9 +54,9 @@ def test_each_job_kind_rests_on_its_own_sources(tmp_path, monkeypatch):
     assert again["dataset"] == base["dataset"] and again["train"] != base["train"]
     edit("tasks/pusht.py")
     assert kinds()["dataset"] != base["dataset"]
-    before_cli = kinds()
-    edit("cli.py")
-    assert kinds() == before_cli, "the CLI changes no artifact"
+    before_commands = kinds()
+    edit("commands.py")
+    assert kinds() == before_commands, "the data command changes no artifact"
     P.code_identity.cache_clear()
 
 

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 import torch
 
+from intact.contract import METRICS_FILE
 from intact.objectives import get_objective
-from intact.train import METRICS_FILE, TrainConfig, state_path, train
+from intact.train import TrainConfig, state_path, train
 
 EPOCHS = 3
 

@@ -27,6 +27,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from intact.contract import MANIFEST_FILE, SUMS_FILE
 from intact.data.hdf5 import LAYOUT, DatasetWriter, canonical_names, pixel_chunk_rows
 from intact.data.manifest import (
     SPLIT_FRACTIONS,
@@ -38,8 +39,6 @@ from intact.data.manifest import (
     write_text_atomic,
 )
 
-MANIFEST_FILE = "manifest.json"
-SUMS_FILE = "SHA256SUMS"
 EPISODE_STREAM = 0
 SPLIT_STREAM = 1
 # The evaluation seeds of the paper's protocol; every dataset's manifest draws pairs for each.

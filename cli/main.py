@@ -1,0 +1,95 @@
+"""`intact`: the composition root. It adds each room's commands to one application and owns
+the one error path; it holds no logic of its own.
+
+- `data` (science only) comes from `intact.commands`;
+- `run`, `plan`, `status` come from `orchestrator.commands`;
+- `results ...` comes from `results.commands`, reading matrices through the orchestrator's
+  store (the analysis room never imports the orchestrator).
+
+Every user error (a bad option, a malformed matrix, unreadable records) reaches `RootGroup`
+as an exception and leaves as lines on stderr with exit code 2; a bug still shows its
+traceback."""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+import typer
+from rich.console import Console
+
+from intact import commands as science
+from orchestrator import commands as matrices
+from orchestrator.spec import MatrixError
+from results import ResultsError
+from results import commands as analysis
+
+# The errors a user can fix: each carries a message naming the file, line, key or option.
+USER_ERRORS: tuple[type[Exception], ...] = (MatrixError, ResultsError)
+
+
+def _user_error(exc: Exception) -> str:
+    """The lines for a user error: our own messages as written, the parser's (an unknown
+    option, a missing argument) after the command they belong to."""
+    if not isinstance(exc, typer.TyperException):
+        return str(exc)
+    ours = isinstance(exc, typer.BadParameter) and exc.param is None and not exc.param_hint
+    text = exc.message if ours else exc.format_message()
+    ctx = getattr(exc, "ctx", None)
+    if not text.strip():
+        return ""  # typer prints the help of a bare `intact` itself
+    return f"{ctx.command_path}: {text}" if ctx is not None and not ours else text
+
+
+class RootGroup(typer.core.TyperGroup):
+    """Runs a command and maps its user errors to stderr and exit code 2."""
+
+    def main(
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,  # always `intact`, so messages name the real command
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        **extra: Any,
+    ) -> Any:
+        try:
+            rv = super().main(args, "intact", complete_var, standalone_mode=False, **extra)
+            code = rv if isinstance(rv, int) else 0
+        except (typer.TyperException, *USER_ERRORS) as exc:
+            text = _user_error(exc)
+            if text:
+                typer.echo(text, err=True)
+            code = 2
+        except typer.Abort:
+            code = 1
+        if standalone_mode:
+            sys.exit(code)
+        return code
+
+
+app = typer.Typer(
+    cls=RootGroup,
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="INTACT world-model experiments, reproducibly, from a laptop to a cluster.",
+)
+console = Console()
+_matrix_source = matrices.StoreMatrices()
+science.register(app, console)
+matrices.register(
+    app,
+    console,
+    after_run=lambda matrix, store: analysis.matrix_table(_matrix_source, matrix, store),
+)
+app.add_typer(analysis.build(_matrix_source), name="results")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The console script's entry point; returns the exit code."""
+    return int(app(args=argv, standalone_mode=False) or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

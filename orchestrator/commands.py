@@ -1,0 +1,242 @@
+"""The matrix commands of `intact`: run, plan and status, and the matrix source the results
+commands read a matrix's records and training cells through.
+
+Bad input raises `MatrixError` or `typer.BadParameter`; the console script turns either into
+lines on stderr and exit code 2, so no command here prints an error of its own."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from intact.contract import CHECKPOINTS_DIR, METRICS_FILE, REPORT_DIR
+from orchestrator.graph import JobGraph, expand
+from orchestrator.spec import LoadedMatrix, load_matrix
+from orchestrator.status import MatrixState, matrix_state
+from orchestrator.store import Store
+
+MatrixArg = Annotated[Path, typer.Argument(help="The matrix YAML file.")]
+StoreOpt = Annotated[Path | None, typer.Option(help="Store directory (default: the matrix's).")]
+
+# What `intact run` calls when a run ends: print the matrix's table (the results room's).
+AfterRun = Callable[[Path, Path | None], None]
+
+
+def _code() -> str:
+    from intact.provenance import code_identity
+
+    return code_identity()
+
+
+@dataclass(frozen=True)
+class MatrixRecords:
+    """A matrix's records in its store (`results.commands.MatrixRecords`)."""
+
+    sources: list[str] | Any
+    name: str
+    about: list[str]
+    report_dir: Path
+    empty_reason: str = ""
+
+
+@dataclass
+class Opened:
+    """A validated matrix with its store, the code identity and the expanded graph."""
+
+    loaded: LoadedMatrix
+    store: Store
+    code: str
+    graph: JobGraph = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.graph = expand(self.loaded.spec, self.code)
+
+
+def open_matrix(matrix: Path, store: Path | None) -> Opened:
+    loaded = load_matrix(matrix)
+    return Opened(loaded, Store(store or loaded.spec.store_path), _code())
+
+
+class StoreMatrices:
+    """The results room's `MatrixSource`: a matrix's records and cells, read from its store."""
+
+    def records(self, matrix: Path, store: Path | None) -> MatrixRecords:
+        o = open_matrix(matrix, store)
+        return matrix_records(o)
+
+    def cells(self, matrix: Path, store: Path | None) -> list[tuple[str, int, Path]]:
+        o = open_matrix(matrix, store)
+        return [
+            (
+                str(t.axes["objective"]),
+                int(t.axes["seed"]),
+                Path(o.store.local_dir(CHECKPOINTS_DIR, t.id)) / METRICS_FILE,
+            )
+            for t in o.graph.trains
+        ]
+
+
+def matrix_records(o: Opened) -> MatrixRecords:
+    """This matrix's records only (a store may hold several matrices' and code versions')."""
+    import pyarrow.fs as pafs
+
+    from orchestrator.local import matrix_eval_ids
+
+    st = o.store
+    about = [f"matrix `{o.loaded.spec.name}` ({o.loaded.path})", f"store `{st.root}`"]
+    report_dir = Path(st.root) / REPORT_DIR
+    ids = matrix_eval_ids(o.graph, st, o.code) & st.done_evals()
+    if not ids:
+        other = len(st.done_evals())
+        hint = (
+            f" ({other} evaluation files in the store belong to other matrices or code "
+            "versions: job ids include the code version, so edited code runs anew)"
+            if other
+            else ""
+        )
+        return MatrixRecords([], "", about, report_dir, f"no records yet for this matrix{hint}")
+    name = f"{st.root}/records"
+    if isinstance(st.fs, pafs.LocalFileSystem):
+        return MatrixRecords([st.records_path(i) for i in sorted(ids)], name, about, report_dir)
+    return MatrixRecords(st.read_records(ids), name, about, report_dir)
+
+
+def _state(o: Opened) -> MatrixState:
+    from dataclasses import replace
+
+    from intact.presets import get_preset
+
+    spec = o.loaded.spec
+    epochs = replace(get_preset(spec.train.preset).train, **spec.train.overrides).epochs
+    return matrix_state(o.graph, o.store, o.code, epochs)
+
+
+def _data_table(graph: JobGraph) -> Table:
+    """The size of every dataset the matrix generates, as its preset (or `data.episodes`)
+    sets it for that task: a paper-size run shows the public datasets' sizes here."""
+    from intact.presets import get_preset
+
+    table = Table(title="datasets", title_justify="left")
+    for col in ("task", "preset", "episodes", "max steps", "px", "split"):
+        table.add_column(col, justify="left" if col in ("task", "preset") else "right")
+    for job in graph.datasets:
+        cfg = job.config
+        d = get_preset(cfg["preset"]).data_for(cfg["task"])
+        split = "/".join(f"{f:g}" for f in d.split)
+        episodes = int(cfg.get("episodes", d.episodes))
+        table.add_row(
+            cfg["task"], cfg["preset"], f"{episodes:,}", str(d.max_steps), str(d.resolution), split
+        )
+    return table
+
+
+def _kinds_table(title: str, state: MatrixState) -> Table:
+    table = Table(title=title, title_justify="left")
+    for col in ("kind", "jobs", "done", "failed", "to run"):
+        table.add_column(col, justify="left" if col == "kind" else "right")
+    for kind, k in state.kinds.items():
+        table.add_row(kind, str(k.total), str(k.done), str(k.failed), str(k.to_run))
+    return table
+
+
+def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
+    """Adds run, plan and status to `app`; `after_run` prints the table a run ends with."""
+
+    @app.command()
+    def run(
+        matrix: MatrixArg,
+        store: StoreOpt = None,
+        address: Annotated[
+            str | None, typer.Option(help="Ray cluster address (default: the matrix's executor).")
+        ] = None,
+        local: Annotated[bool, typer.Option(help="Serial in-process executor, no Ray.")] = False,
+        progress: Annotated[bool, typer.Option(help="Progress bars per stage with an ETA.")] = True,
+    ) -> None:
+        """Run what the store does not hold yet: on Ray (a local one on 127.0.0.1 unless an
+        address is given), or serially in-process with --local. Interrupt at any time: what
+        finished is kept and a re-run resumes."""
+        from orchestrator.monitor import RunProgress
+        from orchestrator.tracking import Tracker
+
+        loaded = load_matrix(matrix)
+        spec = loaded.spec
+        st = Store(store or spec.store_path)
+        if local:
+            from orchestrator.local import run_matrix
+        else:
+            addr = address or spec.executor.ray.address
+            if addr:
+                os.environ["RAY_ADDRESS"] = addr  # read by orchestrator.ray_exec at import
+            from orchestrator.ray_exec import run_matrix_ray as run_matrix
+        prog = RunProgress(console, enabled=progress)
+        tracker = Tracker(
+            st.root, spec.name, uri=spec.tracking.uri, log=prog.log, enabled=spec.tracking.enabled
+        )
+        t0 = time.perf_counter()
+        try:
+            with prog.running():
+                rep = run_matrix(loaded, st, _code(), progress=prog, tracker=tracker)
+        except KeyboardInterrupt:
+            console.print(
+                "[yellow]interrupted[/]: finished jobs are in the store; run the same command "
+                "again to resume"
+            )
+            raise typer.Exit(130) from None
+        console.print(
+            f"ran {dict(rep.ran)}, already done {dict(rep.skipped)}, failed {len(rep.failed)}"
+            f"{f', blocked {rep.blocked}' if rep.blocked else ''} "
+            f"in {time.perf_counter() - t0:.1f} s"
+        )
+        after_run(matrix, store)
+        if rep.failed:
+            console.print(f"failures are listed by `intact status {matrix}`")
+            raise typer.Exit(1)
+
+    @app.command()
+    def plan(matrix: MatrixArg, store: StoreOpt = None) -> None:
+        """Validate a matrix and show the jobs it expands to per kind: done, failed, to run."""
+        o = open_matrix(matrix, store)
+        state = _state(o)
+        title = f"{matrix}: matrix {o.loaded.spec.name!r}, store {o.store.root}"
+        console.print(_kinds_table(title, state))
+        console.print(_data_table(o.graph))
+        if state.waiting:
+            console.print(
+                f"{state.waiting} evaluations wait for checkpoints that training will write",
+                highlight=False,
+            )
+
+    @app.command()
+    def status(matrix: MatrixArg, store: StoreOpt = None) -> None:
+        """Where a matrix stands, from the store: jobs per kind, each training cell's
+        progress, and every failure with its error (the traceback is in the store's
+        ledger)."""
+        o = open_matrix(matrix, store)
+        state = _state(o)
+        console.print(_kinds_table(f"matrix {o.loaded.spec.name!r}, store {o.store.root}", state))
+        cells = Table(title="training cells", title_justify="left")
+        for col in ("cell", "epochs", "step", "state"):
+            cells.add_column(col)
+        for c in state.cells:
+            step = f"{c.step}/{c.total_steps}" if c.step is not None else "-"
+            cells.add_row(
+                c.name,
+                f"{c.epochs_done}/{c.epochs}",
+                step,
+                "done" if c.done else ("started" if c.step is not None else "not started"),
+            )
+        console.print(cells)
+        for f in state.failures:
+            console.print(
+                f"[red]failed[/] {f.job_id} ({f.attempts} attempt(s)): {f.error}", highlight=False
+            )
+        if state.failures:
+            console.print(f"tracebacks: {o.store.root}/ledger/<job-id>.json", highlight=False)

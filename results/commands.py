@@ -1,0 +1,393 @@
+"""The `intact results` commands: tables, paired tests, correlations, plots, reports and the
+training diagnostics, from per-episode records.
+
+The analysis room knows records, not matrices: when SOURCE is a matrix YAML, the records
+and training cells come from a `MatrixSource` the console script hands in (the
+orchestrator's), so this module imports nothing from the other rooms. Bad input raises
+`typer.BadParameter` or `ResultsError`; the console script turns both into one line on stderr
+and exit code 2."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, Protocol
+
+import typer
+
+from results import ResultsError, load
+from results.query import Results
+
+MACHINE_FORMATS = ("csv", "json", "latex", "html")
+
+
+class MatrixRecords(Protocol):
+    """A matrix's records as the orchestrator finds them in its store: what `results.load`
+    reads (Parquet files or an Arrow table), how a report names them, and where its report
+    goes by default. `sources` is empty, with `empty_reason`, before any evaluation lands."""
+
+    sources: Sequence[str] | Any
+    name: str
+    about: list[str]
+    report_dir: Path
+    empty_reason: str
+
+
+class MatrixSource(Protocol):
+    """What the analysis needs of a matrix; the orchestrator provides it."""
+
+    def records(self, matrix: Path, store: Path | None) -> MatrixRecords: ...
+
+    def cells(self, matrix: Path, store: Path | None) -> list[tuple[str, int, Path]]:
+        """(objective, training seed, metrics file) of every training cell."""
+        ...
+
+
+StoreOpt = Annotated[Path | None, typer.Option(help="Store directory (default: the matrix's).")]
+SourceArg = Annotated[
+    Path,
+    typer.Argument(
+        help="A matrix YAML (its records in its store), or records from anywhere: a store, "
+        "a directory of Parquet files (hive partitions too), a .parquet or .csv file."
+    ),
+]
+FilterOpt = Annotated[
+    list[str] | None,
+    typer.Option("--filter", "-f", help="KEY=VALUE[,VALUE...]; repeat for several columns."),
+]
+FormatOpt = Annotated[str, typer.Option(help="text, markdown, csv, json, latex or html.")]
+PoolOpt = Annotated[bool, typer.Option(help="Pool different protocols (never done unless asked).")]
+
+
+def is_matrix(path: Path) -> bool:
+    return path.suffix.lower() in (".yaml", ".yml")
+
+
+@dataclass
+class Loaded:
+    """Records ready to query, with the lines a report says about them; `results` is None
+    (with `empty_reason`) for a matrix that has no records yet."""
+
+    results: Results | None
+    about: list[str]
+    report_dir: Path
+    empty_reason: str = ""
+
+
+def load_source(source: Path, store: Path | None, matrices: MatrixSource) -> Loaded:
+    """A matrix's records from its store, or any records file or directory."""
+    if is_matrix(source):
+        recs = matrices.records(source, store)
+        if not recs.sources:
+            return Loaded(None, recs.about, recs.report_dir, recs.empty_reason)
+        return Loaded(load(recs.sources, name=recs.name), recs.about, recs.report_dir)
+    if store is not None:
+        raise typer.BadParameter(
+            "--store: only with a matrix YAML; give the store itself as SOURCE"
+        )
+    return Loaded(load(source), [f"records `{source}`"], Path("report"))
+
+
+def assignments(option: str, items: list[str] | None) -> dict[str, list[str]]:
+    """`KEY=VALUE[,VALUE...]` per item (the value may itself hold `=`, as JSON does)."""
+    out: dict[str, list[str]] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip() or not value:
+            raise typer.BadParameter(f"{option}: expected KEY=VALUE[,VALUE...], got {item!r}")
+        out[key.strip()] = value.split(",")
+    return out
+
+
+def one_each(option: str, items: list[str] | None) -> dict[str, str]:
+    """A condition of a paired test: one value per column (--a planner=direct)."""
+    conds = assignments(option, items)
+    if not conds or any(len(v) != 1 for v in conds.values()):
+        raise typer.BadParameter(
+            f"{option}: expected KEY=VALUE with one value per key, got {items!r}"
+        )
+    return {k: v[0] for k, v in conds.items()}
+
+
+def axes(text: str) -> tuple[str, ...]:
+    return tuple(a.strip() for a in text.split(",") if a.strip())
+
+
+def check_format(fmt: str, allowed: Sequence[str] | None = None) -> None:
+    from results.render import FORMATS
+
+    allowed = tuple(allowed or FORMATS)
+    if fmt not in allowed:
+        raise typer.BadParameter(f"--format: unknown {fmt!r}; allowed: {', '.join(allowed)}")
+
+
+def emit(text: str, warnings: list[str], fmt: str) -> None:
+    """Rendered output on stdout; for the machine formats the warnings go to stderr so the
+    output stays parseable (text and Markdown carry them under the table)."""
+    typer.echo(text, nl=False)
+    if fmt in MACHINE_FORMATS:
+        for w in warnings:
+            typer.echo(f"warning: {w}", err=True)
+
+
+def print_tables(
+    q: Results,
+    fmt: str,
+    rows: tuple[str, ...] = ("objective", "planner"),
+    columns: tuple[str, ...] = ("task",),
+    metric: str = "success",
+    pooled: bool = False,
+    pool_protocols: bool = False,
+) -> None:
+    """One table per protocol, evaluator version and pair source unless they are axes,
+    filtered or explicitly pooled: official and corrected scores are never pooled."""
+    from results.aggregate import PROTOCOL
+    from results.render import render
+
+    split = [] if pool_protocols else [c for c in PROTOCOL if c not in (*rows, *columns)]
+    parts = q.partitions(*[c for c in split if c not in q.filters])
+    for values, part in parts:
+        t = part.table(rows, columns, metric=metric, pooled=pooled, pool_protocols=pool_protocols)
+        plain = values.get("protocol") == "official" and values.get("pair_source", "all") in (
+            "all", None
+        )  # fmt: skip
+        if values and (len(parts) > 1 or not plain):
+            title = ", ".join(f"{k} {v}" for k, v in values.items())
+            typer.echo(title if fmt in ("text", "markdown") else f"# {title}")
+        emit(render(t, fmt), t.warnings, fmt)
+
+
+def matrix_table(matrices: MatrixSource, matrix: Path, store: Path | None) -> None:
+    """The success table a matrix run ends with (the one `intact results table` prints)."""
+    got = load_source(matrix, store, matrices)
+    if got.results is None:
+        typer.echo(got.empty_reason)
+        return
+    print_tables(got.results, "text")
+
+
+def build(matrices: MatrixSource) -> typer.Typer:
+    """The `results` command group, reading matrices through `matrices`."""
+    app = typer.Typer(
+        no_args_is_help=True,
+        help="Tables, paired tests, correlations, plots and reports from per-episode records.",
+    )
+
+    def records_or_exit(source: Path, store: Path | None, *, empty_code: int) -> Loaded:
+        got = load_source(source, store, matrices)
+        if got.results is None:
+            typer.echo(got.empty_reason)
+            raise typer.Exit(empty_code)
+        return got
+
+    @app.command("table")
+    def table(
+        source: SourceArg,
+        store: StoreOpt = None,
+        format: FormatOpt = "text",
+        protocol: Annotated[
+            str | None, typer.Option(help="Only this protocol (default: one table per protocol).")
+        ] = None,
+        rows: Annotated[str, typer.Option(help="Row axes, comma-separated.")] = "objective,planner",
+        columns: Annotated[str, typer.Option(help="Column axes, comma-separated.")] = "task",
+        metric: Annotated[str, typer.Option(help="A record column: success, planning_ms, ...")] = (
+            "success"
+        ),
+        filter: FilterOpt = None,
+        pooled: Annotated[bool, typer.Option(help="Success pooled over all episodes.")] = False,
+        pool_protocols: PoolOpt = False,
+    ) -> None:
+        """A table of the reporting contract: per cell the mean ± sample std over training
+        seeds of per-checkpoint means over evaluation seeds; macro and worst over the
+        columns; `--` for a missing cell; warnings for groups missing seeds or episodes."""
+        check_format(format)
+        conds = assignments("--filter", filter)
+        q = records_or_exit(source, store, empty_code=0).results
+        assert q is not None
+        q = q.filter(conds)
+        if protocol is not None:
+            q = q.filter(protocol=protocol)
+        print_tables(q, format, axes(rows), axes(columns), metric, pooled, pool_protocols)
+
+    @app.command("compare")
+    def compare(
+        source: SourceArg,
+        a: Annotated[list[str], typer.Option("--a", help="Condition a: KEY=VALUE (repeatable).")],
+        b: Annotated[list[str], typer.Option("--b", help="Condition b: KEY=VALUE (repeatable).")],
+        store: StoreOpt = None,
+        filter: FilterOpt = None,
+        format: FormatOpt = "text",
+        within: Annotated[
+            str, typer.Option(help="Pair within these columns and pool over them.")
+        ] = "task",
+        boot: Annotated[int, typer.Option(help="Cluster-bootstrap resamples.")] = 10_000,
+        seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
+        pool_protocols: PoolOpt = False,
+    ) -> None:
+        """Paired comparison on matched episodes (task, training seed, evaluation seed,
+        episode): exact McNemar with the counts of each flip, and the paired difference in
+        success with a cluster-bootstrap CI over training runs. Example: --a planner=direct
+        --b planner=pure_cem --filter objective=goal_intact."""
+        from results.render import render
+
+        check_format(format)
+        cond_a, cond_b = one_each("--a", a), one_each("--b", b)
+        if boot < 0:
+            raise typer.BadParameter(f"--boot: must be >= 0, got {boot}")
+        conds = assignments("--filter", filter)
+        q = records_or_exit(source, store, empty_code=1).results
+        assert q is not None
+        p = q.filter(conds).compare(
+            cond_a, cond_b, within=axes(within), boot=boot, seed=seed,
+            pool_protocols=pool_protocols,
+        )  # fmt: skip
+        emit(render(p, format), p.warnings, format)
+
+    app.command("mcnemar", help="Same as `compare` (exact McNemar on matched episodes).")(compare)
+
+    @app.command("correlate")
+    def correlate(
+        source: SourceArg,
+        metric: Annotated[
+            str,
+            typer.Option(help="Per-checkpoint metric: a record column, or a column of --metrics."),
+        ],
+        target: Annotated[str, typer.Option(help="What it is correlated with.")] = "success",
+        store: StoreOpt = None,
+        metrics: Annotated[
+            Path | None, typer.Option(help="A per-checkpoint table (Parquet/CSV) holding METRIC.")
+        ] = None,
+        center: Annotated[str, typer.Option(help="Centre within these groups.")] = "task",
+        leave_out: Annotated[
+            str | None, typer.Option(help="Also recompute leaving out each value of this column.")
+        ] = None,
+        filter: FilterOpt = None,
+        format: FormatOpt = "text",
+        boot: Annotated[int, typer.Option(help="Bootstrap resamples.")] = 2_000,
+        seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
+        plot: Annotated[
+            Path | None, typer.Option(help="Also write the scatter (PNG + PDF).")
+        ] = None,
+    ) -> None:
+        """Task-centred Pearson and Spearman correlation of a per-checkpoint metric with
+        success, with stratified bootstrap CIs and an optional leave-one-group-out."""
+        from results.plots import scatter
+        from results.render import render
+
+        check_format(format)
+        conds = assignments("--filter", filter)
+        q = records_or_exit(source, store, empty_code=1).results
+        assert q is not None
+        c = q.filter(conds).correlate(
+            metric, target, center=axes(center), leave_out=leave_out,
+            metrics=metrics, boot=boot, seed=seed,
+        )  # fmt: skip
+        emit(render(c, format), [], format)
+        if plot is not None:
+            for path in scatter(c, plot):
+                typer.echo(f"wrote {path}", err=True)
+
+    @app.command("plot")
+    def plot(
+        source: SourceArg,
+        kind: Annotated[str, typer.Argument(help="bars, heatmap, epochs or scatter.")],
+        out: Annotated[
+            Path, typer.Option(help="Output path without suffix (writes .png and .pdf).")
+        ],
+        store: StoreOpt = None,
+        rows: Annotated[str, typer.Option(help="Row axes (bars, heatmap); series (epochs).")] = (
+            "objective,planner"
+        ),
+        columns: Annotated[str, typer.Option(help="Column axes; panels for epochs.")] = "task",
+        metric: Annotated[str, typer.Option(help="The metric (scatter: the correlated one).")] = (
+            "success"
+        ),
+        center: Annotated[str, typer.Option(help="scatter: centre within these groups.")] = (
+            "task"
+        ),
+        filter: FilterOpt = None,
+    ) -> None:
+        """One figure as PNG and PDF: grouped bars with std error bars per task, a row x
+        task heatmap, success against epoch, or a metric against success with its
+        correlation."""
+        from results import plots
+
+        kinds = ("bars", "heatmap", "epochs", "scatter")
+        if kind not in kinds:
+            raise typer.BadParameter(f"KIND: unknown {kind!r}; allowed: {', '.join(kinds)}")
+        conds = assignments("--filter", filter)
+        q = records_or_exit(source, store, empty_code=1).results
+        assert q is not None
+        q = q.filter(conds)
+        r, c = axes(rows), axes(columns)
+        if kind == "scatter":
+            files = plots.scatter(q.correlate(metric, center=axes(center)), out)
+        elif kind == "epochs":
+            files = plots.epochs(q, out, series=r, facet=c, metric=metric)
+        else:
+            t = q.table(r, c, metric=metric)
+            files = (plots.bars if kind == "bars" else plots.heatmap)(t, out)
+        for path in files:
+            typer.echo(f"wrote {path}")
+
+    @app.command("report")
+    def report(
+        source: SourceArg,
+        store: StoreOpt = None,
+        out: Annotated[
+            Path | None, typer.Option(help="Output folder (default: <store>/report).")
+        ] = None,
+        title: Annotated[str | None, typer.Option(help="The report's title.")] = None,
+        filter: FilterOpt = None,
+    ) -> None:
+        """One Markdown and HTML report with every table, paired test and plot of the
+        records, the fingerprints they rest on (code version, checkpoint, dataset and
+        manifest hashes) and the incomplete groups."""
+        from results.report import write_report
+
+        conds = assignments("--filter", filter)
+        got = records_or_exit(source, store, empty_code=1)
+        assert got.results is not None
+        name = source.stem if is_matrix(source) else source.name
+        files = write_report(
+            got.results.filter(conds),
+            out or got.report_dir,
+            title=title or f"Results: {name}",
+            about=got.about,
+        )
+        typer.echo(f"wrote {files.markdown}, {files.html} and {len(files.figures)} figure files")
+
+    @app.command("diagnostics")
+    def diagnostics(
+        matrix: Annotated[Path, typer.Argument(help="The matrix YAML file.")],
+        store: StoreOpt = None,
+        epoch: Annotated[
+            int | None, typer.Option(help="This epoch (default: each cell's last).")
+        ] = None,
+        format: Annotated[str, typer.Option(help="text, markdown, csv, json or latex.")] = "text",
+    ) -> None:
+        """The training cells' sharing diagnostics (table `actor_sharing_diagnostics`):
+        shared fraction, gradient cosine, shuffle-goal MAE, consistency MSE and both
+        likelihoods."""
+        from results.training import CellMetrics, render_diagnostics
+
+        check_format(format, ("text", "markdown", "csv", "json", "latex"))
+        cells = [CellMetrics(obj, seed, path) for obj, seed, path in matrices.cells(matrix, store)]
+        text, warnings = render_diagnostics(cells, format, epoch)
+        emit(text, warnings, format)
+        if format in ("text", "markdown"):
+            for w in warnings:
+                typer.echo(f"warning: {w}")
+
+    return app
+
+
+__all__ = [
+    "MatrixRecords",
+    "MatrixSource",
+    "ResultsError",
+    "build",
+    "load_source",
+    "matrix_table",
+]
