@@ -19,6 +19,7 @@ from rich.table import Table
 
 from intact.contract import CHECKPOINTS_DIR, METRICS_FILE, REPORT_DIR
 from orchestrator.graph import JobGraph, expand
+from orchestrator.resolve import ResolvedMatrix
 from orchestrator.spec import LoadedMatrix, load_matrix
 from orchestrator.status import MatrixState, matrix_state
 from orchestrator.store import Store
@@ -57,7 +58,7 @@ class Opened:
     graph: JobGraph = field(init=False)
 
     def __post_init__(self) -> None:
-        self.graph = expand(self.loaded.spec, self.code)
+        self.graph = expand(self.loaded.resolved, self.code)
 
 
 def open_matrix(matrix: Path, store: Path | None) -> Opened:
@@ -110,30 +111,19 @@ def matrix_records(o: Opened) -> MatrixRecords:
 
 
 def _state(o: Opened) -> MatrixState:
-    from dataclasses import replace
-
-    from intact.presets import get_preset
-
-    spec = o.loaded.spec
-    epochs = replace(get_preset(spec.train.preset).train, **spec.train.overrides).epochs
-    return matrix_state(o.graph, o.store, o.code, epochs)
+    return matrix_state(o.graph, o.store, o.code, o.loaded.resolved.train.epochs)
 
 
-def _data_table(graph: JobGraph) -> Table:
+def _data_table(m: ResolvedMatrix) -> Table:
     """The size of every dataset the matrix generates, as its preset (or `data.episodes`)
     sets it for that task: a paper-size run shows the public datasets' sizes here."""
-    from intact.presets import get_preset
-
     table = Table(title="datasets", title_justify="left")
     for col in ("task", "preset", "episodes", "max steps", "px", "split"):
         table.add_column(col, justify="left" if col in ("task", "preset") else "right")
-    for job in graph.datasets:
-        cfg = job.config
-        d = get_preset(cfg["preset"]).data_for(cfg["task"])
+    for task, d in m.data.items():
         split = "/".join(f"{f:g}" for f in d.split)
-        episodes = int(cfg.get("episodes", d.episodes))
         table.add_row(
-            cfg["task"], cfg["preset"], f"{episodes:,}", str(d.max_steps), str(d.resolution), split
+            task, m.preset.name, f"{d.episodes:,}", str(d.max_steps), str(d.resolution), split
         )
     return table
 
@@ -207,7 +197,7 @@ def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
         state = _state(o)
         title = f"{matrix}: matrix {o.loaded.spec.name!r}, store {o.store.root}"
         console.print(_kinds_table(title, state))
-        console.print(_data_table(o.graph))
+        console.print(_data_table(o.loaded.resolved))
         if state.waiting:
             console.print(
                 f"{state.waiting} evaluations wait for checkpoints that training will write",

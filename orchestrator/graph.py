@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from itertools import product
 from typing import Any
 
+from orchestrator.resolve import ResolvedMatrix, resolve
 from orchestrator.spec import MatrixSpec, Resources, keep
 
 
@@ -44,11 +45,6 @@ def torch_threads(res: Resources) -> int:
     return max(1, int(res.cpus))
 
 
-def non_default(values: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
-    """Only the entries that differ from their defaults (unknown keys are kept)."""
-    return {k: v for k, v in sorted(values.items()) if k not in defaults or defaults[k] != v}
-
-
 @dataclass(frozen=True)
 class Job:
     kind: str  # "dataset" | "train" | "evaluate"
@@ -68,6 +64,7 @@ class EvalSlot:
     config: dict[str, Any]
     resources: Resources
     axes: dict[str, Any]
+    cost: int = 1  # model calls per replan x episodes, to order jobs (not in the id)
 
     def evaluate_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of `intact.jobs.evaluate_job` this slot stands for. A named
@@ -115,56 +112,36 @@ class JobGraph:
         }
 
 
-def _epochs(spec: MatrixSpec, total: int) -> list[int]:
-    e = spec.eval.epochs
-    if e == "last":
-        return [total]
-    if e == "all":
-        return list(range(1, total + 1))
-    return sorted(e)
-
-
-def _train_config(spec: MatrixSpec, objective: str, seed: int) -> dict[str, Any]:
+def _train_config(m: ResolvedMatrix, objective: str, seed: int) -> dict[str, Any]:
     """A training job's canonical config: the preset, the objective's cell (and its variant
     name), the options that differ from the cell's defaults, the seed, non-default
     training overrides, and torch's thread count unless it is the default one."""
-    from intact.objectives import CELLS
-    from intact.presets import get_preset
-
-    preset = get_preset(spec.train.preset)
-    base, options = spec.train.objective_spec(objective)
-    t_cfg: dict[str, Any] = {"preset": preset.name, "objective": objective, "seed": seed}
-    if base != objective:
-        t_cfg["objective_base"] = base
-    weights = non_default(options, CELLS[base].to_dict())
-    overrides = non_default(dict(spec.train.overrides), preset.train.to_dict())
-    if weights:
-        t_cfg["objective_overrides"] = weights
-    if overrides:
-        t_cfg["train_overrides"] = overrides
-    if (threads := torch_threads(spec.train.resources)) != DEFAULT_THREADS:
+    o = m.objectives[objective]
+    t_cfg: dict[str, Any] = {"preset": m.preset.name, "objective": objective, "seed": seed}
+    if o.base != objective:
+        t_cfg["objective_base"] = o.base
+    if o.options:
+        t_cfg["objective_overrides"] = o.options
+    if m.train_overrides:
+        t_cfg["train_overrides"] = m.train_overrides
+    if (threads := torch_threads(m.spec.train.resources)) != DEFAULT_THREADS:
         t_cfg["threads"] = threads
     return t_cfg
 
 
-def expand(spec: MatrixSpec, code: str) -> JobGraph:
+def expand(matrix: ResolvedMatrix | MatrixSpec, code: str) -> JobGraph:
     """All jobs of the matrix, with `except`/`only` applied to the evaluation combinations.
 
     Single-task matrices train one cell per (task, objective, seed) on that task's dataset;
     a multitask matrix trains one shared-encoder cell per (objective, seed) on every task's
     dataset, and evaluates each task's head of the same checkpoint (the eval config then
-    names its task, as the checkpoint no longer tells tasks apart)."""
-    from intact.presets import get_preset
-
-    preset = get_preset(spec.train.preset)
-    train_cfg = (
-        replace(preset.train, **spec.train.overrides) if spec.train.overrides else preset.train
-    )
-    epochs = _epochs(spec, train_cfg.epochs)
-    settings = _planner_settings(spec)
+    names its task, as the checkpoint no longer tells tasks apart). A bare `MatrixSpec` is
+    resolved first (library callers and tests)."""
+    m = matrix if isinstance(matrix, ResolvedMatrix) else resolve(matrix)
+    spec = m.spec
     datasets: list[Job] = []
     for task in spec.tasks:
-        d_cfg = {"task": task, "preset": preset.name, "seed": spec.data.seed}
+        d_cfg = {"task": task, "preset": m.preset.name, "seed": spec.data.seed}
         if spec.data.episodes is not None:
             d_cfg["episodes"] = spec.data.episodes
         datasets.append(
@@ -187,24 +164,24 @@ def expand(spec: MatrixSpec, code: str) -> JobGraph:
         trains.append(tr)
         return tr
 
-    if spec.train.is_multitask:
+    if m.multitask:
         inputs = {f"dataset:{ds.axes['task']}": ds.id for ds in datasets}
         group = "+".join(spec.tasks)
         for objective in spec.train.axes.objective:
             for seed in spec.train.axes.seed:
-                t_cfg = {**_train_config(spec, objective, seed), "multitask": True}
+                t_cfg = {**_train_config(m, objective, seed), "multitask": True}
                 tr = add_train(t_cfg, inputs, {"task": group, "objective": objective, "seed": seed})
                 for task in spec.tasks:
                     axes = {"task": task, "objective": objective, "seed": seed}
-                    evals += _eval_slots(spec, settings, tr, axes, epochs, {"task": task})
+                    evals += _eval_slots(m, tr, axes, {"task": task})
     else:
         for ds in datasets:
             task = ds.axes["task"]
             for objective in spec.train.axes.objective:
                 for seed in spec.train.axes.seed:
                     axes = {"task": task, "objective": objective, "seed": seed}
-                    tr = add_train(_train_config(spec, objective, seed), {"dataset": ds.id}, axes)
-                    evals += _eval_slots(spec, settings, tr, axes, epochs, {})
+                    tr = add_train(_train_config(m, objective, seed), {"dataset": ds.id}, axes)
+                    evals += _eval_slots(m, tr, axes, {})
     return JobGraph(datasets, trains, evals)
 
 
@@ -216,35 +193,15 @@ def dataset_inputs(train: Job) -> dict[str, str]:
     return {k.split(":", 1)[1]: v for k, v in train.inputs.items() if k.startswith("dataset:")}
 
 
-def _planner_settings(spec: MatrixSpec) -> list[tuple[str, str, dict[str, Any]]]:
-    """(setting name, class, non-default parameters) of every planner entry, resolved once
-    per matrix. The axis value is the setting's name; the config holds its class and
-    parameters (and the name only when it differs from the class, so an entry without a
-    `planner` key keeps its id)."""
-    from intact.planners import make_planner, resolve_setting
-
-    out = []
-    for planner, entry in spec.eval.planners.items():
-        cls_name, params = resolve_setting(planner, entry)
-        defaults = make_planner(cls_name).params()
-        out.append(
-            (planner, cls_name, non_default(make_planner(cls_name, **params).params(), defaults))
-        )
-    return out
-
-
 def _eval_slots(
-    spec: MatrixSpec,
-    settings: list[tuple[str, str, dict[str, Any]]],
-    tr: Job,
-    axes: dict[str, Any],
-    epochs: list[int],
-    extra: dict[str, Any],
+    m: ResolvedMatrix, tr: Job, axes: dict[str, Any], extra: dict[str, Any]
 ) -> list[EvalSlot]:
     """The evaluation slots of one trained cell (for one task of a multitask cell)."""
+    spec = m.spec
     evals: list[EvalSlot] = []
-    for epoch in epochs:
-        for planner, cls_name, p in settings:
+    for epoch in m.epochs:
+        for setting in m.planners.values():
+            planner, cls_name, p = setting.name, setting.cls, setting.non_default
             for protocol, source, es in product(
                 spec.eval.protocol, spec.eval.pair_source, spec.eval.eval_seed
             ):
@@ -273,5 +230,6 @@ def _eval_slots(
                     e_cfg["planner_params"] = p
                 if cls_name != planner:
                     e_cfg["setting"] = planner
-                evals.append(EvalSlot(tr.id, epoch, e_cfg, spec.eval.resources, combo))
+                cost = setting.model_calls * spec.eval.episodes
+                evals.append(EvalSlot(tr.id, epoch, e_cfg, spec.eval.resources, combo, cost=cost))
     return evals

@@ -26,6 +26,7 @@ from orchestrator.graph import (
     torch_threads,
 )
 from orchestrator.monitor import MetricsTail, RunProgress
+from orchestrator.resolve import ResolvedMatrix
 from orchestrator.spec import LoadedMatrix, MatrixSpec
 from orchestrator.store import Store
 from orchestrator.tracking import Tracker
@@ -47,38 +48,32 @@ def train_done(graph: JobGraph, train: Job, store: Store) -> bool:
     return bool(needed) and all(store.checkpoint(train.id, e) for e in needed)
 
 
-def dataset_kwargs(ds: Job) -> dict[str, Any]:
-    """`intact.jobs.dataset_job` arguments, the preset resolved here (workers look up nothing)."""
-    from intact.presets import get_preset
-
+def dataset_kwargs(m: ResolvedMatrix, ds: Job) -> dict[str, Any]:
+    """`intact.jobs.dataset_job` arguments from the resolved matrix (workers look up
+    nothing)."""
     cfg = ds.config
     return {
         "task": cfg["task"],
-        "preset": get_preset(cfg["preset"]),
+        "preset": m.preset,
         "seed": cfg["seed"],
         "episodes": cfg.get("episodes"),
         "workers": max(1, int(ds.resources.cpus)),
     }
 
 
-def train_kwargs(train: Job, ds_dir: dict[str, Path], store: Store) -> dict[str, Any]:
-    """`intact.jobs.train_job` arguments with the preset and objective resolved; `ds_dir`
-    maps dataset job ids to their directories. The torch thread count comes from the job's
-    config (its id), never from the process or executor it runs in: it changes the bytes."""
-    from intact.objectives import resolve_objective
-    from intact.presets import get_preset
-
+def train_kwargs(
+    m: ResolvedMatrix, train: Job, ds_dir: dict[str, Path], store: Store
+) -> dict[str, Any]:
+    """`intact.jobs.train_job` arguments with the preset and objective from the resolved
+    matrix; `ds_dir` maps dataset job ids to their directories. The torch thread count comes
+    from the job's config (its id), never from the process or executor it runs in: it
+    changes the bytes."""
     cfg = train.config
     dirs = {task: str(ds_dir[i]) for task, i in dataset_inputs(train).items()}
     kw: dict[str, Any] = {
         "out_dir": str(store.local_dir(CHECKPOINTS_DIR, train.id)),
-        "preset": get_preset(cfg["preset"]),
-        # the config's overrides already hold the preset's objective defaults
-        "objective": resolve_objective(
-            cfg.get("objective_base", cfg["objective"]),
-            cfg["objective"],
-            cfg.get("objective_overrides"),
-        ),
+        "preset": m.preset,
+        "objective": m.objectives[cfg["objective"]].objective,
         "seed": cfg["seed"],
         "train_overrides": cfg.get("train_overrides"),
         "threads": cfg.get("threads", DEFAULT_THREADS),
@@ -174,7 +169,7 @@ def run_matrix(
 
     spec = loaded.spec
     prog, say, trk = observers(spec, store, log, progress, tracker)
-    graph = expand(spec, code)
+    graph = expand(loaded.resolved, code)
     report = RunReport()
 
     def attempt(job_id: str, kind: str, fn: Callable[[], Any]) -> bool:
@@ -201,7 +196,7 @@ def run_matrix(
 
             def generate(ds: Job = ds) -> None:
                 torch.set_num_threads(torch_threads(ds.resources))  # as a Ray task does
-                dataset_job(ds_dir[ds.id], **dataset_kwargs(ds))
+                dataset_job(ds_dir[ds.id], **dataset_kwargs(loaded.resolved, ds))
 
             attempt(ds.id, "dataset", generate)
         prog.advance("dataset")
@@ -213,7 +208,7 @@ def run_matrix(
             continue
         if any(i in report.failed for i in dataset_inputs(tr).values()):
             continue
-        kw = train_kwargs(tr, ds_dir, store)
+        kw = train_kwargs(loaded.resolved, tr, ds_dir, store)
         tail = MetricsTail(Path(kw["out_dir"]) / METRICS_FILE)
 
         def on_metrics(_step: int, _epoch: int, _m: dict, tr: Job = tr, tail=tail) -> None:

@@ -110,15 +110,6 @@ def _eval_task(
 TICK_S = 1.0  # how often the driver looks at metrics files and new checkpoints
 
 
-def cost_hint(slot: EvalSlot) -> int:
-    """Model calls per replan of a slot's planner: samples x iterations for sampling
-    planners, 1 otherwise (enough to order jobs; never used as a budget)."""
-    from intact.planners import make_planner
-
-    full = make_planner(slot.config["planner"], **slot.config.get("planner_params", {})).params()
-    return int(full.get("samples", 1)) * int(full.get("iterations", 1)) * slot.config["episodes"]
-
-
 def run_matrix_ray(
     loaded: LoadedMatrix,
     store: Store,
@@ -130,7 +121,7 @@ def run_matrix_ray(
     spec = loaded.spec
     prog, say, trk = observers(spec, store, log, progress, tracker)
     start_ray(spec.executor.ray.address, spec.executor.ray.num_cpus)
-    graph = expand(spec, code)
+    graph = expand(loaded.resolved, code)
     report = RunReport()
     pending: dict[ray.ObjectRef, tuple[str, str, Any]] = {}  # ref -> (kind, job id, extra)
     actors: dict[str, Any] = {}
@@ -148,7 +139,7 @@ def run_matrix_ray(
     prog.stage("dataset", len(graph.datasets), len(graph.datasets) - len(todo_ds))
     refs = {
         _dataset_task.options(num_cpus=ds.resources.cpus).remote(
-            torch_threads(ds.resources), str(ds_dir[ds.id]), **dataset_kwargs(ds)
+            torch_threads(ds.resources), str(ds_dir[ds.id]), **dataset_kwargs(loaded.resolved, ds)
         ): ds
         for ds in todo_ds
     }
@@ -174,7 +165,7 @@ def run_matrix_ray(
         submitted.add((train.id, epoch))
         # Longest first, so the cheap jobs fill the cores at the end instead of one long CEM
         # job running alone (the classic longest-processing-time rule).
-        for slot in sorted(slots_of[(train.id, epoch)], key=cost_hint, reverse=True):
+        for slot in sorted(slots_of[(train.id, epoch)], key=lambda s: s.cost, reverse=True):
             ready = ready_evaluation(slot, store, code, done_evals, report)
             if ready is None:
                 continue
@@ -207,7 +198,7 @@ def run_matrix_ray(
             for epoch in epochs_of.get(tr.id, []):
                 submit_evals(tr, epoch)
             continue
-        kw = train_kwargs(tr, ds_dir, store)
+        kw = train_kwargs(loaded.resolved, tr, ds_dir, store)
         actor = TrainActor.options(num_cpus=tr.resources.cpus, num_gpus=tr.resources.gpus).remote(
             kw["threads"]
         )

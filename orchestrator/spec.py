@@ -3,18 +3,21 @@
 A matrix names axes (tasks, training seeds, objectives, planners with their parameters,
 evaluation seeds, protocols, epochs) and `except` / `only` rules that drop combinations.
 Every error names the file, the line, the key, what was wrong and what is allowed, and is
-raised before anything is written. Names are looked up in the science room's registries;
-no string from a matrix is ever evaluated.
+raised before anything is written. Names are looked up in the science room's registries
+once, by `orchestrator.resolve`; no string from a matrix is ever evaluated.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+if TYPE_CHECKING:
+    from orchestrator.resolve import ResolvedMatrix
 
 Scalar = int | float | str | bool | None
 
@@ -93,26 +96,6 @@ class TrainSpec(_Model):
     objective_overrides: dict[str, dict[str, Scalar]] = {}
     resources: Resources = Resources()
 
-    @property
-    def is_multitask(self) -> bool:
-        if self.multitask is not None:
-            return self.multitask
-        from intact.presets import PRESETS
-
-        preset = PRESETS.get(self.preset)
-        return bool(preset and preset.multitask)
-
-    def objective_spec(self, name: str) -> tuple[str, dict[str, Any]]:
-        """(cell, options) of an objective-axis value: the preset's objective defaults,
-        then the variant's options, then `objective_overrides`."""
-        from intact.presets import PRESETS
-
-        variant = dict(self.variants.get(name, {}))
-        base = str(variant.pop("base", name))
-        preset = PRESETS.get(self.preset)
-        options = {**(preset.objective_defaults if preset else {}), **variant}
-        return base, {**options, **self.objective_overrides.get(name, {})}
-
 
 Rule = dict[str, Scalar | list[Scalar]]
 
@@ -162,9 +145,13 @@ class MatrixSpec(_Model):
 
 @dataclass(frozen=True)
 class LoadedMatrix:
+    """A validated matrix: its schema, where it came from, and its names resolved once
+    (`orchestrator.resolve.ResolvedMatrix`)."""
+
     spec: MatrixSpec
     path: Path
     lines: dict[tuple[str | int, ...], int]
+    resolved: ResolvedMatrix
 
 
 # -- YAML with line numbers ----------------------------------------------------------------
@@ -263,159 +250,9 @@ def load_matrix(path: str | Path) -> LoadedMatrix:
         raise MatrixError(
             file, _line_of(lines, loc), key, f"{err['msg'].lower()}, got {got!r}"
         ) from None
-    _check_names(spec, file, lines)
-    return LoadedMatrix(spec=spec, path=p, lines=lines)
+    from orchestrator.resolve import resolve
 
-
-# -- semantic checks against the registries -------------------------------------------------
-def _check_names(spec: MatrixSpec, file: str, lines: dict[tuple[str | int, ...], int]) -> None:
-    from intact.evaluation import EVALUATOR_VERSIONS
-    from intact.objectives import CELLS
-    from intact.planners import CLASS_KEY, PLANNERS, make_planner
-    from intact.presets import PRESETS
-    from intact.tasks import TASKS
-
-    def fail(path: tuple[str | int, ...], problem: str, allowed: str = "") -> None:
-        raise MatrixError(file, _line_of(lines, path), _dotted(path), problem, allowed)
-
-    def names(path: tuple[str | int, ...], values: list[Any], registry: Any) -> None:
-        seen: set[Any] = set()
-        for i, v in enumerate(values):
-            if v in seen:
-                fail(path + (i,), f"duplicate value {v!r}")
-            seen.add(v)
-            if registry is not None and v not in registry:
-                what = "unknown name" if isinstance(v, str) else "value not allowed"
-                fail(path + (i,), f"{what} {v!r}", ", ".join(map(str, sorted(registry))))
-
-    names(("tasks",), spec.tasks, TASKS)
-    if spec.train.preset not in PRESETS:
-        fail(
-            ("train", "preset"), f"unknown preset {spec.train.preset!r}", ", ".join(sorted(PRESETS))
-        )
-    else:
-        from intact.train import TrainConfig
-
-        try:
-            TrainConfig.from_dict(
-                {**PRESETS[spec.train.preset].train.to_dict(), **spec.train.overrides}
-            )
-        except (TypeError, ValueError) as exc:
-            fail(("train", "overrides"), str(exc))
-    for name, variant in spec.train.variants.items():
-        path = ("train", "variants", name)
-        if name in CELLS:
-            fail(path, f"a variant may not reuse the cell name {name!r}")
-        base = variant.get("base")
-        if base is None:
-            fail(path, "a variant needs a 'base' cell", ", ".join(sorted(CELLS)))
-        if base not in CELLS:
-            fail(path + ("base",), f"unknown cell {base!r}", ", ".join(sorted(CELLS)))
-    objectives = {**CELLS, **spec.train.variants}
-    names(("train", "axes", "objective"), spec.train.axes.objective, objectives)
-    names(("train", "axes", "seed"), spec.train.axes.seed, None)
-    from intact.data.generate import OFFICIAL_EVAL_SEEDS
-
-    names(("eval", "eval_seed"), spec.eval.eval_seed, {s: s for s in OFFICIAL_EVAL_SEEDS})
-    if spec.train.preset in PRESETS:
-        pairs = PRESETS[spec.train.preset].data.pairs_per_seed
-        if spec.eval.episodes > pairs:
-            fail(
-                ("eval", "episodes"),
-                f"{spec.eval.episodes} episodes but preset {spec.train.preset!r} datasets hold "
-                f"{pairs} pairs per evaluation seed",
-                f"1 to {pairs}",
-            )
-        most = PRESETS[spec.train.preset].model.history
-        if spec.eval.history is not None and spec.eval.history > most:
-            fail(
-                ("eval", "history"),
-                f"history {spec.eval.history} exceeds preset {spec.train.preset!r}'s model "
-                f"history {most}",
-                f"1 to {most}",
-            )
-    names(("eval", "protocol"), spec.eval.protocol, EVALUATOR_VERSIONS)
-    names(("eval", "pair_source"), list(spec.eval.pair_source), None)
-    for t in spec.tasks:
-        supported = getattr(TASKS.get(t), "PROTOCOLS", ("official",))
-        for i, protocol in enumerate(spec.eval.protocol):
-            if t in TASKS and protocol not in supported:
-                fail(
-                    ("eval", "protocol", i),
-                    f"task {t!r} has no {protocol!r} evaluator",
-                    ", ".join(supported),
-                )
-    if isinstance(spec.eval.epochs, list):
-        names(("eval", "epochs"), spec.eval.epochs, None)
-        if spec.train.preset in PRESETS:
-            total = PRESETS[spec.train.preset].train.to_dict()["epochs"]
-            total = int(spec.train.overrides.get("epochs", total) or total)
-            for i, e in enumerate(spec.eval.epochs):
-                if e > total:
-                    fail(("eval", "epochs", i), f"epoch {e} is never trained", f"1 to {total}")
-    for obj in spec.train.objective_overrides:
-        if obj not in objectives:
-            fail(
-                ("train", "objective_overrides", obj),
-                "unknown objective",
-                ", ".join(sorted(objectives)),
-            )
-    from intact.objectives import resolve_objective
-
-    resolved: dict[str, str] = {}
-    for obj in objectives:
-        base, options = spec.train.objective_spec(obj)
-        path = ("train", "variants" if obj in spec.train.variants else "objective_overrides", obj)
-        try:
-            resolve_objective(base, obj, options)
-        except (TypeError, ValueError) as exc:
-            fail(path, str(exc))
-    for i, obj in enumerate(spec.train.axes.objective):
-        base, options = spec.train.objective_spec(obj)
-        key = repr(sorted(resolve_objective(base, base, options).to_dict().items()))
-        if key in resolved:
-            fail(
-                ("train", "axes", "objective", i),
-                f"{obj!r} trains exactly what {resolved[key]!r} trains (same cell and options)",
-            )
-        resolved[key] = obj
-    for name, params in spec.eval.planners.items():
-        cls_name = params.get(CLASS_KEY, name)
-        if cls_name not in PLANNERS:
-            where = ("eval", "planners", name) + ((CLASS_KEY,) if CLASS_KEY in params else ())
-            fail(where, f"unknown planner {cls_name!r}", ", ".join(sorted(PLANNERS)))
-        try:
-            make_planner(name, **params)
-        except ValueError as exc:
-            fail(("eval", "planners", name), str(exc))
-
-    axis_values: dict[str, list[Any]] = {
-        "task": spec.tasks,
-        "seed": spec.train.axes.seed,
-        "objective": spec.train.axes.objective,
-        "planner": list(spec.eval.planners),
-        "protocol": spec.eval.protocol,
-        "pair_source": list(spec.eval.pair_source),
-        "eval_seed": spec.eval.eval_seed,
-        "epoch": spec.eval.epochs if isinstance(spec.eval.epochs, list) else [],
-    }
-    for kind, rules in (("except", spec.eval.except_), ("only", spec.eval.only)):
-        for i, rule in enumerate(rules):
-            if not rule:
-                fail(("eval", kind, i), "an empty rule would match every combination")
-            for axis, value in rule.items():
-                path = ("eval", kind, i, axis)
-                if axis not in AXES:
-                    fail(path, f"no axis named {axis!r}", ", ".join(AXES))
-                if axis == "epoch" and not axis_values["epoch"]:
-                    continue  # epochs resolved from the preset ('last'/'all'): any value may match
-                for v in value if isinstance(value, list) else [value]:
-                    if v not in axis_values[axis]:
-                        fail(
-                            path,
-                            f"value {v!r} is not on the {axis} axis",
-                            ", ".join(map(str, axis_values[axis])),
-                        )
+    return LoadedMatrix(spec=spec, path=p, lines=lines, resolved=resolve(spec, file, lines))
 
 
 def rule_matches(rule: Rule, combo: dict[str, Any]) -> bool:

@@ -1,0 +1,257 @@
+"""Resolution, once per matrix: every name a matrix gives is looked up here, and only here.
+
+`resolve(spec)` checks the matrix against the science room's registries (tasks, presets,
+cells, planners, protocols) and returns a `ResolvedMatrix`: the preset, the effective
+training configuration, each task's data configuration, every objective as cell + options +
+the resolved `Objective`, every planner setting as name + class + full parameters, and the
+epochs evaluated. Expansion, the executors, status and the CLI read that object; none of
+them looks a preset, an objective or a planner up again."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Any
+
+from orchestrator.spec import AXES, MatrixError, MatrixSpec, _dotted, _line_of
+
+if TYPE_CHECKING:
+    from intact.objectives import Objective
+    from intact.presets import DataConfig, Preset
+    from intact.train import TrainConfig
+
+Lines = dict[tuple[str | int, ...], int]
+
+
+def non_default(values: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
+    """Only the entries that differ from their defaults (unknown keys are kept)."""
+    return {k: v for k, v in sorted(values.items()) if k not in defaults or defaults[k] != v}
+
+
+@dataclass(frozen=True)
+class PlannerSetting:
+    """One `eval.planners` entry: the axis value `name`, the planner class, every parameter
+    of the constructed planner, and those that differ from the class defaults (what a job
+    id hashes, so spelling out a default keeps the id)."""
+
+    name: str
+    cls: str
+    params: dict[str, Any]
+    non_default: dict[str, Any]
+
+    @property
+    def model_calls(self) -> int:
+        """Model calls per replan: samples x iterations for sampling planners, else 1."""
+        return int(self.params.get("samples", 1)) * int(self.params.get("iterations", 1))
+
+
+@dataclass(frozen=True)
+class ObjectiveSetting:
+    """One objective-axis value: its cell, the options that differ from the cell's defaults
+    (preset defaults, variant options and `objective_overrides` applied), and the resolved
+    objective training runs."""
+
+    name: str
+    base: str
+    options: dict[str, Any]
+    objective: Objective
+
+
+@dataclass(frozen=True)
+class ResolvedMatrix:
+    spec: MatrixSpec
+    preset: Preset
+    train: TrainConfig  # the preset's schedule with the matrix's overrides
+    train_overrides: dict[str, Any]  # the overrides that differ from the preset
+    data: dict[str, DataConfig]  # per task, as its datasets are generated (`data.episodes`)
+    objectives: dict[str, ObjectiveSetting]  # every objective on the axis
+    planners: dict[str, PlannerSetting]  # every planner setting, in matrix order
+    epochs: list[int]  # the epochs evaluated
+    multitask: bool
+
+
+def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None) -> ResolvedMatrix:
+    """Validates the matrix against the registries and resolves every name once; raises
+    `MatrixError` naming the file, line and key of the first problem."""
+    from intact.data.generate import OFFICIAL_EVAL_SEEDS
+    from intact.evaluation import EVALUATOR_VERSIONS
+    from intact.objectives import CELLS, resolve_objective
+    from intact.planners import CLASS_KEY, PLANNERS, make_planner, resolve_setting
+    from intact.presets import PRESETS
+    from intact.tasks import TASKS
+    from intact.train import TrainConfig
+
+    where = lines or {}
+
+    def fail(path: tuple[str | int, ...], problem: str, allowed: str = "") -> None:
+        raise MatrixError(file, _line_of(where, path), _dotted(path), problem, allowed)
+
+    def names(path: tuple[str | int, ...], values: list[Any], registry: Any) -> None:
+        seen: set[Any] = set()
+        for i, v in enumerate(values):
+            if v in seen:
+                fail(path + (i,), f"duplicate value {v!r}")
+            seen.add(v)
+            if registry is not None and v not in registry:
+                what = "unknown name" if isinstance(v, str) else "value not allowed"
+                fail(path + (i,), f"{what} {v!r}", ", ".join(map(str, sorted(registry))))
+
+    names(("tasks",), spec.tasks, TASKS)
+    if spec.train.preset not in PRESETS:
+        fail(
+            ("train", "preset"), f"unknown preset {spec.train.preset!r}", ", ".join(sorted(PRESETS))
+        )
+    preset = PRESETS[spec.train.preset]
+    try:
+        train = TrainConfig.from_dict({**preset.train.to_dict(), **spec.train.overrides})
+    except (TypeError, ValueError) as exc:
+        fail(("train", "overrides"), str(exc))
+    train_overrides = non_default(dict(spec.train.overrides), preset.train.to_dict())
+    multitask = spec.train.multitask if spec.train.multitask is not None else preset.multitask
+
+    # -- objectives: cells, variants, overrides ---------------------------------------------
+    for name, variant in spec.train.variants.items():
+        path = ("train", "variants", name)
+        if name in CELLS:
+            fail(path, f"a variant may not reuse the cell name {name!r}")
+        base = variant.get("base")
+        if base is None:
+            fail(path, "a variant needs a 'base' cell", ", ".join(sorted(CELLS)))
+        if base not in CELLS:
+            fail(path + ("base",), f"unknown cell {base!r}", ", ".join(sorted(CELLS)))
+    known = {**CELLS, **spec.train.variants}
+    names(("train", "axes", "objective"), spec.train.axes.objective, known)
+    names(("train", "axes", "seed"), spec.train.axes.seed, None)
+    for obj in spec.train.objective_overrides:
+        if obj not in known:
+            fail(
+                ("train", "objective_overrides", obj), "unknown objective", ", ".join(sorted(known))
+            )
+
+    def options_of(name: str) -> tuple[str, dict[str, Any]]:
+        """(cell, options): the preset's objective defaults, then the variant's options,
+        then `objective_overrides`."""
+        variant = dict(spec.train.variants.get(name, {}))
+        base = str(variant.pop("base", name))
+        options = {**preset.objective_defaults, **variant}
+        return base, {**options, **spec.train.objective_overrides.get(name, {})}
+
+    for obj in known:
+        base, options = options_of(obj)
+        path = ("train", "variants" if obj in spec.train.variants else "objective_overrides", obj)
+        try:
+            resolve_objective(base, obj, options)
+        except (TypeError, ValueError) as exc:
+            fail(path, str(exc))
+    objectives: dict[str, ObjectiveSetting] = {}
+    trains_the_same: dict[str, str] = {}
+    for i, obj in enumerate(spec.train.axes.objective):
+        base, options = options_of(obj)
+        key = repr(sorted(resolve_objective(base, base, options).to_dict().items()))
+        if key in trains_the_same:
+            fail(
+                ("train", "axes", "objective", i),
+                f"{obj!r} trains exactly what {trains_the_same[key]!r} trains (same cell and "
+                "options)",
+            )
+        trains_the_same[key] = obj
+        objectives[obj] = ObjectiveSetting(
+            obj,
+            base,
+            non_default(options, CELLS[base].to_dict()),
+            resolve_objective(base, obj, options),
+        )
+
+    # -- evaluation ----------------------------------------------------------------------------
+    names(("eval", "eval_seed"), spec.eval.eval_seed, {s: s for s in OFFICIAL_EVAL_SEEDS})
+    pairs = preset.data.pairs_per_seed
+    if spec.eval.episodes > pairs:
+        fail(
+            ("eval", "episodes"),
+            f"{spec.eval.episodes} episodes but preset {preset.name!r} datasets hold "
+            f"{pairs} pairs per evaluation seed",
+            f"1 to {pairs}",
+        )
+    most = preset.model.history
+    if spec.eval.history is not None and spec.eval.history > most:
+        fail(
+            ("eval", "history"),
+            f"history {spec.eval.history} exceeds preset {preset.name!r}'s model history {most}",
+            f"1 to {most}",
+        )
+    names(("eval", "protocol"), spec.eval.protocol, EVALUATOR_VERSIONS)
+    names(("eval", "pair_source"), list(spec.eval.pair_source), None)
+    for t in spec.tasks:
+        supported = getattr(TASKS.get(t), "PROTOCOLS", ("official",))
+        for i, protocol in enumerate(spec.eval.protocol):
+            if protocol not in supported:
+                fail(
+                    ("eval", "protocol", i),
+                    f"task {t!r} has no {protocol!r} evaluator",
+                    ", ".join(supported),
+                )
+    if spec.eval.epochs == "last":
+        epochs = [train.epochs]
+    elif spec.eval.epochs == "all":
+        epochs = list(range(1, train.epochs + 1))
+    else:
+        names(("eval", "epochs"), spec.eval.epochs, None)
+        for i, e in enumerate(spec.eval.epochs):
+            if e > train.epochs:
+                fail(("eval", "epochs", i), f"epoch {e} is never trained", f"1 to {train.epochs}")
+        epochs = sorted(spec.eval.epochs)
+    planners: dict[str, PlannerSetting] = {}
+    for name, entry in spec.eval.planners.items():
+        cls_name = entry.get(CLASS_KEY, name)
+        if cls_name not in PLANNERS:
+            path = ("eval", "planners", name) + ((CLASS_KEY,) if CLASS_KEY in entry else ())
+            fail(path, f"unknown planner {cls_name!r}", ", ".join(sorted(PLANNERS)))
+        try:
+            cls_name, params = resolve_setting(name, entry)
+            full = make_planner(cls_name, **params).params()
+        except ValueError as exc:
+            fail(("eval", "planners", name), str(exc))
+        defaults = make_planner(cls_name).params()
+        planners[name] = PlannerSetting(name, cls_name, full, non_default(full, defaults))
+
+    # -- except / only -------------------------------------------------------------------------
+    axis_values: dict[str, list[Any]] = {
+        "task": spec.tasks,
+        "seed": spec.train.axes.seed,
+        "objective": spec.train.axes.objective,
+        "planner": list(spec.eval.planners),
+        "protocol": spec.eval.protocol,
+        "pair_source": list(spec.eval.pair_source),
+        "eval_seed": spec.eval.eval_seed,
+        "epoch": spec.eval.epochs if isinstance(spec.eval.epochs, list) else [],
+    }
+    for kind, rules in (("except", spec.eval.except_), ("only", spec.eval.only)):
+        for i, rule in enumerate(rules):
+            if not rule:
+                fail(("eval", kind, i), "an empty rule would match every combination")
+            for axis, value in rule.items():
+                path = ("eval", kind, i, axis)
+                if axis not in AXES:
+                    fail(path, f"no axis named {axis!r}", ", ".join(AXES))
+                if axis == "epoch" and not axis_values["epoch"]:
+                    continue  # epochs resolved from the preset ('last'/'all'): any value may match
+                for v in value if isinstance(value, list) else [value]:
+                    if v not in axis_values[axis]:
+                        fail(
+                            path,
+                            f"value {v!r} is not on the {axis} axis",
+                            ", ".join(map(str, axis_values[axis])),
+                        )
+    data = {t: preset.data_for(t) for t in spec.tasks}
+    if spec.data.episodes is not None:
+        data = {t: replace(d, episodes=spec.data.episodes) for t, d in data.items()}
+    return ResolvedMatrix(
+        spec=spec,
+        preset=preset,
+        train=train,
+        train_overrides=train_overrides,
+        data=data,
+        objectives=objectives,
+        planners=planners,
+        epochs=epochs,
+        multitask=bool(multitask),
+    )
