@@ -22,11 +22,12 @@ from rich.console import Console
 from intact import commands as science
 from orchestrator import commands as matrices
 from orchestrator.spec import MatrixError
+from orchestrator.store import StoreError
 from results import ResultsError
 from results import commands as analysis
 
 # The errors a user can fix: each carries a message naming the file, line, key or option.
-USER_ERRORS: tuple[type[Exception], ...] = (MatrixError, ResultsError)
+USER_ERRORS: tuple[type[Exception], ...] = (MatrixError, ResultsError, StoreError)
 
 
 def _user_error(exc: Exception) -> str:

@@ -62,8 +62,9 @@ class Opened:
 
 
 def open_matrix(matrix: Path, store: Path | None) -> Opened:
+    """A matrix with its store opened for reading: nothing is written."""
     loaded = load_matrix(matrix)
-    return Opened(loaded, Store(store or loaded.spec.store_path), _code())
+    return Opened(loaded, Store(store or loaded.spec.store_path, create=False), _code())
 
 
 class StoreMatrices:
@@ -79,7 +80,7 @@ class StoreMatrices:
             (
                 str(t.axes["objective"]),
                 int(t.axes["seed"]),
-                Path(o.store.local_dir(CHECKPOINTS_DIR, t.id)) / METRICS_FILE,
+                Path(o.store.artifact_dir(CHECKPOINTS_DIR, t.id)) / METRICS_FILE,
             )
             for t in o.graph.trains
         ]

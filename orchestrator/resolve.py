@@ -9,17 +9,16 @@ them looks a preset, an objective or a planner up again."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
-from orchestrator.spec import AXES, MatrixError, MatrixSpec, _dotted, _line_of
+from orchestrator.spec import AXES, Lines, MatrixError, MatrixSpec, _dotted, _line_of, raise_all
 
 if TYPE_CHECKING:
     from intact.objectives import Objective
     from intact.presets import DataConfig, Preset
     from intact.train import TrainConfig
-
-Lines = dict[tuple[str | int, ...], int]
 
 
 def non_default(values: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
@@ -69,9 +68,70 @@ class ResolvedMatrix:
     multitask: bool
 
 
+Fail = Callable[..., None]  # fail(path, problem, allowed="")
+
+SEED_MAX = 2**32 - 1  # numpy's and torch's seeds are unsigned 32-bit
+
+
+def seed_range(
+    path: tuple[str | int, ...], seeds: list[int], fail: Fail, item: bool = True
+) -> None:
+    for i, s in enumerate(seeds):
+        if not 0 <= s <= SEED_MAX:
+            fail(path + ((i,) if item else ()), f"seed {s} is out of range", f"0 to {SEED_MAX}")
+
+
+# What each training override may hold. The types are `intact.train.TrainConfig`'s; the
+# ranges and choices are what its loop accepts (lr_factor's schedules, the autocast
+# precisions): a wrong value is refused here, before a job fails on it or, worse, runs.
+_POSITIVE_INT = ("epochs", "batch_size", "window_stride", "sigreg_projections", "log_every",
+                 "diag_windows")  # fmt: skip
+_CHOICES = {"schedule": ("cosine", "constant"), "precision": ("fp32", "bf16")}
+
+
+def check_train_overrides(overrides: dict[str, Any], fail: Fail) -> None:
+    """Types, ranges and choices of `train.overrides` (unknown keys are TrainConfig's)."""
+    from dataclasses import fields
+
+    from intact.train import TrainConfig
+
+    types = {f.name: str(f.type) for f in fields(TrainConfig)}
+    for key, v in overrides.items():
+        path = ("train", "overrides", key)
+        kind = types.get(key)
+        if kind is None:
+            continue  # TrainConfig.from_dict names the allowed keys
+        if v is None and "None" not in kind:
+            fail(path, "may not be null", kind)
+            continue
+        if v is None:
+            continue
+        if kind.startswith("int") and (isinstance(v, bool) or not isinstance(v, int)):
+            fail(path, f"expected an integer, got {v!r}", "an integer")
+        elif kind == "float" and (isinstance(v, bool) or not isinstance(v, int | float)):
+            fail(path, f"expected a number, got {v!r}", "a number")
+        elif kind == "bool" and not isinstance(v, bool):
+            fail(path, f"expected true or false, got {v!r}", "true, false")
+        elif kind == "str" and not isinstance(v, str):
+            fail(path, f"expected a string, got {v!r}", ", ".join(_CHOICES.get(key, ())))
+        elif key in _CHOICES and v not in _CHOICES[key]:
+            fail(path, f"unknown {key} {v!r}", ", ".join(_CHOICES[key]))
+        elif (key in _POSITIVE_INT or key == "max_steps_per_epoch") and v < 1:
+            fail(path, f"must be >= 1, got {v}", ">= 1")
+        elif key == "frames" and v < 2:
+            fail(path, f"a window needs at least 2 frames, got {v}", ">= 2")
+        elif key in ("lr", "grad_clip") and not v > 0:
+            fail(path, f"must be > 0, got {v}", "> 0")
+        elif key == "weight_decay" and v < 0:
+            fail(path, f"must be >= 0, got {v}", ">= 0")
+        elif key == "warmup_frac" and not 0 <= v < 1:
+            fail(path, f"must be in [0, 1), got {v}", "0 <= warmup_frac < 1")
+
+
 def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None) -> ResolvedMatrix:
     """Validates the matrix against the registries and resolves every name once; raises
-    `MatrixError` naming the file, line and key of the first problem."""
+    `MatrixError` naming the file, line and key of every problem found (checks that need
+    a name that failed to resolve are skipped)."""
     from intact.data.generate import OFFICIAL_EVAL_SEEDS
     from intact.evaluation import EVALUATOR_VERSIONS
     from intact.objectives import CELLS, resolve_objective
@@ -81,9 +141,10 @@ def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None
     from intact.train import TrainConfig
 
     where = lines or {}
+    problems: list[MatrixError] = []
 
     def fail(path: tuple[str | int, ...], problem: str, allowed: str = "") -> None:
-        raise MatrixError(file, _line_of(where, path), _dotted(path), problem, allowed)
+        problems.append(MatrixError(file, _line_of(where, path), _dotted(path), problem, allowed))
 
     def names(path: tuple[str | int, ...], values: list[Any], registry: Any) -> None:
         seen: set[Any] = set()
@@ -96,15 +157,20 @@ def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None
                 fail(path + (i,), f"{what} {v!r}", ", ".join(map(str, sorted(registry))))
 
     names(("tasks",), spec.tasks, TASKS)
+    seed_range(("train", "axes", "seed"), spec.train.axes.seed, fail)
+    seed_range(("data", "seed"), [spec.data.seed], fail, item=False)
     if spec.train.preset not in PRESETS:
         fail(
             ("train", "preset"), f"unknown preset {spec.train.preset!r}", ", ".join(sorted(PRESETS))
         )
+        raise_all(problems)  # everything below rests on the preset
     preset = PRESETS[spec.train.preset]
+    check_train_overrides(spec.train.overrides, fail)
     try:
         train = TrainConfig.from_dict({**preset.train.to_dict(), **spec.train.overrides})
     except (TypeError, ValueError) as exc:
         fail(("train", "overrides"), str(exc))
+        train = preset.train
     train_overrides = non_default(dict(spec.train.overrides), preset.train.to_dict())
     multitask = spec.train.multitask if spec.train.multitask is not None else preset.multitask
 
@@ -116,10 +182,15 @@ def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None
         base = variant.get("base")
         if base is None:
             fail(path, "a variant needs a 'base' cell", ", ".join(sorted(CELLS)))
-        if base not in CELLS:
+        elif base not in CELLS:
             fail(path + ("base",), f"unknown cell {base!r}", ", ".join(sorted(CELLS)))
-    known = {**CELLS, **spec.train.variants}
-    names(("train", "axes", "objective"), spec.train.axes.objective, known)
+    broken = {n for n, v in spec.train.variants.items() if n in CELLS or v.get("base") not in CELLS}
+    known = {**CELLS, **{n: v for n, v in spec.train.variants.items() if n not in broken}}
+    names(
+        ("train", "axes", "objective"),
+        [o for o in spec.train.axes.objective if o not in broken],
+        known,
+    )
     names(("train", "axes", "seed"), spec.train.axes.seed, None)
     for obj in spec.train.objective_overrides:
         if obj not in known:
@@ -135,6 +206,7 @@ def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None
         options = {**preset.objective_defaults, **variant}
         return base, {**options, **spec.train.objective_overrides.get(name, {})}
 
+    invalid: set[str] = set()
     for obj in known:
         base, options = options_of(obj)
         path = ("train", "variants" if obj in spec.train.variants else "objective_overrides", obj)
@@ -142,9 +214,12 @@ def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None
             resolve_objective(base, obj, options)
         except (TypeError, ValueError) as exc:
             fail(path, str(exc))
+            invalid.add(obj)
     objectives: dict[str, ObjectiveSetting] = {}
     trains_the_same: dict[str, str] = {}
     for i, obj in enumerate(spec.train.axes.objective):
+        if obj not in known or obj in invalid or obj in objectives:
+            continue  # reported above
         base, options = options_of(obj)
         key = repr(sorted(resolve_objective(base, base, options).to_dict().items()))
         if key in trains_the_same:
@@ -180,10 +255,10 @@ def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None
         )
     names(("eval", "protocol"), spec.eval.protocol, EVALUATOR_VERSIONS)
     names(("eval", "pair_source"), list(spec.eval.pair_source), None)
-    for t in spec.tasks:
-        supported = getattr(TASKS.get(t), "PROTOCOLS", ("official",))
+    for t in (t for t in spec.tasks if t in TASKS):
+        supported = getattr(TASKS[t], "PROTOCOLS", ("official",))
         for i, protocol in enumerate(spec.eval.protocol):
-            if protocol not in supported:
+            if protocol in EVALUATOR_VERSIONS and protocol not in supported:
                 fail(
                     ("eval", "protocol", i),
                     f"task {t!r} has no {protocol!r} evaluator",
@@ -205,11 +280,13 @@ def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None
         if cls_name not in PLANNERS:
             path = ("eval", "planners", name) + ((CLASS_KEY,) if CLASS_KEY in entry else ())
             fail(path, f"unknown planner {cls_name!r}", ", ".join(sorted(PLANNERS)))
+            continue
         try:
             cls_name, params = resolve_setting(name, entry)
             full = make_planner(cls_name, **params).params()
         except ValueError as exc:
             fail(("eval", "planners", name), str(exc))
+            continue
         defaults = make_planner(cls_name).params()
         planners[name] = PlannerSetting(name, cls_name, full, non_default(full, defaults))
 
@@ -228,10 +305,12 @@ def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None
         for i, rule in enumerate(rules):
             if not rule:
                 fail(("eval", kind, i), "an empty rule would match every combination")
+                continue
             for axis, value in rule.items():
                 path = ("eval", kind, i, axis)
                 if axis not in AXES:
                     fail(path, f"no axis named {axis!r}", ", ".join(AXES))
+                    continue
                 if axis == "epoch" and not axis_values["epoch"]:
                     continue  # epochs resolved from the preset ('last'/'all'): any value may match
                 for v in value if isinstance(value, list) else [value]:
@@ -241,6 +320,7 @@ def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None
                             f"value {v!r} is not on the {axis} axis",
                             ", ".join(map(str, axis_values[axis])),
                         )
+    raise_all(problems)
     data = {t: preset.data_for(t) for t in spec.tasks}
     if spec.data.episodes is not None:
         data = {t: replace(d, episodes=spec.data.episodes) for t, d in data.items()}

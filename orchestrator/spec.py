@@ -50,6 +50,29 @@ class MatrixError(ValueError):
         super().__init__(f"{where}: {key}: {problem}{tail}")
 
 
+class MatrixProblems(MatrixError):
+    """Several problems of one matrix, all reported at once (one line each)."""
+
+    def __init__(self, problems: list[MatrixError]) -> None:
+        first = problems[0]
+        self.problems = problems
+        self.file, self.line, self.key, self.problem, self.allowed = (
+            first.file, first.line, first.key, first.problem, first.allowed,
+        )  # fmt: skip
+        ValueError.__init__(self, "\n".join(str(p) for p in problems))
+
+
+def raise_all(problems: list[MatrixError]) -> None:
+    """Raises the problems found, if any: the one, or all of them together."""
+    if len(problems) == 1:
+        raise problems[0]
+    if problems:
+        raise MatrixProblems(problems)
+
+
+Lines = dict[tuple[str | int, ...], int]
+
+
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
 
@@ -212,44 +235,130 @@ def _model_at(path: tuple[str | int, ...]) -> type[BaseModel] | None:
     return model if isinstance(model, type) and issubclass(model, BaseModel) else None
 
 
-def load_matrix(path: str | Path) -> LoadedMatrix:
-    """Parse and validate; raises MatrixError (never a traceback) on any problem."""
-    p = Path(path)
-    file = str(p)
+# Limits that keep a hostile or broken file from taking the machine: a matrix is a few KB.
+MAX_BYTES = 10_000_000
+MAX_DEPTH = 64  # nesting of mappings and lists
+MAX_NODES = 200_000  # YAML nodes after alias expansion (an alias bomb expands to billions)
+
+
+def _check_size(node: yaml.Node, file: str) -> None:
+    """Depth and alias-expanded size of a composed document, counted without expanding it
+    (each node's size is memoised by identity), so an alias bomb is refused in
+    microseconds."""
+    sizes: dict[int, int] = {}
+
+    def size(n: yaml.Node, depth: int) -> int:
+        if depth > MAX_DEPTH:
+            raise MatrixError(
+                file, n.start_mark.line + 1, "<yaml>", f"nested deeper than {MAX_DEPTH} levels"
+            )
+        known = sizes.get(id(n))
+        if known is not None:
+            return known
+        if isinstance(n, yaml.MappingNode):
+            total = 1 + sum(size(k, depth + 1) + size(v, depth + 1) for k, v in n.value)
+        elif isinstance(n, yaml.SequenceNode):
+            total = 1 + sum(size(v, depth + 1) for v in n.value)
+        else:
+            total = 1
+        sizes[id(n)] = total
+        if total > MAX_NODES:
+            raise MatrixError(
+                file,
+                n.start_mark.line + 1,
+                "<yaml>",
+                f"the document expands to more than {MAX_NODES:,} values (aliases of aliases?)",
+            )
+        return total
+
+    size(node, 0)
+
+
+def _read_text(p: Path, file: str) -> str:
     try:
-        text = p.read_text(encoding="utf-8")
+        if p.is_dir():
+            raise MatrixError(file, None, "<file>", "is a directory, not a matrix YAML file")
+        raw = p.read_bytes()
     except OSError as exc:
         raise MatrixError(file, None, "<file>", f"cannot read: {exc.strerror or exc}") from None
+    if len(raw) > MAX_BYTES:
+        raise MatrixError(
+            file, None, "<file>", f"{len(raw):,} bytes; a matrix is at most {MAX_BYTES:,}"
+        )
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise MatrixError(
+            file, line, "<file>", f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+            f"{exc.start})",
+        ) from None  # fmt: skip
+    if "\x00" in text:
+        line = text[: text.index("\x00")].count("\n") + 1
+        raise MatrixError(file, line, "<file>", "a binary file (NUL byte), not a matrix YAML")
+    return text
+
+
+def _parse(text: str, file: str) -> tuple[yaml.Node | None, Any]:
     try:
         node = yaml.compose(text, Loader=yaml.SafeLoader)
-        data = yaml.safe_load(text)
+        if node is not None:
+            _check_size(node, file)
+        return node, yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = mark.line + 1 if mark else None
         raise MatrixError(
             file, line, "<yaml>", f"not valid YAML: {getattr(exc, 'problem', exc)}"
         ) from None
+    except RecursionError:
+        raise MatrixError(file, None, "<yaml>", f"nested deeper than {MAX_DEPTH} levels") from None
+
+
+def _schema_problems(exc: ValidationError, file: str, lines: Lines) -> list[MatrixError]:
+    """Every schema error of the document, in document order."""
+    out = []
+    seen: dict[tuple[str | int, ...], MatrixError] = {}
+    for err in exc.errors():
+        loc = tuple(err["loc"])
+        # a union (`epochs: list | 'last' | 'all'`) reports once per member, tagged with the
+        # member's type: one problem at the field, its messages joined
+        cut = next((i for i, p in enumerate(loc) if isinstance(p, str) and "[" in p), None)
+        if cut is not None:
+            loc = loc[:cut]
+            if loc in seen:
+                prev = seen[loc]
+                prev.args = (f"{prev.args[0]}; or {err['msg'].lower()}",)
+                continue
+        key = _dotted(loc)
+        if err["type"] == "extra_forbidden":
+            owner = _model_at(loc[:-1])
+            allowed = _allowed_keys(owner) if owner else ""
+            out.append(MatrixError(file, _line_of(lines, loc), key, "unknown key", allowed))
+        elif err["type"] == "missing":
+            out.append(MatrixError(file, _line_of(lines, loc[:-1]), key, "required key is missing"))
+        else:
+            got = err.get("input")
+            problem = MatrixError(
+                file, _line_of(lines, loc), key, f"{err['msg'].lower()}, got {got!r}"
+            )
+            out.append(problem)
+            seen[loc] = problem
+    return sorted(out, key=lambda e: e.line or 0)
+
+
+def load_matrix(path: str | Path) -> LoadedMatrix:
+    """Parse and validate; raises MatrixError (never a traceback) listing every problem."""
+    p = Path(path)
+    file = str(p)
+    node, data = _parse(_read_text(p, file), file)
     if node is None or not isinstance(data, dict):
         raise MatrixError(file, 1, "<top>", "a matrix is a YAML mapping", _allowed_keys(MatrixSpec))
     lines = _line_map(node, file)
     try:
         spec = MatrixSpec.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = tuple(err["loc"])
-        key = _dotted(loc)
-        if err["type"] == "extra_forbidden":
-            owner = _model_at(loc[:-1])
-            allowed = _allowed_keys(owner) if owner else ""
-            raise MatrixError(file, _line_of(lines, loc), key, "unknown key", allowed) from None
-        if err["type"] == "missing":
-            raise MatrixError(
-                file, _line_of(lines, loc[:-1]), key, "required key is missing"
-            ) from None
-        got = err.get("input")
-        raise MatrixError(
-            file, _line_of(lines, loc), key, f"{err['msg'].lower()}, got {got!r}"
-        ) from None
+        raise MatrixProblems(_schema_problems(exc, file, lines)) from None
     from orchestrator.resolve import resolve
 
     return LoadedMatrix(spec=spec, path=p, lines=lines, resolved=resolve(spec, file, lines))

@@ -83,7 +83,7 @@ def matrix_state(graph: JobGraph, store: Store, code: str, epochs: int) -> Matri
         kinds["train"].done += done
         if not done:
             failed(tr.id, "train")
-        ck_dir = Path(store.local_dir(CHECKPOINTS_DIR, tr.id))
+        ck_dir = Path(store.artifact_dir(CHECKPOINTS_DIR, tr.id))
         got = sum(store.checkpoint(tr.id, e) is not None for e in range(1, epochs + 1))
         last = _last_metrics(ck_dir / METRICS_FILE) or {}
         state.cells.append(

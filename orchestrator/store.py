@@ -47,26 +47,56 @@ class Failure:
     traceback: str
 
 
+class StoreError(ValueError):
+    """A store root that cannot be used (a file, under a file, not writable): user input."""
+
+
 class Store:
-    def __init__(self, root: str | os.PathLike[str]) -> None:
+    """`create=False` opens a store for reading (plan, status, results): nothing is written,
+    and a store that does not exist yet reads as empty."""
+
+    def __init__(self, root: str | os.PathLike[str], *, create: bool = True) -> None:
         text = str(root)
         if "://" not in text:
             text = str(Path(text).resolve())
         self.fs, self.base = pafs.FileSystem.from_uri(text)
         self.root = text
-        for sub in STORE_DIRS:
-            self.fs.create_dir(self._p(sub), recursive=True)
+        self._check_root()
+        if create:
+            for sub in STORE_DIRS:
+                try:
+                    self.fs.create_dir(self._p(sub), recursive=True)
+                except OSError as exc:
+                    raise StoreError(f"store {self.root}: cannot create {sub}/: {exc}") from None
+            if isinstance(self.fs, pafs.LocalFileSystem) and not os.access(self.base, os.W_OK):
+                raise StoreError(f"store {self.root}: not writable")
+
+    def _check_root(self) -> None:
+        """The root, and every folder above it, must be a directory or not exist yet."""
+        if not isinstance(self.fs, pafs.LocalFileSystem):
+            return
+        for path in (Path(self.base), *Path(self.base).parents):
+            if path.exists():
+                if not path.is_dir():
+                    what = "is a file" if path == Path(self.base) else f"lies under the file {path}"
+                    raise StoreError(f"store {self.root}: {what}; give a directory")
+                return
 
     def _p(self, *parts: str) -> str:
         return "/".join([self.base.rstrip("/"), *parts])
 
     # -- local artifact folders (training and evaluation read files) ------------------------
     def local_dir(self, kind: str, job_id: str) -> Path:
-        if not isinstance(self.fs, pafs.LocalFileSystem):
-            raise NotImplementedError(f"{self.root}: artifacts need a local store for now")
-        path = Path(self._p(kind, job_id))
+        """A job's artifact folder, created (for the jobs that write it)."""
+        path = self.artifact_dir(kind, job_id)
         path.mkdir(parents=True, exist_ok=True)
         return path
+
+    def artifact_dir(self, kind: str, job_id: str) -> Path:
+        """A job's artifact folder, not created (for readers)."""
+        if not isinstance(self.fs, pafs.LocalFileSystem):
+            raise NotImplementedError(f"{self.root}: artifacts need a local store for now")
+        return Path(self._p(kind, job_id))
 
     def dataset_done(self, dataset_id: str) -> bool:
         d = Path(self._p(DATASETS_DIR, dataset_id))
