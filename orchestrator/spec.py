@@ -67,7 +67,7 @@ def raise_all(problems: list[MatrixError]) -> None:
     if len(problems) == 1:
         raise problems[0]
     if problems:
-        raise MatrixProblems(problems)
+        raise MatrixProblems(sorted(problems, key=lambda p: p.line or 0))
 
 
 Lines = dict[tuple[str | int, ...], int]
