@@ -52,6 +52,16 @@ LOWER_IS_BETTER = frozenset(
 )
 
 
+def sample_std(values: list[float]) -> float:
+    """The sample std (ddof=1); exactly 0 for values equal up to float rounding (means of
+    the same successes summed in a different order differ in their last bits, and a table
+    should not print 6.9e-16 for identical runs)."""
+    lo, hi = min(values), max(values)
+    if hi - lo <= 1e-12 * max(1.0, abs(hi), abs(lo)):
+        return 0.0
+    return statistics.stdev(values)
+
+
 def scale_of(metric: str) -> float:
     """Success is reported in percent, as in the paper; other metrics in their own units."""
     return 100.0 if metric == "success" else 1.0
@@ -97,6 +107,9 @@ class Aggregate:
         for g in self.groups.to_pylist():
             key = tuple(g[a] for a in self.axes)
             std = g["std"] if g["n_seeds"] > 1 else None
+            vals = [float(v) for v in g["values"] if v is not None]
+            if std is not None and len(vals) > 1 and sample_std(vals) == 0.0:
+                std = 0.0  # identical runs, not 6.9e-16
             out[key] = Cell(
                 g["mean"], std, tuple(g["seeds"]), tuple(g["values"]), g["episodes"], g["pooled"]
             )
@@ -398,6 +411,6 @@ def _macro(cells: list[Cell], pooled: bool) -> Cell | None:
     if not seeds:
         return None
     seed_means = [statistics.fmean(d[s] for d in per_col) for s in seeds]  # type: ignore[misc]
-    std = statistics.stdev(seed_means) if len(seed_means) > 1 else None
+    std = sample_std(seed_means) if len(seed_means) > 1 else None
     episodes = sum(c.episodes for c in cells)
     return Cell(statistics.fmean(seed_means), std, tuple(seeds), tuple(seed_means), episodes)

@@ -76,17 +76,24 @@ class Loaded:
 
 
 def load_source(source: Path, store: Path | None, matrices: MatrixSource) -> Loaded:
-    """A matrix's records from its store, or any records file or directory."""
+    """A matrix's records from its store, or any records file or directory, checked
+    (`Results.check`: every problem at once)."""
     if is_matrix(source):
         recs = matrices.records(source, store)
         if not recs.sources:
             return Loaded(None, recs.about, recs.report_dir, recs.empty_reason)
-        return Loaded(load(recs.sources, name=recs.name), recs.about, recs.report_dir)
-    if store is not None:
+        got = Loaded(load(recs.sources, name=recs.name), recs.about, recs.report_dir)
+    elif store is not None:
         raise typer.BadParameter(
             "--store: only with a matrix YAML; give the store itself as SOURCE"
         )
-    return Loaded(load(source), [f"records `{source}`"], Path("report"))
+    else:
+        got = Loaded(load(source), [f"records `{source}`"], Path("report"))
+    assert got.results is not None
+    problems = got.results.check()
+    if problems:
+        raise ResultsError("\n".join(problems))
+    return got
 
 
 def assignments(option: str, items: list[str] | None) -> dict[str, list[str]]:

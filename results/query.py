@@ -41,6 +41,12 @@ def literal(text: str) -> str:
     return "'" + text.replace("'", "''") + "'"
 
 
+def one_line(exc: BaseException) -> str:
+    """DuckDB's messages run over several lines (a caret, a hint); the first says it."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[0] if lines else type(exc).__name__
+
+
 def to_arrow(con: duckdb.DuckDBPyConnection, sql: str, params: Sequence[Any] = ()) -> pa.Table:
     """The result of one statement as an Arrow table, on DuckDB 1.x and 2.x alike."""
     rel = con.sql(sql, params=list(params)) if params else con.sql(sql)
@@ -64,12 +70,12 @@ def load(source: Any, *, name: str | None = None) -> Results:
     try:
         described = _attach(con, source)
     except duckdb.Error as exc:
-        raise ResultsError(f"{source}: cannot read the records: {exc}") from None
+        raise ResultsError(f"{source}: cannot read the records: {one_line(exc)}") from None
     label = name or described
     try:
         desc = con.execute(f"DESCRIBE SELECT * FROM {VIEW}").fetchall()
     except duckdb.Error as exc:
-        raise ResultsError(f"{label}: cannot read the records: {exc}") from None
+        raise ResultsError(f"{label}: cannot read the records: {one_line(exc)}") from None
     types = {str(row[0]): str(row[1]) for row in desc}
     return Results(con, label, types)
 
@@ -125,7 +131,7 @@ def _attach_path(con: duckdb.DuckDBPyConnection, path: Path) -> str:
     if path.suffix.lower() in (".parquet", ".pq"):
         _parquet_view(con, [str(path)], hive=False)
     elif suffixes.endswith((".csv", ".csv.gz")):
-        con.execute(f"CREATE VIEW {VIEW} AS SELECT * FROM read_csv_auto({literal(str(path))})")
+        con.execute(f"CREATE VIEW {VIEW} AS SELECT * FROM read_csv_auto({literal(str(path))}, header = true)")
     else:
         raise ResultsError(f"{path}: unknown file type; allowed: .parquet, .pq, .csv, .csv.gz")
     return str(path)
@@ -192,6 +198,52 @@ class Results:
     def arrow(self, select: str, tail: str = "") -> pa.Table:
         sql, params = self.sql(select, tail)
         return to_arrow(self.con, sql, params)
+
+    def check(self) -> list[str]:
+        """What makes these records unusable, every problem at once (empty list: none):
+        no rows, a success that is missing or not 0/1, the same episode recorded twice, a
+        file that cannot be read. The commands refuse such records instead of printing a
+        table of 171% or silently dropping rows; library users may call it too."""
+        from results.aggregate import DESIGN
+
+        try:
+            n = self.count()
+            if n == 0:
+                return [f"{self.source}: no records (0 rows)"]
+            problems = []
+            if "success" in self.types:
+                s = quote("success")
+                num = f"TRY_CAST({s} AS DOUBLE)"
+                blank, bad, example = self.fetch(
+                    f"count(*) FILTER (WHERE {s} IS NULL), "
+                    f"count(*) FILTER (WHERE {s} IS NOT NULL AND ({num} IS NULL OR {num} NOT IN "
+                    f"(0, 1))), any_value({s}) FILTER (WHERE {s} IS NOT NULL AND ({num} IS NULL "
+                    f"OR {num} NOT IN (0, 1)))"
+                )[0]
+                if blank:
+                    problems.append(f"{self.source}: {blank} of {n} rows have no success value")
+                if bad:
+                    problems.append(
+                        f"{self.source}: {bad} of {n} rows have a success that is not 0/1 or "
+                        f"true/false (e.g. {example!r})"
+                    )
+            key = [c for c in (*DESIGN, "history", "train_seed", "eval_seed", "episode")
+                   if c in self.types]  # fmt: skip
+            if "episode" in key:
+                cols = ", ".join(quote(c) for c in key)
+                dup, rows = self.con.execute(
+                    f"SELECT count(*), coalesce(sum(c), 0) FROM (SELECT count(*) AS c FROM "
+                    f"({self.sql('*')[0]}) GROUP BY {cols} HAVING count(*) > 1)",
+                    self.sql("*")[1],
+                ).fetchall()[0]
+                if dup:
+                    problems.append(
+                        f"{self.source}: {dup} episodes are recorded more than once ({rows} rows; "
+                        f"an episode is {', '.join(key)})"
+                    )
+            return problems
+        except duckdb.Error as exc:
+            return [f"{self.source}: cannot read the records: {one_line(exc)}"]
 
     # -- narrowing ----------------------------------------------------------------------------
     def filter(self, conditions: Mapping[str, Any] | None = None, **more: Any) -> Results:
