@@ -172,6 +172,7 @@ def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
             st.root, spec.name, uri=spec.tracking.uri, log=prog.log, enabled=spec.tracking.enabled
         )
         t0 = time.perf_counter()
+        st.clean_temporaries()
         try:
             with prog.running():
                 rep = run_matrix(loaded, st, _code(), progress=prog, tracker=tracker)
@@ -231,3 +232,16 @@ def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
             )
         if state.failures:
             console.print(f"tracebacks: {o.store.root}/ledger/<job-id>.json", highlight=False)
+        for path, why in sorted(o.store.damaged.items()):
+            console.print(
+                f"[red]damaged[/] {path}: {why} (not counted; the next run moves it aside "
+                "and recomputes it)",
+                highlight=False,
+            )
+        aside = o.store.set_aside()
+        if aside:
+            console.print(
+                f"{len(aside)} damaged files were moved aside by earlier runs: "
+                f"{o.store.root}/damaged/",
+                highlight=False,
+            )

@@ -3,19 +3,25 @@
 Layout under the root:
     datasets/<dataset-id>/        HDF5 + manifest.json + SHA256SUMS (read locally by training)
     checkpoints/<train-id>/       epoch_N.pt + epoch_N.pt.sha256
-    records/<eval-id>.parquet     one file per evaluation job, many episode rows
+    records/<eval-id>.parquet     one file per evaluation job, many episode rows, + .sha256
     ledger/<job-id>.json          failures (with traceback) and attempt counts
+    damaged/...                   artefacts that failed their hash, moved aside
 
 Completion is decided by what the store holds, never by a controller's memory: an
-evaluation is done when its Parquet file exists under its id, and that file only appears by
-an atomic rename of a complete temporary file, so a crash leaves either nothing or the whole
-result. Records go through a pyarrow filesystem, so the root may later be a URI.
+evaluation is done when its Parquet file exists under its id and hashes to its sidecar, and
+that file only appears by an atomic rename of a complete temporary file (the sidecar written
+before it), so a crash leaves either nothing or the whole result. A checkpoint counts only
+when it hashes to its sidecar. A damaged file is never counted: a writable store moves it
+under `damaged/`, so the next run recomputes it. Records go through a pyarrow filesystem, so
+the root may later be a URI.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import sys
 import time
 import uuid
 from dataclasses import dataclass
@@ -47,6 +53,38 @@ class Failure:
     traceback: str
 
 
+# damaged/<kind>/...: artefacts that failed their hash, moved aside for inspection (the
+# orchestrator's own folder: no job writes or reads it)
+DAMAGED_DIR = "damaged"
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _stat(path: Path) -> tuple[int, int]:
+    st = path.stat()
+    return st.st_size, st.st_mtime_ns
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def _exists(fs: pafs.FileSystem, path: str) -> bool:
+    return fs.get_file_info(path).type != pafs.FileType.NotFound
+
+
 class StoreError(ValueError):
     """A store root that cannot be used (a file, under a file, not writable): user input."""
 
@@ -56,6 +94,10 @@ class Store:
     and a store that does not exist yet reads as empty."""
 
     def __init__(self, root: str | os.PathLike[str], *, create: bool = True) -> None:
+        self.writable = create
+        # damaged artefacts met so far: path -> why (moved aside when the store is writable)
+        self.damaged: dict[str, str] = {}
+        self._verified: dict[str, tuple[int, int, str]] = {}  # path -> (size, mtime, sha)
         text = str(root)
         if "://" not in text:
             text = str(Path(text).resolve())
@@ -103,25 +145,100 @@ class Store:
         return (d / MANIFEST_FILE).exists() and (d / SUMS_FILE).exists()
 
     def checkpoint(self, train_id: str, epoch: int) -> tuple[Path, str] | None:
-        """(path, sha256) of a finished epoch checkpoint, or None."""
+        """(path, sha256) of a finished epoch checkpoint whose bytes hash to its sidecar, or
+        None. A checkpoint that does not (truncated, edited, a sidecar edited or empty) is
+        damaged: never counted, moved aside when the store is writable, so its training
+        job runs again (and resumes from the last state that still checks out)."""
         path = Path(self._p(CHECKPOINTS_DIR, train_id, checkpoint_name(epoch)))
         side = path.with_name(path.name + SHA256_SUFFIX)
         if not (path.exists() and side.exists()):
             return None
-        return path, side.read_text().split()[0]
+        digest = self._verify(path, side)
+        return (path, digest) if digest else None
+
+    def _verify(self, path: Path, side: Path) -> str | None:
+        """The file's SHA-256 if it matches its sidecar (cached by size and mtime)."""
+        try:
+            st = path.stat()
+            cached = self._verified.get(str(path))
+            if cached and cached[:2] == (st.st_size, st.st_mtime_ns):
+                return cached[2]
+            words = side.read_text(encoding="utf-8", errors="replace").split()
+            recorded = words[0].lower() if words else ""
+            if len(recorded) != 64 or any(c not in "0123456789abcdef" for c in recorded):
+                self._damage([path, side], f"{side.name} holds no SHA-256")
+                return None
+            actual = sha256_file(path)
+        except FileNotFoundError:
+            return None  # moved or replaced meanwhile: absent, not damaged
+        if actual != recorded:
+            self._damage([path, side], f"{path.name} does not hash to its {side.name}")
+            return None
+        self._verified[str(path)] = (st.st_size, st.st_mtime_ns, actual)
+        return actual
+
+    def _damage(self, paths: list[Path], why: str) -> None:
+        """Notes a damaged artefact and, in a writable store, moves its files under
+        `damaged/` (kept for inspection, out of every listing) so the job runs again."""
+        key = str(paths[0])
+        self.damaged[key] = why
+        if not self.writable:
+            return
+        stamp = time.strftime("%Y%m%dT%H%M%S") + f"-{uuid.uuid4().hex[:6]}"
+        for p in paths:
+            if not p.exists():
+                continue
+            rel = p.relative_to(self.base)
+            dest = Path(self._p(DAMAGED_DIR, *rel.parts[:-1], f"{rel.name}.{stamp}"))
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(p, dest)
+        self._verified.pop(key, None)
 
     # -- evaluation records ------------------------------------------------------------------
     def records_path(self, eval_id: str) -> str:
         return self._p(RECORDS_DIR, f"{eval_id}.parquet")
 
     def done_evals(self) -> set[str]:
-        """One listing of the records folder: the ids of every completed evaluation."""
+        """The ids of every completed evaluation: a records file that hashes to its sidecar.
+        A damaged one (truncated, edited) is never counted; in a writable store it is moved
+        aside, so the evaluation runs again. A file written before sidecars existed counts
+        when it reads in full (its sidecar is written then, in a writable store)."""
         sel = pafs.FileSelector(self._p(RECORDS_DIR), allow_not_found=True)
-        return {
-            Path(info.path).name[: -len(".parquet")]
+        names = {
+            Path(info.path).name
             for info in self.fs.get_file_info(sel)
-            if info.type == pafs.FileType.File and info.path.endswith(".parquet")
+            if info.type == pafs.FileType.File
         }
+        done = set()
+        for name in names:
+            if not name.endswith(".parquet") or name.startswith("."):
+                continue
+            eval_id = name[: -len(".parquet")]
+            if isinstance(self.fs, pafs.LocalFileSystem):
+                path = Path(self.records_path(eval_id))
+                side = path.with_name(name + SHA256_SUFFIX)
+                if name + SHA256_SUFFIX not in names and not self._adopt(path, side):
+                    continue
+                if not self._verify(path, side):
+                    continue
+            done.add(eval_id)
+        return done
+
+    def _adopt(self, path: Path, side: Path) -> bool:
+        """A records file without a sidecar (written by an older version): counted if it
+        reads in full; its sidecar is written so later checks are by hash."""
+        try:
+            pq.read_table(path)
+        except FileNotFoundError:
+            return False
+        except Exception as exc:  # noqa: BLE001 - any unreadable file is damaged
+            self._damage([path], f"{path.name} cannot be read: {type(exc).__name__}")
+            return False
+        if not self.writable:
+            self._verified[str(path)] = (*_stat(path), sha256_file(path))
+            return True
+        _write_atomic(side, sha256_file(path) + "\n")
+        return True
 
     def write_records(
         self, eval_id: str, records: list[dict[str, Any]], meta: dict[str, Any]
@@ -137,9 +254,17 @@ class Store:
         )
         final = self.records_path(eval_id)
         tmp = self._p(RECORDS_DIR, f".{eval_id}.{uuid.uuid4().hex}.tmp")
-        with self.fs.open_output_stream(tmp) as out:
-            pq.write_table(table, out)
-        self.fs.move(tmp, final)
+        try:
+            with self.fs.open_output_stream(tmp) as out:
+                pq.write_table(table, out)
+            if isinstance(self.fs, pafs.LocalFileSystem):
+                # the sidecar first, the records file last: its rename is the commit
+                side = Path(final + SHA256_SUFFIX)
+                _write_atomic(side, sha256_file(Path(tmp)) + "\n")
+            self.fs.move(tmp, final)
+        except BaseException:
+            self.fs.delete_file(tmp) if _exists(self.fs, tmp) else None
+            raise
         return final
 
     def read_records(self, eval_ids: set[str] | None = None) -> pa.Table:
@@ -152,21 +277,55 @@ class Store:
         return Path(self._p(LEDGER_DIR, f"{job_id}.json"))
 
     def record_failure(self, job_id: str, error: str, traceback: str) -> Failure:
-        """Counts attempts across restarts; the latest error and traceback are kept."""
+        """Counts attempts across restarts; the latest error and traceback are kept. A
+        ledger that cannot be written (a full disk) is said on stderr, never raised: the
+        failure it would record must not take the driver down with it."""
         prev = self.failure(job_id)
         f = Failure(job_id, (prev.attempts if prev else 0) + 1, error, traceback)
-        path = self._ledger(job_id)
-        tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-        tmp.write_text(json.dumps({**f.__dict__, "time": time.time()}, sort_keys=True))
-        os.replace(tmp, path)
+        try:
+            _write_atomic(
+                self._ledger(job_id),
+                json.dumps({**f.__dict__, "time": time.time()}, sort_keys=True),
+            )
+        except OSError as exc:
+            print(
+                f"store {self.root}: cannot record the failure of {job_id}: {exc}", file=sys.stderr
+            )
         return f
 
     def failure(self, job_id: str) -> Failure | None:
         path = self._ledger(job_id)
-        if not path.exists():
+        try:
+            d = json.loads(path.read_text())
+            return Failure(d["job_id"], int(d["attempts"]), d["error"], d["traceback"])
+        except FileNotFoundError:
             return None
-        d = json.loads(path.read_text())
-        return Failure(d["job_id"], int(d["attempts"]), d["error"], d["traceback"])
+        except (ValueError, KeyError, TypeError):  # a torn or edited ledger entry
+            self._damage([path], f"{path.name} is not a ledger entry")
+            return None
+
+    def set_aside(self) -> list[Path]:
+        """The files earlier runs moved under `damaged/`."""
+        folder = Path(self._p(DAMAGED_DIR))
+        return sorted(p for p in folder.rglob("*") if p.is_file()) if folder.is_dir() else []
+
+    def clean_temporaries(self, older_than_s: float = 3600.0) -> int:
+        """Removes the temporary files of writes that never finished (a killed process, a
+        full disk) once they are older than any write in flight; returns how many."""
+        now = time.time()
+        removed = 0
+        for sub in (RECORDS_DIR, LEDGER_DIR):
+            folder = Path(self._p(sub))
+            if not folder.is_dir():
+                continue
+            for p in folder.glob(".*.tmp"):
+                try:
+                    if now - p.stat().st_mtime > older_than_s:
+                        p.unlink()
+                        removed += 1
+                except FileNotFoundError:
+                    continue
+        return removed
 
     def clear_failure(self, job_id: str) -> None:
         self._ledger(job_id).unlink(missing_ok=True)

@@ -119,3 +119,35 @@ def test_the_cli_prints_one_table_per_protocol(toy_matrix, tmp_path):
         app, ["results", "table", str(path), "--store", store.root, "--protocol", "strict"]
     )
     assert only.exit_code == 0 and "goal_intact" in only.output
+
+
+def test_damaged_files_are_recomputed_to_the_same_bytes(toy_matrix):
+    """A truncated checkpoint and a truncated records file are not counted: the next run
+    retrains the cell (from its last good state) and reruns the evaluation, and both come
+    back byte for byte; the evaluations keyed on the retrained checkpoint stay done."""
+    from pathlib import Path
+
+    loaded, store = toy_matrix
+    run_matrix(loaded, store, code="c0")
+    root = Path(store.root)
+    ck = sorted((root / "checkpoints").rglob("epoch_2.pt"))[0]
+    rec = sorted((root / "records").glob("*.parquet"))[0]
+    before = {ck: ck.read_bytes(), rec: rec.read_bytes()}
+    for path, data in before.items():
+        path.write_bytes(data[: len(data) // 3])
+    status = Store(store.root, create=False)
+    assert rec.stem not in status.done_evals() and status.damaged
+    again = run_matrix(loaded, Store(store.root), code="c0")
+    assert again.ran == {"train": 1, "evaluate": 1} and not again.failed
+    assert ck.read_bytes() == before[ck]
+    # a record holds its wall-clock planning time; everything else comes back the same
+    import io
+
+    import pyarrow.parquet as pq
+
+    def outcome(data: bytes) -> list[dict]:
+        t = pq.read_table(io.BytesIO(data))
+        return t.drop([c for c in t.column_names if c.endswith("_ms")]).to_pylist()
+
+    assert outcome(rec.read_bytes()) == outcome(before[rec])
+    assert sorted(p.name.split(".")[0] for p in (root / "damaged").rglob("*") if p.is_file())

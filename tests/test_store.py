@@ -58,13 +58,16 @@ def test_empty_records_are_refused(tmp_path):
 
 
 def test_checkpoint_counts_only_with_its_hash_sidecar(tmp_path):
+    import hashlib
+
     store = Store(tmp_path)
     d = store.local_dir("checkpoints", "train-x")
     (d / "epoch_1.pt").write_bytes(b"weights")
     assert store.checkpoint("train-x", 1) is None
-    (d / "epoch_1.pt.sha256").write_text("abc123  epoch_1.pt\n")
+    digest = hashlib.sha256(b"weights").hexdigest()
+    (d / "epoch_1.pt.sha256").write_text(f"{digest}  epoch_1.pt\n")
     path, sha = store.checkpoint("train-x", 1)
-    assert path.name == "epoch_1.pt" and sha == "abc123"
+    assert path.name == "epoch_1.pt" and sha == digest
     assert store.checkpoint("train-x", 2) is None
 
 
