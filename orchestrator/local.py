@@ -163,6 +163,20 @@ def run_matrix(
     progress: RunProgress | None = None,
     tracker: Tracker | None = None,
 ) -> RunReport:
+    """Runs what the store does not hold yet, holding the store's lock (one driver at a
+    time; a second one is refused with a `StoreError` naming the first)."""
+    with store.lock():
+        return _run_matrix(loaded, store, code, log, progress, tracker)
+
+
+def _run_matrix(
+    loaded: LoadedMatrix,
+    store: Store,
+    code: str,
+    log: Log | None,
+    progress: RunProgress | None,
+    tracker: Tracker | None,
+) -> RunReport:
     import torch
 
     from intact.jobs import dataset_job, evaluate_job, train_job

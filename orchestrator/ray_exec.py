@@ -118,6 +118,20 @@ def run_matrix_ray(
     progress: RunProgress | None = None,
     tracker: Tracker | None = None,
 ) -> RunReport:
+    """Runs what the store does not hold yet, holding the store's lock (one driver at a
+    time; a second one is refused with a `StoreError` naming the first)."""
+    with store.lock():
+        return _run_matrix_ray(loaded, store, code, log, progress, tracker)
+
+
+def _run_matrix_ray(
+    loaded: LoadedMatrix,
+    store: Store,
+    code: str,
+    log: Log | None,
+    progress: RunProgress | None,
+    tracker: Tracker | None,
+) -> RunReport:
     spec = loaded.spec
     prog, say, trk = observers(spec, store, log, progress, tracker)
     start_ray(spec.executor.ray.address, spec.executor.ray.num_cpus)

@@ -18,12 +18,16 @@ the root may later be a URI.
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
+import socket
 import sys
 import time
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -56,6 +60,7 @@ class Failure:
 # damaged/<kind>/...: artefacts that failed their hash, moved aside for inspection (the
 # orchestrator's own folder: no job writes or reads it)
 DAMAGED_DIR = "damaged"
+LOCK_FILE = ".lock"  # held by the driver of a run
 
 
 def sha256_file(path: Path) -> str:
@@ -303,6 +308,32 @@ class Store:
         except (ValueError, KeyError, TypeError):  # a torn or edited ledger entry
             self._damage([path], f"{path.name} is not a ledger entry")
             return None
+
+    @contextmanager
+    def lock(self) -> Iterator[None]:
+        """Holds the store for one driver: a second `intact run` on the same store is
+        refused while the first runs (an advisory `flock`, released by the kernel when the
+        holder dies, so a killed driver leaves no stale lock). Object stores: not yet."""
+        if not isinstance(self.fs, pafs.LocalFileSystem):
+            yield
+            return
+        path = Path(self._p(LOCK_FILE))
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 4096, 0).decode("utf-8", "replace").strip() or "unknown"
+                raise StoreError(
+                    f"store {self.root} is in use by another run ({holder}); wait for it to "
+                    "finish, or give this run another store"
+                ) from None
+            os.ftruncate(fd, 0)
+            info = f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%c')}"
+            os.pwrite(fd, info.encode(), 0)
+            yield
+        finally:
+            os.close(fd)  # closing the descriptor releases the lock
 
     def set_aside(self) -> list[Path]:
         """The files earlier runs moved under `damaged/`."""

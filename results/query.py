@@ -131,7 +131,8 @@ def _attach_path(con: duckdb.DuckDBPyConnection, path: Path) -> str:
     if path.suffix.lower() in (".parquet", ".pq"):
         _parquet_view(con, [str(path)], hive=False)
     elif suffixes.endswith((".csv", ".csv.gz")):
-        con.execute(f"CREATE VIEW {VIEW} AS SELECT * FROM read_csv_auto({literal(str(path))}, header = true)")
+        csv = f"read_csv_auto({literal(str(path))}, header = true)"
+        con.execute(f"CREATE VIEW {VIEW} AS SELECT * FROM {csv}")
     else:
         raise ResultsError(f"{path}: unknown file type; allowed: .parquet, .pq, .csv, .csv.gz")
     return str(path)

@@ -157,3 +157,40 @@ def test_status_reports_a_damaged_file_and_writes_nothing(tmp_path):
     assert res.exit_code == 0, res.output
     assert "damaged" in res.stdout and "evaluate-zzz.parquet" in res.stdout
     assert path.exists() and not (store / DAMAGED_DIR).exists()
+
+
+def test_a_second_driver_is_refused_while_the_first_holds_the_store(tmp_path):
+    from orchestrator.store import StoreError
+
+    first, second = Store(tmp_path), Store(tmp_path)
+    busy = pytest.raises(StoreError, match=r"is in use by another run \(pid \d+")
+    with first.lock(), busy, second.lock():
+        pass
+    with Store(tmp_path).lock():  # released with the first
+        pass
+
+
+def test_a_killed_driver_leaves_no_stale_lock(tmp_path):
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, time; sys.path.insert(0, sys.argv[2]); from orchestrator.store import "
+        "Store; s = Store(sys.argv[1]); l = s.lock(); l.__enter__(); print('held', flush=True); "
+        "time.sleep(60)"
+    )
+    root = str(Path(__file__).resolve().parent.parent)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, str(tmp_path), root], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "held"
+        from orchestrator.store import StoreError
+
+        with pytest.raises(StoreError, match="in use"), Store(tmp_path).lock():
+            pass
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)
+    with Store(tmp_path).lock():
+        pass
