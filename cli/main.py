@@ -12,9 +12,10 @@ traceback."""
 
 from __future__ import annotations
 
+import os
 import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console
@@ -71,12 +72,47 @@ class RootGroup(typer.core.TyperGroup):
 
 app = typer.Typer(
     cls=RootGroup,
-    add_completion=False,
+    add_completion=True,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
     help="INTACT world-model experiments, reproducibly, from a laptop to a cluster.",
 )
-console = Console()
+
+
+def _console() -> Console:
+    """A terminal gets rich output at its width; a pipe or a log gets long lines unwrapped
+    (rich would hard-wrap them at 80 columns)."""
+    if sys.stdout.isatty():
+        return Console(soft_wrap=True)
+    return Console(width=int(os.environ.get("COLUMNS") or 160), soft_wrap=True)
+
+
+def _version(value: bool) -> None:
+    if value:
+        from importlib import metadata
+
+        from intact.provenance import code_identity, code_version
+
+        try:
+            pkg = metadata.version("intact-matrix")
+        except metadata.PackageNotFoundError:
+            pkg = "unknown"
+        typer.echo(f"intact-matrix {pkg} (code {code_version()}, science {code_identity()})")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option("--version", callback=_version, is_eager=True, help="Print the version."),
+    ] = False,
+) -> None:
+    """INTACT world-model experiments, reproducibly, from a laptop to a cluster."""
+
+
+console = _console()
 _matrix_source = matrices.StoreMatrices()
 science.register(app, console)
 matrices.register(

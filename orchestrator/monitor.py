@@ -10,6 +10,7 @@ works the same for a local run and a cluster whose store is shared.
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -76,10 +77,20 @@ class MetricsTail:
 
 class RunProgress:
     """One bar per stage. Training advances by optimiser steps (fractions of a cell, so the
-    ETA follows real work), datasets and evaluations by jobs."""
+    ETA follows real work), datasets and evaluations by jobs.
 
-    def __init__(self, console: Console | None = None, enabled: bool = True) -> None:
+    Where the console is not a terminal (a pipe, a CI log, `nohup`), bars would print
+    nothing until the end: there it prints one line per finished job and, while cells
+    train, a line every `interval_s`."""
+
+    def __init__(
+        self, console: Console | None = None, enabled: bool = True, interval_s: float = 30.0
+    ) -> None:
         self.enabled = enabled
+        console = console or Console()
+        self.plain = enabled and not console.is_terminal
+        self.interval_s = interval_s
+        self._console = console
         self._progress = Progress(
             TextColumn("{task.description:<10}"),
             BarColumn(),
@@ -90,24 +101,43 @@ class RunProgress:
             TimeRemainingColumn(),
             console=console,
             transient=False,
-            disable=not enabled,
+            disable=not enabled or self.plain,
         )
         self._tasks: dict[str, TaskID] = {}
         self._cells: dict[str, float] = {}
+        self._t0 = time.monotonic()
+        self._last_line = 0.0
 
     @contextmanager
     def running(self) -> Iterator[RunProgress]:
+        self._t0 = time.monotonic()
         with self._progress:
             yield self
 
+    def _line(self, name: str) -> None:
+        """One plain progress line for a stage: done/total, elapsed."""
+        task = self._progress.tasks[self._tasks[name]]
+        done = f"{task.completed:.2f}".rstrip("0").rstrip(".")
+        total = f"{task.total:g}" if task.total is not None else "?"
+        note = f" {task.fields.get('note')}" if task.fields.get("note") else ""
+        elapsed = time.monotonic() - self._t0
+        self._console.print(
+            f"[{elapsed:7.1f} s] {name}: {done}/{total}{note}", highlight=False, soft_wrap=True
+        )
+        self._last_line = time.monotonic()
+
     def stage(self, name: str, total: int, done: int = 0) -> None:
         self._tasks[name] = self._progress.add_task(name, total=total, completed=done, note="")
+        if self.plain:
+            self._line(name)
 
     def advance(self, name: str, n: float = 1.0, note: str | None = None) -> None:
         if name in self._tasks:
             self._progress.update(self._tasks[name], advance=n)
             if note is not None:
                 self._progress.update(self._tasks[name], note=note)
+            if self.plain:
+                self._line(name)
 
     def add_total(self, name: str, n: int) -> None:
         if name in self._tasks:
@@ -120,6 +150,8 @@ class RunProgress:
             self._cells[train_id] = fraction
             # set, not add: a sum of increments drifts below the whole number of cells
             self._progress.update(self._tasks["train"], completed=sum(self._cells.values()))
+            if self.plain and time.monotonic() - self._last_line >= self.interval_s:
+                self._line("train")
 
     def log(self, message: str) -> None:
-        self._progress.console.print(message, highlight=False)
+        self._progress.console.print(message, highlight=False, soft_wrap=True)

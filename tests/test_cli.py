@@ -118,3 +118,13 @@ def test_results_table_of_a_matrix_without_records(tmp_path):
     res = runner.invoke(app, ["results", "table", "matrices/laptop.yaml", "--store",
                               str(tmp_path / "store")])  # fmt: skip
     assert res.exit_code == 0 and "no records yet" in res.output
+
+
+def test_version_short_help_and_completion_follow_click_conventions():
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0 and res.stdout.startswith("intact-matrix ")
+    for args in (["-h"], ["plan", "-h"], ["results", "table", "-h"]):
+        res = runner.invoke(app, args)
+        assert res.exit_code == 0 and "Usage:" in res.stdout, args
+    res = runner.invoke(app, ["--help"])
+    assert "--install-completion" in res.stdout

@@ -92,6 +92,10 @@ def test_cli_run_resume_and_results_table(toy_matrix):
     first = runner.invoke(app, args)
     assert first.exit_code == 0, first.output
     assert "'evaluate': 12" in first.output and "goal_intact" in first.output
+    # not a terminal: one progress line per finished job, and the summary on one line
+    assert "evaluate: 1/12" in first.output and "evaluate: 12/12" in first.output
+    summary = [ln for ln in first.output.splitlines() if ln.startswith("ran {")]
+    assert len(summary) == 1 and summary[0].endswith(" s"), summary
     second = runner.invoke(app, args)
     assert second.exit_code == 0 and "ran {}" in second.output
     md = runner.invoke(
