@@ -117,9 +117,35 @@ def train_name(train: Job) -> str:
     return f"{a['task']}/{a['objective']}/seed{a['seed']}"  # task: "a+b+..." when multitask
 
 
-def train_params(train: Job) -> dict[str, Any]:
-    """What MLflow records about a cell: its axes, resolved config and inputs, by id."""
-    return {"job_id": train.id, **train.axes, "config": train.config, "inputs": train.inputs}
+def train_params(m: ResolvedMatrix, train: Job) -> dict[str, Any]:
+    """What MLflow records about a cell: its axes, its id's config and inputs, and every
+    resolved value it trains with (schedule, model sizes, objective weights, data), so a
+    run can be read without the preset's source."""
+    from dataclasses import asdict
+
+    tasks = [t for t in m.data if t in dataset_inputs(train)]
+    return {
+        "job_id": train.id,
+        **train.axes,
+        "config": train.config,
+        "inputs": train.inputs,
+        "train": m.train.to_dict(),
+        "model": m.preset.model.to_dict(),
+        "objective": m.objectives[train.config["objective"]].objective.to_dict(),
+        "data": {t: asdict(m.data[t]) for t in tasks},
+    }
+
+
+def train_tags() -> dict[str, str]:
+    """The code a cell ran: the git commit (MLflow's own tag) and the science identity."""
+    from intact.provenance import code_identity, code_version
+
+    version = code_version()
+    return {
+        "intact.code_version": version,
+        "intact.science": str(code_identity()),
+        "mlflow.source.git.commit": version.split("+", 1)[0],
+    }
 
 
 def eval_name(slot: EvalSlot) -> str:
@@ -229,7 +255,7 @@ def _run_matrix(
             trk.log_metrics(tr.id, tail.poll())
             prog.cell(tr.id, tail.fraction)
 
-        trk.start_train(tr.id, train_name(tr), train_params(tr))
+        trk.start_train(tr.id, train_name(tr), train_params(loaded.resolved, tr), train_tags())
         ok = attempt(tr.id, "train", lambda kw=kw, cb=on_metrics: train_job(on_metrics=cb, **kw))
         trk.log_metrics(tr.id, tail.poll())
         for e in sorted({s.epoch for s in graph.evals if s.train_id == tr.id}):

@@ -40,6 +40,7 @@ from orchestrator.local import (  # noqa: E402
     train_kwargs,
     train_name,
     train_params,
+    train_tags,
 )
 from orchestrator.monitor import MetricsTail, RunProgress  # noqa: E402
 from orchestrator.spec import LoadedMatrix  # noqa: E402
@@ -216,7 +217,7 @@ def _run_matrix_ray(
         actor = TrainActor.options(num_cpus=tr.resources.cpus, num_gpus=tr.resources.gpus).remote(
             kw["threads"]
         )
-        trk.start_train(tr.id, train_name(tr), train_params(tr))
+        trk.start_train(tr.id, train_name(tr), train_params(loaded.resolved, tr), train_tags())
         ref = actor.train.remote(**kw)
         actors[tr.id] = actor
         pending[ref] = ("train", tr.id, tr)

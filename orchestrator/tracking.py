@@ -166,10 +166,16 @@ class Tracker:
 
     # -- public API ---------------------------------------------------------------------------
     @_guarded
-    def start_train(self, job_id: str, name: str, params: dict[str, Any]) -> None:
-        """Find or create the training cell's run, mark it RUNNING and log its params once."""
-        run_id = self._run(job_id, name=name, kind="train")
-        self._connect().update_run(run_id, status="RUNNING")
+    def start_train(
+        self, job_id: str, name: str, params: dict[str, Any], tags: dict[str, str] | None = None
+    ) -> None:
+        """Find or create the training cell's run, mark it RUNNING, tag it with the code it
+        runs and log its params once."""
+        run_id = self._run(job_id, name=name, kind="train", tags=tags)
+        client = self._connect()
+        client.update_run(run_id, status="RUNNING")
+        for key, value in (tags or {}).items():
+            client.set_tag(run_id, key, value[:MAX_TAG_VALUE])
         self._open.add(job_id)
         self._log_params(run_id, flatten(params))
 

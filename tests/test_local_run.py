@@ -155,3 +155,29 @@ def test_damaged_files_are_recomputed_to_the_same_bytes(toy_matrix):
 
     assert outcome(rec.read_bytes()) == outcome(before[rec])
     assert sorted(p.name.split(".")[0] for p in (root / "damaged").rglob("*") if p.is_file())
+
+
+def test_mlflow_holds_every_resolved_training_value_and_the_code_version(toy_matrix, tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    from intact.provenance import code_version
+    from orchestrator.tracking import Tracker
+
+    loaded, store = toy_matrix
+    tracker = Tracker(store.root, "toy")
+    run_matrix(loaded, store, code="c0", tracker=tracker)
+    tracker.close()
+    client = MlflowClient(tracking_uri=f"sqlite:///{store.root}/mlflow.db")
+    exp = client.get_experiment_by_name("toy")
+    runs = client.search_runs([exp.experiment_id], filter_string="tags.`intact.kind` = 'train'")
+    assert len(runs) == 2
+    m = loaded.resolved
+    for run in runs:
+        params, tags = run.data.params, run.data.tags
+        for key, value in m.train.to_dict().items():
+            assert params[f"train.{key}"] == str(value), key
+        for key in ("enc_width", "enc_depth", "latent_dim", "image_size", "patch"):
+            assert params[f"model.{key}"] == str(getattr(m.preset.model, key))
+        assert "objective.sigreg_weight" in params and "data.tworoom.episodes" in params
+        assert tags["intact.code_version"] == code_version()
+        assert tags["mlflow.source.git.commit"] == code_version().split("+")[0]
