@@ -128,80 +128,104 @@ def check_train_overrides(overrides: dict[str, Any], fail: Fail) -> None:
             fail(path, f"must be in [0, 1), got {v}", "0 <= warmup_frac < 1")
 
 
+class _Problems:
+    """Collects every problem of one matrix (file, line, key) before any is raised."""
+
+    def __init__(self, file: str, lines: Lines | None) -> None:
+        self.file, self.lines = file, lines or {}
+        self.found: list[MatrixError] = []
+
+    def fail(self, path: tuple[str | int, ...], problem: str, allowed: str = "") -> None:
+        line = _line_of(self.lines, path)
+        self.found.append(MatrixError(self.file, line, _dotted(path), problem, allowed))
+
+    def names(self, path: tuple[str | int, ...], values: list[Any], registry: Any) -> None:
+        """Each value once, and (when `registry` is given) one of its names."""
+        seen: set[Any] = set()
+        for i, v in enumerate(values):
+            if v in seen:
+                self.fail(path + (i,), f"duplicate value {v!r}")
+            seen.add(v)
+            if registry is not None and v not in registry:
+                what = "unknown name" if isinstance(v, str) else "value not allowed"
+                self.fail(path + (i,), f"{what} {v!r}", ", ".join(map(str, sorted(registry))))
+
+
 def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None) -> ResolvedMatrix:
     """Validates the matrix against the registries and resolves every name once; raises
     `MatrixError` naming the file, line and key of every problem found (checks that need
     a name that failed to resolve are skipped)."""
-    from intact.data.generate import OFFICIAL_EVAL_SEEDS
-    from intact.evaluation import EVALUATOR_VERSIONS
-    from intact.objectives import CELLS, resolve_objective
-    from intact.planners import CLASS_KEY, PLANNERS, make_planner, resolve_setting
     from intact.presets import PRESETS
     from intact.tasks import TASKS
     from intact.train import TrainConfig
 
-    where = lines or {}
-    problems: list[MatrixError] = []
-
-    def fail(path: tuple[str | int, ...], problem: str, allowed: str = "") -> None:
-        problems.append(MatrixError(file, _line_of(where, path), _dotted(path), problem, allowed))
-
-    def names(path: tuple[str | int, ...], values: list[Any], registry: Any) -> None:
-        seen: set[Any] = set()
-        for i, v in enumerate(values):
-            if v in seen:
-                fail(path + (i,), f"duplicate value {v!r}")
-            seen.add(v)
-            if registry is not None and v not in registry:
-                what = "unknown name" if isinstance(v, str) else "value not allowed"
-                fail(path + (i,), f"{what} {v!r}", ", ".join(map(str, sorted(registry))))
-
-    names(("tasks",), spec.tasks, TASKS)
-    seed_range(("train", "axes", "seed"), spec.train.axes.seed, fail)
-    seed_range(("data", "seed"), [spec.data.seed], fail, item=False)
+    ck = _Problems(file, lines)
+    ck.names(("tasks",), spec.tasks, TASKS)
+    ck.names(("train", "axes", "seed"), spec.train.axes.seed, None)
+    seed_range(("train", "axes", "seed"), spec.train.axes.seed, ck.fail)
+    seed_range(("data", "seed"), [spec.data.seed], ck.fail, item=False)
     if spec.train.preset not in PRESETS:
-        fail(
-            ("train", "preset"), f"unknown preset {spec.train.preset!r}", ", ".join(sorted(PRESETS))
-        )
-        raise_all(problems)  # everything below rests on the preset
+        allowed = ", ".join(sorted(PRESETS))
+        ck.fail(("train", "preset"), f"unknown preset {spec.train.preset!r}", allowed)
+        raise_all(ck.found)  # everything below rests on the preset
     preset = PRESETS[spec.train.preset]
-    check_train_overrides(spec.train.overrides, fail)
+    check_train_overrides(spec.train.overrides, ck.fail)
     try:
         train = TrainConfig.from_dict({**preset.train.to_dict(), **spec.train.overrides})
     except (TypeError, ValueError) as exc:
-        fail(("train", "overrides"), str(exc))
+        ck.fail(("train", "overrides"), str(exc))
         train = preset.train
-    train_overrides = non_default(dict(spec.train.overrides), preset.train.to_dict())
+    objectives = _objectives(spec, preset, ck)
+    epochs = _epochs(spec, train, ck)
+    planners = _planners(spec, ck)
+    _evaluation(spec, preset, ck)
+    _rules(spec, ck)
+    raise_all(ck.found)
+    data = {t: preset.data_for(t) for t in spec.tasks}
+    if spec.data.episodes is not None:
+        data = {t: replace(d, episodes=spec.data.episodes) for t, d in data.items()}
     multitask = spec.train.multitask if spec.train.multitask is not None else preset.multitask
+    return ResolvedMatrix(
+        spec=spec,
+        preset=preset,
+        train=train,
+        train_overrides=non_default(dict(spec.train.overrides), preset.train.to_dict()),
+        data=data,
+        objectives=objectives,
+        planners=planners,
+        epochs=epochs,
+        multitask=bool(multitask),
+    )
 
-    # -- objectives: cells, variants, overrides ---------------------------------------------
-    for name, variant in spec.train.variants.items():
+
+def _objectives(spec: MatrixSpec, preset: Preset, ck: _Problems) -> dict[str, ObjectiveSetting]:
+    """Every objective on the axis as cell + options + resolved objective: the cells,
+    the named variants and `objective_overrides`, checked."""
+    from intact.objectives import CELLS, resolve_objective
+
+    variants = spec.train.variants
+    for name, variant in variants.items():
         path = ("train", "variants", name)
         if name in CELLS:
-            fail(path, f"a variant may not reuse the cell name {name!r}")
+            ck.fail(path, f"a variant may not reuse the cell name {name!r}")
         base = variant.get("base")
         if base is None:
-            fail(path, "a variant needs a 'base' cell", ", ".join(sorted(CELLS)))
+            ck.fail(path, "a variant needs a 'base' cell", ", ".join(sorted(CELLS)))
         elif base not in CELLS:
-            fail(path + ("base",), f"unknown cell {base!r}", ", ".join(sorted(CELLS)))
-    broken = {n for n, v in spec.train.variants.items() if n in CELLS or v.get("base") not in CELLS}
-    known = {**CELLS, **{n: v for n, v in spec.train.variants.items() if n not in broken}}
-    names(
-        ("train", "axes", "objective"),
-        [o for o in spec.train.axes.objective if o not in broken],
-        known,
-    )
-    names(("train", "axes", "seed"), spec.train.axes.seed, None)
+            ck.fail(path + ("base",), f"unknown cell {base!r}", ", ".join(sorted(CELLS)))
+    broken = {n for n, v in variants.items() if n in CELLS or v.get("base") not in CELLS}
+    known = {**CELLS, **{n: v for n, v in variants.items() if n not in broken}}
+    axis = spec.train.axes.objective
+    ck.names(("train", "axes", "objective"), [o for o in axis if o not in broken], known)
     for obj in spec.train.objective_overrides:
         if obj not in known:
-            fail(
-                ("train", "objective_overrides", obj), "unknown objective", ", ".join(sorted(known))
-            )
+            allowed = ", ".join(sorted(known))
+            ck.fail(("train", "objective_overrides", obj), "unknown objective", allowed)
 
     def options_of(name: str) -> tuple[str, dict[str, Any]]:
         """(cell, options): the preset's objective defaults, then the variant's options,
         then `objective_overrides`."""
-        variant = dict(spec.train.variants.get(name, {}))
+        variant = dict(variants.get(name, {}))
         base = str(variant.pop("base", name))
         options = {**preset.objective_defaults, **variant}
         return base, {**options, **spec.train.objective_overrides.get(name, {})}
@@ -209,38 +233,77 @@ def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None
     invalid: set[str] = set()
     for obj in known:
         base, options = options_of(obj)
-        path = ("train", "variants" if obj in spec.train.variants else "objective_overrides", obj)
+        path = ("train", "variants" if obj in variants else "objective_overrides", obj)
         try:
             resolve_objective(base, obj, options)
         except (TypeError, ValueError) as exc:
-            fail(path, str(exc))
+            ck.fail(path, str(exc))
             invalid.add(obj)
     objectives: dict[str, ObjectiveSetting] = {}
     trains_the_same: dict[str, str] = {}
-    for i, obj in enumerate(spec.train.axes.objective):
+    for i, obj in enumerate(axis):
         if obj not in known or obj in invalid or obj in objectives:
             continue  # reported above
         base, options = options_of(obj)
         key = repr(sorted(resolve_objective(base, base, options).to_dict().items()))
         if key in trains_the_same:
-            fail(
+            ck.fail(
                 ("train", "axes", "objective", i),
                 f"{obj!r} trains exactly what {trains_the_same[key]!r} trains (same cell and "
                 "options)",
             )
         trains_the_same[key] = obj
-        objectives[obj] = ObjectiveSetting(
-            obj,
-            base,
-            non_default(options, CELLS[base].to_dict()),
-            resolve_objective(base, obj, options),
-        )
+        options_changed = non_default(options, CELLS[base].to_dict())
+        objective = resolve_objective(base, obj, options)
+        objectives[obj] = ObjectiveSetting(obj, base, options_changed, objective)
+    return objectives
 
-    # -- evaluation ----------------------------------------------------------------------------
-    names(("eval", "eval_seed"), spec.eval.eval_seed, {s: s for s in OFFICIAL_EVAL_SEEDS})
+
+def _epochs(spec: MatrixSpec, train: TrainConfig, ck: _Problems) -> list[int]:
+    """The epochs evaluated: the last, all, or a list of trained ones."""
+    if spec.eval.epochs == "last":
+        return [train.epochs]
+    if spec.eval.epochs == "all":
+        return list(range(1, train.epochs + 1))
+    ck.names(("eval", "epochs"), spec.eval.epochs, None)
+    for i, e in enumerate(spec.eval.epochs):
+        if e > train.epochs:
+            ck.fail(("eval", "epochs", i), f"epoch {e} is never trained", f"1 to {train.epochs}")
+    return sorted(spec.eval.epochs)
+
+
+def _planners(spec: MatrixSpec, ck: _Problems) -> dict[str, PlannerSetting]:
+    """Every planner setting as name + class + full parameters (and the non-default ones)."""
+    from intact.planners import CLASS_KEY, PLANNERS, make_planner, resolve_setting
+
+    planners: dict[str, PlannerSetting] = {}
+    for name, entry in spec.eval.planners.items():
+        cls_name = entry.get(CLASS_KEY, name)
+        if cls_name not in PLANNERS:
+            path = ("eval", "planners", name) + ((CLASS_KEY,) if CLASS_KEY in entry else ())
+            ck.fail(path, f"unknown planner {cls_name!r}", ", ".join(sorted(PLANNERS)))
+            continue
+        try:
+            cls_name, params = resolve_setting(name, entry)
+            full = make_planner(cls_name, **params).params()
+        except ValueError as exc:
+            ck.fail(("eval", "planners", name), str(exc))
+            continue
+        defaults = make_planner(cls_name).params()
+        planners[name] = PlannerSetting(name, cls_name, full, non_default(full, defaults))
+    return planners
+
+
+def _evaluation(spec: MatrixSpec, preset: Preset, ck: _Problems) -> None:
+    """Evaluation seeds, episodes, history and protocols against the preset and tasks."""
+    from intact.data.generate import OFFICIAL_EVAL_SEEDS
+    from intact.evaluation import EVALUATOR_VERSIONS
+    from intact.tasks import TASKS
+
+    ck.names(("eval", "eval_seed"), spec.eval.eval_seed, {s: s for s in OFFICIAL_EVAL_SEEDS})
     pairs = preset.data.pairs_per_seed
     if spec.eval.episodes > pairs:
-        fail(
+        ck.fail(
             ("eval", "episodes"),
             f"{spec.eval.episodes} episodes but preset {preset.name!r} datasets hold "
             f"{pairs} pairs per evaluation seed",
@@ -248,49 +311,26 @@ def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None
         )
     most = preset.model.history
     if spec.eval.history is not None and spec.eval.history > most:
-        fail(
+        ck.fail(
             ("eval", "history"),
             f"history {spec.eval.history} exceeds preset {preset.name!r}'s model history {most}",
             f"1 to {most}",
         )
-    names(("eval", "protocol"), spec.eval.protocol, EVALUATOR_VERSIONS)
-    names(("eval", "pair_source"), list(spec.eval.pair_source), None)
+    ck.names(("eval", "protocol"), spec.eval.protocol, EVALUATOR_VERSIONS)
+    ck.names(("eval", "pair_source"), list(spec.eval.pair_source), None)
     for t in (t for t in spec.tasks if t in TASKS):
         supported = getattr(TASKS[t], "PROTOCOLS", ("official",))
         for i, protocol in enumerate(spec.eval.protocol):
             if protocol in EVALUATOR_VERSIONS and protocol not in supported:
-                fail(
+                ck.fail(
                     ("eval", "protocol", i),
                     f"task {t!r} has no {protocol!r} evaluator",
                     ", ".join(supported),
                 )
-    if spec.eval.epochs == "last":
-        epochs = [train.epochs]
-    elif spec.eval.epochs == "all":
-        epochs = list(range(1, train.epochs + 1))
-    else:
-        names(("eval", "epochs"), spec.eval.epochs, None)
-        for i, e in enumerate(spec.eval.epochs):
-            if e > train.epochs:
-                fail(("eval", "epochs", i), f"epoch {e} is never trained", f"1 to {train.epochs}")
-        epochs = sorted(spec.eval.epochs)
-    planners: dict[str, PlannerSetting] = {}
-    for name, entry in spec.eval.planners.items():
-        cls_name = entry.get(CLASS_KEY, name)
-        if cls_name not in PLANNERS:
-            path = ("eval", "planners", name) + ((CLASS_KEY,) if CLASS_KEY in entry else ())
-            fail(path, f"unknown planner {cls_name!r}", ", ".join(sorted(PLANNERS)))
-            continue
-        try:
-            cls_name, params = resolve_setting(name, entry)
-            full = make_planner(cls_name, **params).params()
-        except ValueError as exc:
-            fail(("eval", "planners", name), str(exc))
-            continue
-        defaults = make_planner(cls_name).params()
-        planners[name] = PlannerSetting(name, cls_name, full, non_default(full, defaults))
 
-    # -- except / only -------------------------------------------------------------------------
+
+def _rules(spec: MatrixSpec, ck: _Problems) -> None:
+    """`except` / `only`: each rule names axes and values that exist."""
     axis_values: dict[str, list[Any]] = {
         "task": spec.tasks,
         "seed": spec.train.axes.seed,
@@ -304,34 +344,19 @@ def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None
     for kind, rules in (("except", spec.eval.except_), ("only", spec.eval.only)):
         for i, rule in enumerate(rules):
             if not rule:
-                fail(("eval", kind, i), "an empty rule would match every combination")
+                ck.fail(("eval", kind, i), "an empty rule would match every combination")
                 continue
             for axis, value in rule.items():
                 path = ("eval", kind, i, axis)
                 if axis not in AXES:
-                    fail(path, f"no axis named {axis!r}", ", ".join(AXES))
+                    ck.fail(path, f"no axis named {axis!r}", ", ".join(AXES))
                     continue
                 if axis == "epoch" and not axis_values["epoch"]:
                     continue  # epochs resolved from the preset ('last'/'all'): any value may match
                 for v in value if isinstance(value, list) else [value]:
                     if v not in axis_values[axis]:
-                        fail(
+                        ck.fail(
                             path,
                             f"value {v!r} is not on the {axis} axis",
                             ", ".join(map(str, axis_values[axis])),
                         )
-    raise_all(problems)
-    data = {t: preset.data_for(t) for t in spec.tasks}
-    if spec.data.episodes is not None:
-        data = {t: replace(d, episodes=spec.data.episodes) for t, d in data.items()}
-    return ResolvedMatrix(
-        spec=spec,
-        preset=preset,
-        train=train,
-        train_overrides=train_overrides,
-        data=data,
-        objectives=objectives,
-        planners=planners,
-        epochs=epochs,
-        multitask=bool(multitask),
-    )
