@@ -315,7 +315,15 @@ class Tracker:
         os.environ.setdefault("MLFLOW_HTTP_REQUEST_MAX_RETRIES", "1")
         os.environ.setdefault("MLFLOW_HTTP_REQUEST_TIMEOUT", "30")
         if self._uri.startswith("sqlite:///"):
-            Path(self._uri[len("sqlite:///") :]).parent.mkdir(parents=True, exist_ok=True)
+            db = Path(self._uri[len("sqlite:///") :])
+            db.parent.mkdir(parents=True, exist_ok=True)
+            if self._artifacts and not db.exists():
+                # A new database gets its Default experiment from the store that creates it:
+                # create it here, so that experiment's artifacts go under the store too, not
+                # under whatever directory `intact run` was started from (./mlruns).
+                from mlflow.store.tracking.sqlalchemy_store import SqlAlchemyStore
+
+                SqlAlchemyStore(self._uri, self._artifacts)
         from mlflow.tracking import MlflowClient
 
         client = MlflowClient(tracking_uri=self._uri)

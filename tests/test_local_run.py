@@ -158,6 +158,8 @@ def test_damaged_files_are_recomputed_to_the_same_bytes(toy_matrix):
 
 
 def test_mlflow_holds_every_resolved_training_value_and_the_code_version(toy_matrix, tmp_path):
+    from pathlib import Path
+
     from mlflow.tracking import MlflowClient
 
     from intact.provenance import code_version
@@ -169,6 +171,8 @@ def test_mlflow_holds_every_resolved_training_value_and_the_code_version(toy_mat
     tracker.close()
     client = MlflowClient(tracking_uri=f"sqlite:///{store.root}/mlflow.db")
     exp = client.get_experiment_by_name("toy")
+    default = client.get_experiment("0")  # MLflow's own, created with the database
+    assert default.artifact_location.startswith(Path(store.root).as_uri()), default
     runs = client.search_runs([exp.experiment_id], filter_string="tags.`intact.kind` = 'train'")
     assert len(runs) == 2
     m = loaded.resolved
