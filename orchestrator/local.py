@@ -28,7 +28,7 @@ from orchestrator.graph import (
 from orchestrator.monitor import MetricsTail, RunProgress
 from orchestrator.resolve import ResolvedMatrix
 from orchestrator.spec import LoadedMatrix, MatrixSpec
-from orchestrator.store import Store
+from orchestrator.store import Store, holding_lock
 from orchestrator.tracking import Tracker
 
 Log = Callable[[str], None]
@@ -181,6 +181,7 @@ def observers(
     return prog, log or prog.log, tracker or Tracker(store.root, spec.name, enabled=False)
 
 
+@holding_lock
 def run_matrix(
     loaded: LoadedMatrix,
     store: Store,
@@ -188,20 +189,6 @@ def run_matrix(
     log: Log | None = None,
     progress: RunProgress | None = None,
     tracker: Tracker | None = None,
-) -> RunReport:
-    """Runs what the store does not hold yet, holding the store's lock (one driver at a
-    time; a second one is refused with a `StoreError` naming the first)."""
-    with store.lock():
-        return _run_matrix(loaded, store, code, log, progress, tracker)
-
-
-def _run_matrix(
-    loaded: LoadedMatrix,
-    store: Store,
-    code: str,
-    log: Log | None,
-    progress: RunProgress | None,
-    tracker: Tracker | None,
 ) -> RunReport:
     import torch
 

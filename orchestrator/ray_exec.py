@@ -44,7 +44,7 @@ from orchestrator.local import (  # noqa: E402
 )
 from orchestrator.monitor import MetricsTail, RunProgress  # noqa: E402
 from orchestrator.spec import LoadedMatrix  # noqa: E402
-from orchestrator.store import Store  # noqa: E402
+from orchestrator.store import Store, holding_lock  # noqa: E402
 from orchestrator.tracking import Tracker  # noqa: E402
 
 Log = Callable[[str], None]
@@ -111,6 +111,7 @@ def _eval_task(
 TICK_S = 1.0  # how often the driver looks at metrics files and new checkpoints
 
 
+@holding_lock
 def run_matrix_ray(
     loaded: LoadedMatrix,
     store: Store,
@@ -118,20 +119,6 @@ def run_matrix_ray(
     log: Log | None = None,
     progress: RunProgress | None = None,
     tracker: Tracker | None = None,
-) -> RunReport:
-    """Runs what the store does not hold yet, holding the store's lock (one driver at a
-    time; a second one is refused with a `StoreError` naming the first)."""
-    with store.lock():
-        return _run_matrix_ray(loaded, store, code, log, progress, tracker)
-
-
-def _run_matrix_ray(
-    loaded: LoadedMatrix,
-    store: Store,
-    code: str,
-    log: Log | None,
-    progress: RunProgress | None,
-    tracker: Tracker | None,
 ) -> RunReport:
     spec = loaded.spec
     prog, say, trk = observers(spec, store, log, progress, tracker)

@@ -19,6 +19,7 @@ the root may later be a URI.
 from __future__ import annotations
 
 import fcntl
+import functools
 import hashlib
 import json
 import os
@@ -26,11 +27,11 @@ import socket
 import sys
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import pyarrow as pa
 import pyarrow.fs as pafs
@@ -88,6 +89,21 @@ def _write_atomic(path: Path, text: str) -> None:
 
 def _exists(fs: pafs.FileSystem, path: str) -> bool:
     return fs.get_file_info(path).type != pafs.FileType.NotFound
+
+
+_Run = TypeVar("_Run", bound=Callable[..., Any])
+
+
+def holding_lock(run: _Run) -> _Run:
+    """Makes an executor's `run(loaded, store, ...)` hold the store's lock while it runs:
+    one driver per store; a second one is refused with a `StoreError` naming the first."""
+
+    @functools.wraps(run)
+    def locked(loaded: Any, store: Store, *args: Any, **kwargs: Any) -> Any:
+        with store.lock():
+            return run(loaded, store, *args, **kwargs)
+
+    return locked  # type: ignore[return-value]
 
 
 class StoreError(ValueError):
