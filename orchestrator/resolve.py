@@ -13,7 +13,15 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
-from orchestrator.spec import AXES, Lines, MatrixError, MatrixSpec, _dotted, _line_of, raise_all
+from orchestrator.spec import (
+    AXES,
+    Lines,
+    MatrixError,
+    MatrixSpec,
+    Origins,
+    problem_at,
+    raise_all,
+)
 
 if TYPE_CHECKING:
     from intact.objectives import Objective
@@ -131,13 +139,12 @@ def check_train_overrides(overrides: dict[str, Any], fail: Fail) -> None:
 class _Problems:
     """Collects every problem of one matrix (file, line, key) before any is raised."""
 
-    def __init__(self, file: str, lines: Lines | None) -> None:
-        self.file, self.lines = file, lines or {}
+    def __init__(self, file: str, lines: Lines | None, origins: Origins | None) -> None:
+        self.file, self.lines, self.origins = file, lines or {}, origins or {}
         self.found: list[MatrixError] = []
 
     def fail(self, path: tuple[str | int, ...], problem: str, allowed: str = "") -> None:
-        line = _line_of(self.lines, path)
-        self.found.append(MatrixError(self.file, line, _dotted(path), problem, allowed))
+        self.found.append(problem_at(self.file, self.lines, self.origins, path, problem, allowed))
 
     def names(self, path: tuple[str | int, ...], values: list[Any], registry: Any) -> None:
         """Each value once, and (when `registry` is given) one of its names."""
@@ -151,7 +158,12 @@ class _Problems:
                 self.fail(path + (i,), f"{what} {v!r}", ", ".join(map(str, sorted(registry))))
 
 
-def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None) -> ResolvedMatrix:
+def resolve(
+    spec: MatrixSpec,
+    file: str = "<matrix>",
+    lines: Lines | None = None,
+    origins: Origins | None = None,
+) -> ResolvedMatrix:
     """Validates the matrix against the registries and resolves every name once; raises
     `MatrixError` naming the file, line and key of every problem found (checks that need
     a name that failed to resolve are skipped)."""
@@ -159,7 +171,7 @@ def resolve(spec: MatrixSpec, file: str = "<matrix>", lines: Lines | None = None
     from intact.tasks import TASKS
     from intact.train import TrainConfig
 
-    ck = _Problems(file, lines)
+    ck = _Problems(file, lines, origins)
     ck.names(("tasks",), spec.tasks, TASKS)
     ck.names(("train", "axes", "seed"), spec.train.axes.seed, None)
     seed_range(("train", "axes", "seed"), spec.train.axes.seed, ck.fail)

@@ -9,7 +9,8 @@ once, by `orchestrator.resolve`; no string from a matrix is ever evaluated.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -175,6 +176,8 @@ class LoadedMatrix:
     path: Path
     lines: dict[tuple[str | int, ...], int]
     resolved: ResolvedMatrix
+    # path -> the file it came from, where it is not `path` (an `include`)
+    origins: dict[tuple[str | int, ...], str] = field(default_factory=dict)
 
 
 # -- YAML with line numbers ----------------------------------------------------------------
@@ -216,6 +219,127 @@ def _line_of(lines: dict[tuple[str | int, ...], int], path: tuple[str | int, ...
         if path[:k] in lines:
             return lines[path[:k]]
     return None
+
+
+Origins = dict[tuple[str | int, ...], str]
+
+
+def _file_of(origins: Origins, path: tuple[str | int, ...], default: str) -> str:
+    """The file a path's value came from (an included one, or the matrix itself)."""
+    for k in range(len(path), -1, -1):
+        if path[:k] in origins:
+            return origins[path[:k]]
+    return default
+
+
+def problem_at(
+    file: str, lines: Lines, origins: Origins, path: tuple[str | int, ...], problem: str,
+    allowed: str = "", *, near: tuple[str | int, ...] | None = None,
+) -> MatrixError:  # fmt: skip
+    """A problem at `path`, naming the file and line its value came from (or, for a key
+    that is missing, those of `near`, its parent)."""
+    at = path if near is None else near
+    return MatrixError(
+        _file_of(origins, at, file), _line_of(lines, at), _dotted(path), problem, allowed
+    )
+
+
+# -- the language above plain YAML: ranges and includes -----------------------------------
+MAX_RANGE = 1_000_000  # items one `range` may expand to
+MAX_INCLUDE_DEPTH = 8
+
+
+def _range_items(spec: Any, file: str, line: int | None, key: str) -> list[Any]:
+    """`{range: [start, stop]}` or `{range: [start, stop, step]}`: Python's half-open range
+    over integers; with a float anywhere, the same over floats (start + i * step, rounded
+    to 12 significant digits so 0.1 steps read back as written)."""
+    ok = isinstance(spec, list) and len(spec) in (2, 3)
+    nums = ok and all(isinstance(v, int | float) and not isinstance(v, bool) for v in spec)
+    if not nums:
+        raise MatrixError(
+            file, line, key, f"a range is [start, stop] or [start, stop, step], got {spec!r}"
+        )
+    start, stop, step = (*spec, 1) if len(spec) == 2 else spec
+    if step == 0:
+        raise MatrixError(file, line, key, "a range's step may not be 0")
+    count = max(0, math.ceil((stop - start) / step))
+    if count == 0:
+        raise MatrixError(file, line, key, f"the range {spec!r} is empty")
+    if count > MAX_RANGE:
+        raise MatrixError(
+            file, line, key, f"the range {spec!r} has {count:,} values", f"at most {MAX_RANGE:,}"
+        )
+    if all(isinstance(v, int) for v in (start, stop, step)):
+        return list(range(start, stop, step))
+    return [float(f"{start + i * step:.12g}") for i in range(count)]
+
+
+def _expand_ranges(data: Any, lines: Lines, file: str, path: tuple[str | int, ...] = ()) -> Any:
+    """Replaces every `{range: ...}` mapping by the list it stands for (its items keep the
+    range's line)."""
+    if isinstance(data, dict):
+        if set(data) == {"range"}:
+            line = _line_of(lines, path + ("range",))
+            items = _range_items(data["range"], file, line, _dotted(path))
+            for i in range(len(items)):
+                lines[path + (i,)] = line or 0
+            return items
+        return {k: _expand_ranges(v, lines, file, path + (k,)) for k, v in data.items()}
+    if isinstance(data, list):
+        return [_expand_ranges(v, lines, file, path + (i,)) for i, v in enumerate(data)]
+    return data
+
+
+def _merge(base: Any, over: Any) -> Any:
+    """`over` on top of `base`: mappings merge key by key, anything else is replaced."""
+    if isinstance(base, dict) and isinstance(over, dict):
+        out = dict(base)
+        for k, v in over.items():
+            out[k] = _merge(base[k], v) if k in base else v
+        return out
+    return over
+
+
+def _document(p: Path, stack: tuple[Path, ...]) -> tuple[dict[str, Any], Lines, Origins]:
+    """One matrix file with its includes merged under it: (data, lines, origins)."""
+    file = str(p)
+    node, data = _parse(_read_text(p, file), file)
+    if node is None or not isinstance(data, dict):
+        raise MatrixError(file, 1, "<top>", "a matrix is a YAML mapping", _allowed_keys(MatrixSpec))
+    lines = _line_map(node, file)
+    data = _expand_ranges(data, lines, file)
+    mine: Origins = {path: file for path in lines} if stack[1:] else {}
+    include = data.pop("include", None)
+    if include is None:
+        return data, lines, mine
+    names = [include] if isinstance(include, str) else include
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise MatrixError(
+            file, _line_of(lines, ("include",)), "include", "expected a file or a list of files"
+        )
+    merged: dict[str, Any] = {}
+    all_lines: Lines = {}
+    origins: Origins = {}
+    for i, name in enumerate(names):
+        where = _line_of(lines, ("include", i) if isinstance(include, list) else ("include",))
+        target = (p.parent / name).resolve()
+        if target in stack:
+            cycle = " -> ".join(str(s) for s in (*stack, target))
+            raise MatrixError(file, where, "include", f"includes itself: {cycle}")
+        if len(stack) > MAX_INCLUDE_DEPTH:
+            raise MatrixError(
+                file, where, "include", f"includes nest deeper than {MAX_INCLUDE_DEPTH}"
+            )
+        if not target.is_file():
+            raise MatrixError(file, where, "include", f"no such file: {target}")
+        d, l, o = _document(target, (*stack, target))
+        merged = _merge(merged, d)
+        all_lines.update(l)
+        origins.update(o or {path: str(target) for path in l})
+    origins = {k: v for k, v in origins.items() if k not in lines}
+    all_lines.update(lines)
+    origins.update(mine)
+    return _merge(merged, data), all_lines, origins
 
 
 def _allowed_keys(model: type[BaseModel]) -> str:
@@ -315,7 +439,9 @@ def _parse(text: str, file: str) -> tuple[yaml.Node | None, Any]:
         raise MatrixError(file, None, "<yaml>", f"nested deeper than {MAX_DEPTH} levels") from None
 
 
-def _schema_problems(exc: ValidationError, file: str, lines: Lines) -> list[MatrixError]:
+def _schema_problems(
+    exc: ValidationError, file: str, lines: Lines, origins: Origins
+) -> list[MatrixError]:
     """Every schema error of the document, in document order."""
     out = []
     seen: dict[tuple[str | int, ...], MatrixError] = {}
@@ -330,18 +456,17 @@ def _schema_problems(exc: ValidationError, file: str, lines: Lines) -> list[Matr
                 prev = seen[loc]
                 prev.args = (f"{prev.args[0]}; or {err['msg'].lower()}",)
                 continue
-        key = _dotted(loc)
         if err["type"] == "extra_forbidden":
             owner = _model_at(loc[:-1])
             allowed = _allowed_keys(owner) if owner else ""
-            out.append(MatrixError(file, _line_of(lines, loc), key, "unknown key", allowed))
+            out.append(problem_at(file, lines, origins, loc, "unknown key", allowed))
         elif err["type"] == "missing":
-            out.append(MatrixError(file, _line_of(lines, loc[:-1]), key, "required key is missing"))
+            out.append(
+                problem_at(file, lines, origins, loc, "required key is missing", near=loc[:-1])
+            )
         else:
             got = err.get("input")
-            problem = MatrixError(
-                file, _line_of(lines, loc), key, f"{err['msg'].lower()}, got {got!r}"
-            )
+            problem = problem_at(file, lines, origins, loc, f"{err['msg'].lower()}, got {got!r}")
             out.append(problem)
             seen[loc] = problem
     return sorted(out, key=lambda e: e.line or 0)
@@ -351,17 +476,15 @@ def load_matrix(path: str | Path) -> LoadedMatrix:
     """Parse and validate; raises MatrixError (never a traceback) listing every problem."""
     p = Path(path)
     file = str(p)
-    node, data = _parse(_read_text(p, file), file)
-    if node is None or not isinstance(data, dict):
-        raise MatrixError(file, 1, "<top>", "a matrix is a YAML mapping", _allowed_keys(MatrixSpec))
-    lines = _line_map(node, file)
+    data, lines, origins = _document(p, (p.resolve(),))
     try:
         spec = MatrixSpec.model_validate(data)
     except ValidationError as exc:
-        raise MatrixProblems(_schema_problems(exc, file, lines)) from None
+        raise MatrixProblems(_schema_problems(exc, file, lines, origins)) from None
     from orchestrator.resolve import resolve
 
-    return LoadedMatrix(spec=spec, path=p, lines=lines, resolved=resolve(spec, file, lines))
+    resolved = resolve(spec, file, lines, origins)
+    return LoadedMatrix(spec=spec, path=p, lines=lines, resolved=resolved, origins=origins)
 
 
 def rule_matches(rule: Rule, combo: dict[str, Any]) -> bool:
