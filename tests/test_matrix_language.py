@@ -92,9 +92,8 @@ def test_an_error_in_an_included_file_names_that_file(tmp_path):
     fixed = write(
         tmp_path, "fix.yaml", f"include: {base.name}\ntrain:\n  axes: {{objective: [lewm]}}\n"
     )
-    with pytest.raises(MatrixError) as err:  # the merged axes lack the seed now
-        load_matrix(fixed)
-    assert "train.axes.seed: required key is missing" in str(err.value)
+    m = load_matrix(fixed)  # mappings merge key by key: the base's seeds stay
+    assert m.spec.train.axes.seed == [0] and m.spec.train.axes.objective == ["lewm"]
 
 
 @pytest.mark.parametrize(
