@@ -193,9 +193,21 @@ def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
             raise typer.Exit(1)
 
     @app.command()
-    def plan(matrix: MatrixArg, store: StoreOpt = None) -> None:
+    def plan(
+        matrix: MatrixArg,
+        store: StoreOpt = None,
+        explain: Annotated[
+            str | None,
+            typer.Option(help="Where jobs come from: a job id (prefix) or KEY=VALUE[,...]."),
+        ] = None,
+    ) -> None:
         """Validate a matrix and show the jobs it expands to per kind: done, failed, to run."""
         o = open_matrix(matrix, store)
+        if explain is not None:
+            from orchestrator.explain import explain as why
+
+            typer.echo(why(o.loaded, o.graph, o.store, o.code, explain), nl=False)
+            return
         state = _state(o)
         title = f"{matrix}: matrix {o.loaded.spec.name!r}, store {o.store.root}"
         console.print(_kinds_table(title, state))

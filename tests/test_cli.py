@@ -128,3 +128,20 @@ def test_version_short_help_and_completion_follow_click_conventions():
         assert res.exit_code == 0 and "Usage:" in res.stdout, args
     res = runner.invoke(app, ["--help"])
     assert "--install-completion" in res.stdout
+
+
+def test_plan_explain_shows_where_a_job_comes_from(tmp_path):
+    args = ["plan", "matrices/laptop.yaml", "--store", str(tmp_path / "s"), "--explain"]
+    res = runner.invoke(app, [*args, "kind=train,objective=goal_intact,seed=42"])
+    assert res.exit_code == 0, res.output
+    lines = res.stdout.splitlines()
+    assert lines[0].startswith("train train-") and lines[0].endswith("0/1 checkpoints")
+    assert "  seed = 42  (matrices/laptop.yaml:14: train.axes.seed[1])" in lines
+    assert "  objective = goal_intact  (matrices/laptop.yaml:15: train.axes.objective[1])" in lines
+    train_id = lines[0].split()[1].rstrip(":")
+    res = runner.invoke(app, [*args, train_id[:12]])
+    assert res.stdout.startswith(f"train {train_id}: ")  # the cell, then its 6 evaluations
+    assert res.stdout.count(f"evaluate (after {train_id} epoch 7)") == 6
+    res = runner.invoke(app, [*args, "planner=nope"])
+    assert res.exit_code == 0 and "no job of this matrix matches" in res.stdout
+    assert not (tmp_path / "s").exists()

@@ -1,0 +1,128 @@
+"""`intact plan --explain`: where a job comes from. For every job that matches a filter (a
+job id or its prefix, or KEY=VALUE over its axes and kind), the matrix lines that put each
+axis value there, its canonical config, its inputs, and whether the store holds it."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from typing import Any
+
+from orchestrator.graph import EvalSlot, Job, JobGraph
+from orchestrator.spec import LoadedMatrix, _dotted, _file_of, _line_of
+from orchestrator.store import Store
+
+SHOWN = 20  # jobs printed at most; the rest are counted
+
+
+@dataclass(frozen=True)
+class Found:
+    kind: str
+    id: str  # an evaluation's id once its checkpoint exists; else what it waits for
+    axes: dict[str, Any]
+    config: dict[str, Any]
+    inputs: dict[str, str]
+    state: str
+
+
+def axis_path(loaded: LoadedMatrix, axis: str, value: Any) -> tuple[str | int, ...] | None:
+    """The matrix path that declares `value` on `axis`."""
+    spec = loaded.spec
+    lists = {
+        "task": ("tasks",),
+        "seed": ("train", "axes", "seed"),
+        "objective": ("train", "axes", "objective"),
+        "protocol": ("eval", "protocol"),
+        "eval_seed": ("eval", "eval_seed"),
+        "pair_source": ("eval", "pair_source"),
+    }
+    if axis == "planner":
+        return ("eval", "planners", str(value))
+    if axis == "epoch":
+        e = spec.eval.epochs
+        return ("eval", "epochs", e.index(value)) if isinstance(e, list) else ("eval", "epochs")
+    if axis in lists:
+        values = {
+            "task": spec.tasks,
+            "seed": spec.train.axes.seed,
+            "objective": spec.train.axes.objective,
+            "protocol": spec.eval.protocol,
+            "eval_seed": spec.eval.eval_seed,
+            "pair_source": list(spec.eval.pair_source),
+        }[axis]
+        if value in values:
+            return (*lists[axis], values.index(value))
+    return None
+
+
+def where(loaded: LoadedMatrix, path: tuple[str | int, ...]) -> str:
+    file = _file_of(loaded.origins, path, str(loaded.path))
+    line = _line_of(loaded.lines, path)
+    return f"{file}:{line}: {_dotted(path)}" if line else f"{file}: {_dotted(path)}"
+
+
+def jobs(graph: JobGraph, store: Store, code: str) -> list[Found]:
+    done_evals = store.done_evals()
+    out = [
+        Found(
+            "dataset", j.id, j.axes, j.config, j.inputs,
+            "done" if store.dataset_done(j.id) else "to run",
+        )
+        for j in graph.datasets
+    ]  # fmt: skip
+    for t in graph.trains:
+        epochs = sorted({s.epoch for s in graph.evals if s.train_id == t.id})
+        have = sum(store.checkpoint(t.id, e) is not None for e in epochs)
+        state = "done" if epochs and have == len(epochs) else f"{have}/{len(epochs)} checkpoints"
+        out.append(Found("train", t.id, t.axes, t.config, t.inputs, state))
+    for s in graph.evals:
+        out.append(_slot(s, store, code, done_evals))
+    return out
+
+
+def _slot(s: EvalSlot, store: Store, code: str, done: set[str]) -> Found:
+    ck = store.checkpoint(s.train_id, s.epoch)
+    if ck is None:
+        return Found(
+            "evaluate", f"(after {s.train_id} epoch {s.epoch})", s.axes, s.config,
+            {"train": s.train_id}, "waits for its checkpoint",
+        )  # fmt: skip
+    job: Job = s.job(ck[1], code)
+    return Found(
+        "evaluate", job.id, s.axes, s.config, job.inputs, "done" if job.id in done else "to run"
+    )
+
+
+def matches(f: Found, query: str) -> bool:
+    """A job id (or prefix), or comma-separated KEY=VALUE over `kind` and the axes."""
+    if "=" not in query:
+        return f.id.startswith(query) or f.inputs.get("train", "").startswith(query)
+    for term in query.split(","):
+        key, _, value = term.partition("=")
+        have = f.kind if key.strip() == "kind" else f.axes.get(key.strip())
+        if have is None or str(have) != value.strip():
+            return False
+    return True
+
+
+def explain(loaded: LoadedMatrix, graph: JobGraph, store: Store, code: str, query: str) -> str:
+    found = [f for f in jobs(graph, store, code) if matches(f, query)]
+    if not found:
+        return (
+            f"no job of this matrix matches {query!r} (a job id, or KEY=VALUE over kind, "
+            "task, seed, objective, planner, protocol, pair_source, eval_seed, epoch)\n"
+        )
+    lines = []
+    for f in found[:SHOWN]:
+        lines.append(f"{f.kind} {f.id}: {f.state}")
+        for axis, value in f.axes.items():
+            path = axis_path(loaded, axis, value)
+            declared = path is not None and (path in loaded.lines or path[:-1] in loaded.lines)
+            origin = f"  ({where(loaded, path)})" if declared and path else "  (default)"
+            lines.append(f"  {axis} = {value}{origin}")
+        lines.append(f"  config {json.dumps(f.config, sort_keys=True)}")
+        if f.inputs:
+            lines.append(f"  inputs {json.dumps(f.inputs, sort_keys=True)}")
+    if len(found) > SHOWN:
+        lines.append(f"... and {len(found) - SHOWN} more jobs match {query!r}")
+    return "\n".join(lines) + "\n"
