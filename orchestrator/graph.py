@@ -167,22 +167,50 @@ def expand(matrix: ResolvedMatrix | MatrixSpec, code: str) -> JobGraph:
     if m.multitask:
         inputs = {f"dataset:{ds.axes['task']}": ds.id for ds in datasets}
         group = "+".join(spec.tasks)
-        for objective in spec.train.axes.objective:
-            for seed in spec.train.axes.seed:
-                t_cfg = {**_train_config(m, objective, seed), "multitask": True}
-                tr = add_train(t_cfg, inputs, {"task": group, "objective": objective, "seed": seed})
-                for task in spec.tasks:
-                    axes = {"task": task, "objective": objective, "seed": seed}
-                    evals += _eval_slots(m, tr, axes, {"task": task})
+        for objective, seed in _cells(m):
+            t_cfg = {**_train_config(m, objective, seed), "multitask": True}
+            tr = add_train(t_cfg, inputs, {"task": group, "objective": objective, "seed": seed})
+            for task in spec.tasks:
+                axes = {"task": task, "objective": objective, "seed": seed}
+                evals += _eval_slots(m, tr, axes, {"task": task})
     else:
         for ds in datasets:
             task = ds.axes["task"]
-            for objective in spec.train.axes.objective:
-                for seed in spec.train.axes.seed:
-                    axes = {"task": task, "objective": objective, "seed": seed}
-                    tr = add_train(_train_config(m, objective, seed), {"dataset": ds.id}, axes)
-                    evals += _eval_slots(m, tr, axes, {})
+            for objective, seed in _cells(m):
+                axes = {"task": task, "objective": objective, "seed": seed}
+                tr = add_train(_train_config(m, objective, seed), {"dataset": ds.id}, axes)
+                evals += _eval_slots(m, tr, axes, {})
     return JobGraph(datasets, trains, evals)
+
+
+def combinations(
+    axes: list[tuple[str, list[Any]]], zipped: list[list[str]]
+) -> list[dict[str, Any]]:
+    """The product of the axes, in their order, except that the axes of each `zipped` group
+    vary together (their i-th values go together; the resolver checked equal lengths).
+    Without groups this is `itertools.product` over the axes."""
+    values = dict(axes)
+    lead = {group[0]: group for group in zipped}
+    follow = {a for group in zipped for a in group[1:]}
+    factors: list[list[dict[str, Any]]] = []
+    for name, vals in axes:
+        if name in follow:
+            continue
+        if name in lead:
+            group = lead[name]
+            factors.append([{a: values[a][i] for a in group} for i in range(len(vals))])
+        else:
+            factors.append([{name: v} for v in vals])
+    return [{k: v for part in combo for k, v in part.items()} for combo in product(*factors)]
+
+
+def _cells(m: ResolvedMatrix) -> list[tuple[str, int]]:
+    """(objective, seed) of every training cell, objectives outermost."""
+    axes = [
+        ("objective", list(m.spec.train.axes.objective)),
+        ("seed", list(m.spec.train.axes.seed)),
+    ]
+    return [(c["objective"], c["seed"]) for c in combinations(axes, m.spec.train.axes.zip)]
 
 
 def dataset_inputs(train: Job) -> dict[str, str]:
@@ -199,37 +227,34 @@ def _eval_slots(
     """The evaluation slots of one trained cell (for one task of a multitask cell)."""
     spec = m.spec
     evals: list[EvalSlot] = []
-    for epoch in m.epochs:
-        for setting in m.planners.values():
-            planner, cls_name, p = setting.name, setting.cls, setting.non_default
-            for protocol, source, es in product(
-                spec.eval.protocol, spec.eval.pair_source, spec.eval.eval_seed
-            ):
-                combo = {
-                    **axes,
-                    "epoch": epoch,
-                    "planner": planner,
-                    "protocol": protocol,
-                    "pair_source": source,
-                    "eval_seed": es,
-                }
-                if not keep(spec, combo):
-                    continue
-                e_cfg: dict[str, Any] = {
-                    **extra,
-                    "planner": cls_name,
-                    "protocol": protocol,
-                    "eval_seed": es,
-                    "episodes": spec.eval.episodes,
-                }
-                if source != "all":  # the default stays out of the id
-                    e_cfg["pair_source"] = source
-                if spec.eval.history is not None:  # so does the model's own history
-                    e_cfg["history"] = spec.eval.history
-                if p:
-                    e_cfg["planner_params"] = p
-                if cls_name != planner:
-                    e_cfg["setting"] = planner
-                cost = setting.model_calls * spec.eval.episodes
-                evals.append(EvalSlot(tr.id, epoch, e_cfg, spec.eval.resources, combo, cost=cost))
+    eval_axes = [
+        ("epoch", list(m.epochs)),
+        ("planner", list(m.planners)),
+        ("protocol", list(spec.eval.protocol)),
+        ("pair_source", list(spec.eval.pair_source)),
+        ("eval_seed", list(spec.eval.eval_seed)),
+    ]
+    for c in combinations(eval_axes, spec.eval.zip):
+        setting = m.planners[c["planner"]]
+        planner, cls_name, p = setting.name, setting.cls, setting.non_default
+        combo = {**axes, **c}
+        if not keep(spec, combo):
+            continue
+        e_cfg: dict[str, Any] = {
+            **extra,
+            "planner": cls_name,
+            "protocol": c["protocol"],
+            "eval_seed": c["eval_seed"],
+            "episodes": spec.eval.episodes,
+        }
+        if c["pair_source"] != "all":  # the default stays out of the id
+            e_cfg["pair_source"] = c["pair_source"]
+        if spec.eval.history is not None:  # so does the model's own history
+            e_cfg["history"] = spec.eval.history
+        if p:
+            e_cfg["planner_params"] = p
+        if cls_name != planner:
+            e_cfg["setting"] = planner
+        cost = setting.model_calls * spec.eval.episodes
+        evals.append(EvalSlot(tr.id, c["epoch"], e_cfg, spec.eval.resources, combo, cost=cost))
     return evals

@@ -191,6 +191,7 @@ def resolve(
     epochs = _epochs(spec, train, ck)
     planners = _planners(spec, ck)
     _evaluation(spec, preset, ck)
+    _zips(spec, epochs, ck)
     _rules(spec, ck)
     raise_all(ck.found)
     data = {t: preset.data_for(t) for t in spec.tasks}
@@ -372,3 +373,31 @@ def _rules(spec: MatrixSpec, ck: _Problems) -> None:
                             f"value {v!r} is not on the {axis} axis",
                             ", ".join(map(str, axis_values[axis])),
                         )
+
+
+def _zips(spec: MatrixSpec, epochs: list[int], ck: _Problems) -> None:
+    """Each zipped group: two axes or more, each in one group only, of equal lengths."""
+    lengths = {
+        "seed": len(spec.train.axes.seed),
+        "objective": len(spec.train.axes.objective),
+        "epoch": len(epochs),
+        "planner": len(spec.eval.planners),
+        "protocol": len(spec.eval.protocol),
+        "pair_source": len(spec.eval.pair_source),
+        "eval_seed": len(spec.eval.eval_seed),
+    }
+    for block, groups in (("train", spec.train.axes.zip), ("eval", spec.eval.zip)):
+        base = ("train", "axes", "zip") if block == "train" else ("eval", "zip")
+        seen: set[str] = set()
+        for i, group in enumerate(groups):
+            path = (*base, i)
+            if len(set(group)) < 2:
+                ck.fail(path, f"a zip names two axes or more, got {group}")
+                continue
+            if again := seen & set(group):
+                ck.fail(path, f"axis {sorted(again)[0]!r} is in two zip groups")
+            seen |= set(group)
+            sizes = {a: lengths[a] for a in group}
+            if len(set(sizes.values())) > 1:
+                shown = ", ".join(f"{a} has {n}" for a, n in sizes.items())
+                ck.fail(path, f"zipped axes need as many values each: {shown}")

@@ -106,6 +106,9 @@ class DataSpec(_Model):
 class TrainAxes(_Model):
     seed: list[int] = Field(min_length=1)
     objective: list[str] = Field(min_length=1)
+    # groups of axes that vary together ([[seed, objective]]: the i-th seed with the i-th
+    # objective) instead of forming a product
+    zip: list[list[Literal["seed", "objective"]]] = []
 
 
 class TrainSpec(_Model):
@@ -140,6 +143,8 @@ class EvalSpec(_Model):
     # setting name -> constructor parameters; an optional `planner` key names the class
     # (default: the setting's name), so one class can run under several settings
     planners: dict[str, dict[str, Scalar]] = Field(min_length=1)
+    # groups of evaluation axes that vary together instead of forming a product
+    zip: list[list[Literal["epoch", "planner", "protocol", "pair_source", "eval_seed"]]] = []
     except_: list[Rule] = Field([], alias="except")
     only: list[Rule] = []
     resources: Resources = Resources()

@@ -116,3 +116,37 @@ def test_an_include_cycle_is_refused(tmp_path):
     write(tmp_path, "b.yaml", "include: a.yaml\nname: b\n")
     with pytest.raises(MatrixError, match="includes itself"):
         load_matrix(tmp_path / "a.yaml")
+
+
+def test_zip_pairs_axes_instead_of_crossing_them(tmp_path):
+    text = BODY.format(seeds="[0, 1]").replace(
+        "objective: [lewm]}", "objective: [lewm, goal_intact], zip: [[seed, objective]]}"
+    )
+    text = text.replace("eval_seed: [0]", "eval_seed: [0, 1]").replace(
+        "planners: {direct: {}}",
+        "planners: {direct: {}, random: {}}\n  zip: [[planner, eval_seed]]",
+    )
+    m = load_matrix(write(tmp_path, "z.yaml", text))
+    g = expand(m.resolved, "c0")
+    assert sorted((t.axes["objective"], t.axes["seed"]) for t in g.trains) == [
+        ("goal_intact", 1), ("lewm", 0),
+    ]  # fmt: skip
+    pairs = {(s.axes["planner"], s.axes["eval_seed"]) for s in g.evals}
+    assert pairs == {("direct", 0), ("random", 1)}
+    assert len(g.evals) == 2 * 2  # two cells x two zipped (planner, eval seed) pairs
+
+
+@pytest.mark.parametrize(
+    ("zip_", "fragment"),
+    [
+        ("[[seed]]", "a zip names two axes or more"),
+        ("[[seed, objective], [objective, seed]]", "is in two zip groups"),
+        ("[[seed, objective, seed]]", "zipped axes need as many values each"),
+    ],
+)
+def test_bad_zips(tmp_path, zip_, fragment):
+    text = BODY.format(seeds="[0, 1, 2]").replace(
+        "objective: [lewm]}", f"objective: [lewm], zip: {zip_}}}"
+    )
+    with pytest.raises(MatrixError, match=fragment):
+        load_matrix(write(tmp_path, "z.yaml", text))
