@@ -18,7 +18,7 @@ from rich.console import Console
 from rich.table import Table
 
 from intact.contract import CHECKPOINTS_DIR, METRICS_FILE, REPORT_DIR
-from orchestrator.graph import JobGraph, expand
+from orchestrator.graph import JobGraph, expand_matrix
 from orchestrator.resolve import ResolvedMatrix
 from orchestrator.spec import LoadedMatrix, load_matrix
 from orchestrator.status import MatrixState, matrix_state
@@ -58,7 +58,7 @@ class Opened:
     graph: JobGraph = field(init=False)
 
     def __post_init__(self) -> None:
-        self.graph = expand(self.loaded.resolved, self.code)
+        self.graph = expand_matrix(self.loaded, self.code)
 
 
 def open_matrix(matrix: Path, store: Path | None) -> Opened:
@@ -112,20 +112,24 @@ def matrix_records(o: Opened) -> MatrixRecords:
 
 
 def _state(o: Opened) -> MatrixState:
-    return matrix_state(o.graph, o.store, o.code, o.loaded.resolved.train.epochs)
+    epochs = {t.id: o.loaded.blocks[t.block].train.epochs for t in o.graph.trains}
+    return matrix_state(o.graph, o.store, o.code, epochs)
 
 
-def _data_table(m: ResolvedMatrix) -> Table:
+def _data_table(blocks: tuple[ResolvedMatrix, ...]) -> Table:
     """The size of every dataset the matrix generates, as its preset (or `data.episodes`)
     sets it for that task: a paper-size run shows the public datasets' sizes here."""
     table = Table(title="datasets", title_justify="left")
     for col in ("task", "preset", "episodes", "max steps", "px", "split"):
         table.add_column(col, justify="left" if col in ("task", "preset") else "right")
-    for task, d in m.data.items():
-        split = "/".join(f"{f:g}" for f in d.split)
-        table.add_row(
-            task, m.preset.name, f"{d.episodes:,}", str(d.max_steps), str(d.resolution), split
-        )
+    rows: dict[tuple[str, ...], None] = {}
+    for m in blocks:
+        for task, d in m.data.items():
+            split = "/".join(f"{f:g}" for f in d.split)
+            row = (task, m.preset.name, f"{d.episodes:,}", str(d.max_steps), str(d.resolution))
+            rows.setdefault((*row, split), None)
+    for row in rows:
+        table.add_row(*row)
     return table
 
 
@@ -211,7 +215,7 @@ def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
         state = _state(o)
         title = f"{matrix}: matrix {o.loaded.spec.name!r}, store {o.store.root}"
         console.print(_kinds_table(title, state))
-        console.print(_data_table(o.loaded.resolved))
+        console.print(_data_table(o.loaded.blocks))
         if state.waiting:
             console.print(
                 f"{state.waiting} evaluations wait for checkpoints that training will write",

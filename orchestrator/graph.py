@@ -16,7 +16,7 @@ from itertools import product
 from typing import Any
 
 from orchestrator.resolve import ResolvedMatrix, resolve
-from orchestrator.spec import MatrixSpec, Resources, keep
+from orchestrator.spec import LoadedMatrix, MatrixSpec, Resources, keep
 
 
 def canonical_json(obj: Any) -> str:
@@ -53,6 +53,7 @@ class Job:
     inputs: dict[str, str]
     resources: Resources
     axes: dict[str, Any] = field(default_factory=dict)
+    block: int = 0  # the matrix block that declared it (its resolved values), not in the id
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,7 @@ class EvalSlot:
     resources: Resources
     axes: dict[str, Any]
     cost: int = 1  # model calls per replan x episodes, to order jobs (not in the id)
+    block: int = 0  # the matrix block that declared it (not in the id)
 
     def evaluate_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of `intact.jobs.evaluate_job` this slot stands for. A named
@@ -95,6 +97,7 @@ class EvalSlot:
             inputs,
             self.resources,
             self.axes,
+            self.block,
         )
 
 
@@ -129,7 +132,26 @@ def _train_config(m: ResolvedMatrix, objective: str, seed: int) -> dict[str, Any
     return t_cfg
 
 
-def expand(matrix: ResolvedMatrix | MatrixSpec, code: str) -> JobGraph:
+def expand_matrix(loaded: LoadedMatrix, code: str) -> JobGraph:
+    """Every job of a matrix: the union of its blocks' jobs (a job two blocks declare alike
+    has one id and runs once, under the first block that declares it)."""
+    if len(loaded.blocks) == 1:
+        return expand(loaded.blocks[0], code)
+    datasets: dict[str, Job] = {}
+    trains: dict[str, Job] = {}
+    evals: dict[tuple[str, int, str], EvalSlot] = {}
+    for i, m in enumerate(loaded.blocks):
+        g = expand(m, code, block=i)
+        for j in g.datasets:
+            datasets.setdefault(j.id, j)
+        for j in g.trains:
+            trains.setdefault(j.id, j)
+        for s in g.evals:
+            evals.setdefault((s.train_id, s.epoch, canonical_json(s.config)), s)
+    return JobGraph(list(datasets.values()), list(trains.values()), list(evals.values()))
+
+
+def expand(matrix: ResolvedMatrix | MatrixSpec, code: str, block: int = 0) -> JobGraph:
     """All jobs of the matrix, with `except`/`only` applied to the evaluation combinations.
 
     Single-task matrices train one cell per (task, objective, seed) on that task's dataset;
@@ -152,15 +174,15 @@ def expand(matrix: ResolvedMatrix | MatrixSpec, code: str) -> JobGraph:
                 {},
                 spec.data.resources,
                 {"task": task},
+                block,
             )
         )
     trains: list[Job] = []
     evals: list[EvalSlot] = []
 
     def add_train(t_cfg: dict[str, Any], inputs: dict[str, str], axes: dict[str, Any]) -> Job:
-        tr = Job(
-            "train", job_id("train", t_cfg, inputs, code), t_cfg, inputs, spec.train.resources, axes
-        )
+        t_id = job_id("train", t_cfg, inputs, code)
+        tr = Job("train", t_id, t_cfg, inputs, spec.train.resources, axes, block)
         trains.append(tr)
         return tr
 
@@ -172,14 +194,14 @@ def expand(matrix: ResolvedMatrix | MatrixSpec, code: str) -> JobGraph:
             tr = add_train(t_cfg, inputs, {"task": group, "objective": objective, "seed": seed})
             for task in spec.tasks:
                 axes = {"task": task, "objective": objective, "seed": seed}
-                evals += _eval_slots(m, tr, axes, {"task": task})
+                evals += _eval_slots(m, tr, axes, {"task": task}, block)
     else:
         for ds in datasets:
             task = ds.axes["task"]
             for objective, seed in _cells(m):
                 axes = {"task": task, "objective": objective, "seed": seed}
                 tr = add_train(_train_config(m, objective, seed), {"dataset": ds.id}, axes)
-                evals += _eval_slots(m, tr, axes, {})
+                evals += _eval_slots(m, tr, axes, {}, block)
     return JobGraph(datasets, trains, evals)
 
 
@@ -222,7 +244,7 @@ def dataset_inputs(train: Job) -> dict[str, str]:
 
 
 def _eval_slots(
-    m: ResolvedMatrix, tr: Job, axes: dict[str, Any], extra: dict[str, Any]
+    m: ResolvedMatrix, tr: Job, axes: dict[str, Any], extra: dict[str, Any], block: int
 ) -> list[EvalSlot]:
     """The evaluation slots of one trained cell (for one task of a multitask cell)."""
     spec = m.spec
@@ -256,5 +278,7 @@ def _eval_slots(
         if cls_name != planner:
             e_cfg["setting"] = planner
         cost = setting.model_calls * spec.eval.episodes
-        evals.append(EvalSlot(tr.id, c["epoch"], e_cfg, spec.eval.resources, combo, cost=cost))
+        evals.append(
+            EvalSlot(tr.id, c["epoch"], e_cfg, spec.eval.resources, combo, cost=cost, block=block)
+        )
     return evals

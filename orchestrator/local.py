@@ -22,7 +22,7 @@ from orchestrator.graph import (
     Job,
     JobGraph,
     dataset_inputs,
-    expand,
+    expand_matrix,
     torch_threads,
 )
 from orchestrator.monitor import MetricsTail, RunProgress
@@ -196,7 +196,7 @@ def run_matrix(
 
     spec = loaded.spec
     prog, say, trk = observers(spec, store, log, progress, tracker)
-    graph = expand(loaded.resolved, code)
+    graph = expand_matrix(loaded, code)
     report = RunReport()
 
     def attempt(job_id: str, kind: str, fn: Callable[[], Any]) -> bool:
@@ -223,7 +223,7 @@ def run_matrix(
 
             def generate(ds: Job = ds) -> None:
                 torch.set_num_threads(torch_threads(ds.resources))  # as a Ray task does
-                dataset_job(ds_dir[ds.id], **dataset_kwargs(loaded.resolved, ds))
+                dataset_job(ds_dir[ds.id], **dataset_kwargs(loaded.blocks[ds.block], ds))
 
             attempt(ds.id, "dataset", generate)
         prog.advance("dataset")
@@ -235,14 +235,16 @@ def run_matrix(
             continue
         if any(i in report.failed for i in dataset_inputs(tr).values()):
             continue
-        kw = train_kwargs(loaded.resolved, tr, ds_dir, store)
+        kw = train_kwargs(loaded.blocks[tr.block], tr, ds_dir, store)
         tail = MetricsTail(Path(kw["out_dir"]) / METRICS_FILE)
 
         def on_metrics(_step: int, _epoch: int, _m: dict, tr: Job = tr, tail=tail) -> None:
             trk.log_metrics(tr.id, tail.poll())
             prog.cell(tr.id, tail.fraction)
 
-        trk.start_train(tr.id, train_name(tr), train_params(loaded.resolved, tr), train_tags())
+        trk.start_train(
+            tr.id, train_name(tr), train_params(loaded.blocks[tr.block], tr), train_tags()
+        )
         ok = attempt(tr.id, "train", lambda kw=kw, cb=on_metrics: train_job(on_metrics=cb, **kw))
         trk.log_metrics(tr.id, tail.poll())
         for e in sorted({s.epoch for s in graph.evals if s.train_id == tr.id}):

@@ -26,7 +26,7 @@ os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 import ray  # noqa: E402
 
 from intact.contract import DATASETS_DIR, METRICS_FILE  # noqa: E402
-from orchestrator.graph import EvalSlot, Job, dataset_inputs, expand, torch_threads  # noqa: E402
+from orchestrator.graph import EvalSlot, Job, dataset_inputs, expand_matrix, torch_threads  # noqa: E402
 from orchestrator.local import (  # noqa: E402
     RunReport,
     dataset_kwargs,
@@ -123,7 +123,7 @@ def run_matrix_ray(
     spec = loaded.spec
     prog, say, trk = observers(spec, store, log, progress, tracker)
     start_ray(spec.executor.ray.address, spec.executor.ray.num_cpus)
-    graph = expand(loaded.resolved, code)
+    graph = expand_matrix(loaded, code)
     report = RunReport()
     pending: dict[ray.ObjectRef, tuple[str, str, Any]] = {}  # ref -> (kind, job id, extra)
     actors: dict[str, Any] = {}
@@ -141,7 +141,9 @@ def run_matrix_ray(
     prog.stage("dataset", len(graph.datasets), len(graph.datasets) - len(todo_ds))
     refs = {
         _dataset_task.options(num_cpus=ds.resources.cpus).remote(
-            torch_threads(ds.resources), str(ds_dir[ds.id]), **dataset_kwargs(loaded.resolved, ds)
+            torch_threads(ds.resources),
+            str(ds_dir[ds.id]),
+            **dataset_kwargs(loaded.blocks[ds.block], ds),
         ): ds
         for ds in todo_ds
     }
@@ -200,11 +202,13 @@ def run_matrix_ray(
             for epoch in epochs_of.get(tr.id, []):
                 submit_evals(tr, epoch)
             continue
-        kw = train_kwargs(loaded.resolved, tr, ds_dir, store)
+        kw = train_kwargs(loaded.blocks[tr.block], tr, ds_dir, store)
         actor = TrainActor.options(num_cpus=tr.resources.cpus, num_gpus=tr.resources.gpus).remote(
             kw["threads"]
         )
-        trk.start_train(tr.id, train_name(tr), train_params(loaded.resolved, tr), train_tags())
+        trk.start_train(
+            tr.id, train_name(tr), train_params(loaded.blocks[tr.block], tr), train_tags()
+        )
         ref = actor.train.remote(**kw)
         actors[tr.id] = actor
         pending[ref] = ("train", tr.id, tr)

@@ -180,9 +180,15 @@ class LoadedMatrix:
     spec: MatrixSpec
     path: Path
     lines: dict[tuple[str | int, ...], int]
-    resolved: ResolvedMatrix
+    resolved: ResolvedMatrix  # the first block's (the only one without `blocks`)
     # path -> the file it came from, where it is not `path` (an `include`)
     origins: dict[tuple[str | int, ...], str] = field(default_factory=dict)
+    # every block resolved: a matrix's jobs are the union of its blocks' jobs
+    blocks: tuple[ResolvedMatrix, ...] = ()
+
+    def __post_init__(self) -> None:
+        if not self.blocks:
+            object.__setattr__(self, "blocks", (self.resolved,))
 
 
 # -- YAML with line numbers ----------------------------------------------------------------
@@ -477,19 +483,63 @@ def _schema_problems(
     return sorted(out, key=lambda e: e.line or 0)
 
 
+# What every block shares: one matrix, one store, one executor, one tracking store.
+SHARED_KEYS = ("name", "store", "executor", "tracking")
+
+
+def _blocks(
+    data: dict[str, Any], lines: Lines, origins: Origins, file: str
+) -> list[tuple[dict[str, Any], Lines, Origins]]:
+    """`blocks: [...]`: sub-matrices that share the file's other keys as defaults (each
+    block merged over them, key by key); without `blocks`, the one matrix itself."""
+    blocks = data.pop("blocks", None)
+    if blocks is None:
+        return [(data, lines, origins)]
+    where = _line_of(lines, ("blocks",))
+    if not isinstance(blocks, list) or not blocks or not all(isinstance(b, dict) for b in blocks):
+        raise MatrixError(file, where, "blocks", "expected a non-empty list of sub-matrices")
+    problems = [
+        problem_at(file, lines, origins, ("blocks", i, k), "is shared by every block: set it "
+                   "outside `blocks`")
+        for i, b in enumerate(blocks) for k in SHARED_KEYS if k in b
+    ]  # fmt: skip
+    raise_all(problems)
+    top_lines = {p: n for p, n in lines.items() if p[:1] != ("blocks",)}
+    top_origins = {p: f for p, f in origins.items() if p[:1] != ("blocks",)}
+    out = []
+    for i, block in enumerate(blocks):
+        mine = {p[2:]: n for p, n in lines.items() if p[:2] == ("blocks", i)}
+        theirs = {p[2:]: f for p, f in origins.items() if p[:2] == ("blocks", i)}
+        out.append((_merge(data, block), {**top_lines, **mine}, {**top_origins, **theirs}))
+    return out
+
+
 def load_matrix(path: str | Path) -> LoadedMatrix:
     """Parse and validate; raises MatrixError (never a traceback) listing every problem."""
+    from orchestrator.resolve import resolve
+
     p = Path(path)
     file = str(p)
     data, lines, origins = _document(p, (p.resolve(),))
-    try:
-        spec = MatrixSpec.model_validate(data)
-    except ValidationError as exc:
-        raise MatrixProblems(_schema_problems(exc, file, lines, origins)) from None
-    from orchestrator.resolve import resolve
-
-    resolved = resolve(spec, file, lines, origins)
-    return LoadedMatrix(spec=spec, path=p, lines=lines, resolved=resolved, origins=origins)
+    problems: list[MatrixError] = []
+    resolved: list[ResolvedMatrix] = []
+    for sub, sub_lines, sub_origins in _blocks(data, lines, origins, file):
+        try:
+            spec = MatrixSpec.model_validate(sub)
+            resolved.append(resolve(spec, file, sub_lines, sub_origins))
+        except ValidationError as exc:
+            problems += _schema_problems(exc, file, sub_lines, sub_origins)
+        except MatrixProblems as exc:
+            problems += exc.problems
+        except MatrixError as exc:
+            problems.append(exc)
+    unique = {str(e): e for e in problems}  # a shared key's problem, once for all blocks
+    raise_all(list(unique.values()))
+    first = resolved[0]
+    return LoadedMatrix(
+        spec=first.spec, path=p, lines=lines, resolved=first, origins=origins,
+        blocks=tuple(resolved),
+    )  # fmt: skip
 
 
 def rule_matches(rule: Rule, combo: dict[str, Any]) -> bool:

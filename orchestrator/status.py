@@ -62,8 +62,11 @@ def _last_metrics(path: Path) -> dict | None:
     return None
 
 
-def matrix_state(graph: JobGraph, store: Store, code: str, epochs: int) -> MatrixState:
-    """`epochs` is the number of epochs each cell trains (checkpoints it will write)."""
+def matrix_state(
+    graph: JobGraph, store: Store, code: str, epochs: int | dict[str, int]
+) -> MatrixState:
+    """`epochs`: how many epochs each cell trains (checkpoints it will write), one number
+    for all or per training job id."""
     kinds = {k: KindState(total=n) for k, n in graph.counts().items()}
     state = MatrixState(kinds)
 
@@ -84,14 +87,15 @@ def matrix_state(graph: JobGraph, store: Store, code: str, epochs: int) -> Matri
         if not done:
             failed(tr.id, "train")
         ck_dir = Path(store.artifact_dir(CHECKPOINTS_DIR, tr.id))
-        got = sum(store.checkpoint(tr.id, e) is not None for e in range(1, epochs + 1))
+        n = epochs[tr.id] if isinstance(epochs, dict) else epochs
+        got = sum(store.checkpoint(tr.id, e) is not None for e in range(1, n + 1))
         last = _last_metrics(ck_dir / METRICS_FILE) or {}
         state.cells.append(
             CellState(
                 train_name(tr),
                 tr.id,
                 got,
-                epochs,
+                n,
                 last.get("step"),
                 last.get("total_steps"),
                 done,

@@ -150,3 +150,46 @@ def test_bad_zips(tmp_path, zip_, fragment):
     )
     with pytest.raises(MatrixError, match=fragment):
         load_matrix(write(tmp_path, "z.yaml", text))
+
+
+def test_blocks_are_sub_matrices_sharing_the_file_and_their_jobs_are_a_union(tmp_path):
+    from orchestrator.graph import expand_matrix
+
+    text = BODY.format(seeds="[0]") + (
+        "blocks:\n"
+        "  - train: {axes: {seed: [0, 1], objective: [lewm]}}\n"
+        "    eval: {planners: {random: {}}}\n"
+        "  - train: {axes: {seed: [0], objective: [goal_intact]}}\n"
+        "  - {}\n"
+    )
+    m = load_matrix(write(tmp_path, "b.yaml", text))
+    assert len(m.blocks) == 3
+    g = expand_matrix(m, "c0")
+    cells = sorted((t.axes["objective"], t.axes["seed"]) for t in g.trains)
+    assert cells == [("goal_intact", 0), ("lewm", 0), ("lewm", 1)]  # lewm seed 0 once
+    planners = {(s.axes["objective"], s.axes["seed"], s.axes["planner"]) for s in g.evals}
+    # mappings merge key by key: block 0 adds random to the shared direct
+    assert planners == {("lewm", 0, "random"), ("lewm", 1, "random"), ("lewm", 1, "direct"),
+                        ("goal_intact", 0, "direct"), ("lewm", 0, "direct")}  # fmt: skip
+    assert len(g.evals) == len(planners)
+    single = load_matrix(write(tmp_path, "s.yaml", BODY.format(seeds="[0]")))
+    lone = {t.id for t in expand_matrix(single, "c0").trains}
+    assert lone <= {t.id for t in g.trains}  # the same cell has the same id in a block
+
+
+@pytest.mark.parametrize(
+    ("blocks", "fragment"),
+    [
+        ("blocks: []\n", "expected a non-empty list"),
+        ("blocks: [{name: other}]\n", "blocks[0].name: is shared by every block"),
+        (
+            "blocks:\n  - train: {axes: {seed: [0], objective: [nope]}}\n",
+            ":10: train.axes.objective[0]: unknown name 'nope'",
+        ),  # fmt: skip
+    ],
+)
+def test_bad_blocks(tmp_path, blocks, fragment):
+    path = write(tmp_path, "b.yaml", BODY.format(seeds="[0]") + blocks)
+    with pytest.raises(MatrixError) as err:
+        load_matrix(path)
+    assert fragment in str(err.value)
