@@ -57,7 +57,7 @@ KIND_SOURCES: dict[str, tuple[str, ...]] = {
     "evaluate": ("planners", "evaluation.py"),
 }
 KIND_ORDER: tuple[str, ...] = ("dataset", "train", "evaluate")
-INTERFACE_MODULES: tuple[str, ...] = ("commands.py", "provenance.py")
+INTERFACE_MODULES: tuple[str, ...] = ("commands.py", "costs.py", "provenance.py")
 
 
 class CodeIdentity(str):

@@ -133,12 +133,60 @@ def _data_table(blocks: tuple[ResolvedMatrix, ...]) -> Table:
     return table
 
 
-def _kinds_table(title: str, state: MatrixState) -> Table:
+def estimates(o: Opened, state: MatrixState) -> dict[str, float | None]:
+    """Core-hours per kind of what is still to run, from the kinds' cost estimates
+    (`intact.costs`); None where a job's kind has no measured cost."""
+    from intact import costs
+
+    hours: dict[str, float | None] = {"dataset": 0.0, "train": 0.0, "evaluate": 0.0}
+
+    def add(kind: str, cost: costs.Cost) -> None:
+        if cost.core_s is None or hours[kind] is None:
+            hours[kind] = None
+        else:
+            hours[kind] = hours[kind] + cost.core_s / 3600  # type: ignore[operator]
+
+    for ds in o.graph.datasets:
+        if not o.store.dataset_done(ds.id):
+            d = o.loaded.blocks[ds.block].data[ds.axes["task"]]
+            add(
+                "dataset",
+                costs.dataset_cost(ds.axes["task"], d.episodes, d.max_steps, d.resolution),
+            )
+    done_cells = {c.train_id: c for c in state.cells}
+    for tr in o.graph.trains:
+        m = o.loaded.blocks[tr.block]
+        tasks = [t for t in m.data if f"dataset:{t}" in tr.inputs or tr.axes.get("task") == t]
+        task_rows = [costs.rows(t, m.data[t].episodes, m.data[t].max_steps) for t in tasks]
+        per_epoch = costs.steps_per_epoch(
+            task_rows, [m.data[t].episodes for t in tasks], m.train.frames, m.train.batch_size,
+            m.train.max_steps_per_epoch,
+        )  # fmt: skip
+        cell = done_cells.get(tr.id)
+        left = m.train.epochs - (cell.epochs_done if cell else 0)
+        if not (cell and cell.done) and left > 0:
+            add("train", costs.train_cost(m.preset.name, per_epoch * left, len(tasks)))
+    for s in o.graph.evals:
+        ck = o.store.checkpoint(s.train_id, s.epoch)
+        if ck is not None and s.job(ck[1], o.code).id in o.store.done_evals():
+            continue
+        m = o.loaded.blocks[s.block]
+        setting = m.planners[s.axes["planner"]]
+        calls = setting.model_calls
+        # the protocols' budget of 50 steps, `execute_blocks` action blocks per solve
+        solves = -(-50 // (m.preset.model.action_block * setting.execute_blocks))
+        add("evaluate", costs.evaluate_cost(m.preset.name, s.config["episodes"], solves, calls))
+    return hours
+
+
+def _kinds_table(title: str, state: MatrixState, hours: dict[str, float | None]) -> Table:
     table = Table(title=title, title_justify="left")
-    for col in ("kind", "jobs", "done", "failed", "to run"):
+    for col in ("kind", "jobs", "done", "failed", "to run", "est. core-h to run"):
         table.add_column(col, justify="left" if col == "kind" else "right")
     for kind, k in state.kinds.items():
-        table.add_row(kind, str(k.total), str(k.done), str(k.failed), str(k.to_run))
+        h = hours.get(kind)
+        est = "not measured" if h is None else f"{h:.2f}"
+        table.add_row(kind, str(k.total), str(k.done), str(k.failed), str(k.to_run), est)
     return table
 
 
@@ -214,7 +262,17 @@ def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
             return
         state = _state(o)
         title = f"{matrix}: matrix {o.loaded.spec.name!r}, store {o.store.root}"
-        console.print(_kinds_table(title, state))
+        hours = estimates(o, state)
+        console.print(_kinds_table(title, state, hours))
+        known = [h for h in hours.values() if h is not None]
+        gpus = any(j.resources.gpus > 0 for j in (*o.graph.datasets, *o.graph.trains))
+        console.print(
+            f"estimated {sum(known):.2f} core-hours to run"
+            f"{'' if len(known) == len(hours) else ' (plus the kinds not measured)'}; "
+            f"{'GPU-hours: not measured on this machine' if gpus else 'no GPU requested'} "
+            "(per-unit costs measured on a 2-core CPU: intact/costs.py)",
+            highlight=False,
+        )
         console.print(_data_table(o.loaded.blocks))
         if state.waiting:
             console.print(
@@ -229,7 +287,8 @@ def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
         ledger)."""
         o = open_matrix(matrix, store)
         state = _state(o)
-        console.print(_kinds_table(f"matrix {o.loaded.spec.name!r}, store {o.store.root}", state))
+        title = f"matrix {o.loaded.spec.name!r}, store {o.store.root}"
+        console.print(_kinds_table(title, state, estimates(o, state)))
         cells = Table(title="training cells", title_justify="left")
         for col in ("cell", "epochs", "step", "state"):
             cells.add_column(col)

@@ -44,6 +44,7 @@ class PlannerSetting:
     cls: str
     params: dict[str, Any]
     non_default: dict[str, Any]
+    execute_blocks: int = 1  # action blocks carried out per solve before planning again
 
     @property
     def model_calls(self) -> int:
@@ -298,12 +299,14 @@ def _planners(spec: MatrixSpec, ck: _Problems) -> dict[str, PlannerSetting]:
             continue
         try:
             cls_name, params = resolve_setting(name, entry)
-            full = make_planner(cls_name, **params).params()
+            planner = make_planner(cls_name, **params)
+            full = planner.params()
         except ValueError as exc:
             ck.fail(("eval", "planners", name), str(exc))
             continue
         defaults = make_planner(cls_name).params()
-        planners[name] = PlannerSetting(name, cls_name, full, non_default(full, defaults))
+        execute = int(getattr(planner, "execute_blocks", 1))
+        planners[name] = PlannerSetting(name, cls_name, full, non_default(full, defaults), execute)
     return planners
 
 
