@@ -129,10 +129,12 @@ def train_params(m: ResolvedMatrix, train: Job) -> dict[str, Any]:
         **train.axes,
         "config": train.config,
         "inputs": train.inputs,
-        "train": m.train.to_dict(),
-        "model": m.preset.model.to_dict(),
-        "objective": m.objectives[train.config["objective"]].objective.to_dict(),
-        "data": {t: asdict(m.data[t]) for t in tasks},
+        "resolved": {  # beside the axes, so `objective` stays the axis value
+            "train": m.train.to_dict(),
+            "model": m.preset.model.to_dict(),
+            "objective": m.objectives[train.config["objective"]].objective.to_dict(),
+            "data": {t: asdict(m.data[t]) for t in tasks},
+        },
     }
 
 

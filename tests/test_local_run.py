@@ -179,9 +179,11 @@ def test_mlflow_holds_every_resolved_training_value_and_the_code_version(toy_mat
     for run in runs:
         params, tags = run.data.params, run.data.tags
         for key, value in m.train.to_dict().items():
-            assert params[f"train.{key}"] == str(value), key
+            assert params[f"resolved.train.{key}"] == str(value), key
         for key in ("enc_width", "enc_depth", "latent_dim", "image_size", "patch"):
-            assert params[f"model.{key}"] == str(getattr(m.preset.model, key))
-        assert "objective.sigreg_weight" in params and "data.tworoom.episodes" in params
+            assert params[f"resolved.model.{key}"] == str(getattr(m.preset.model, key))
+        assert "resolved.objective.sigreg_weight" in params
+        assert "resolved.data.tworoom.episodes" in params
+        assert params["objective"] in ("lewm", "goal_intact")
         assert tags["intact.code_version"] == code_version()
         assert tags["mlflow.source.git.commit"] == code_version().split("+")[0]
