@@ -1,7 +1,8 @@
 # The laptop preset on all four tasks: single-task cells, LeWM and goal-INTACT x two training
 # seeds; goal-INTACT evaluated with Direct, LeWM with pure CEM 300x30, and the random floor
 # (on the goal-INTACT checkpoints; the random planner ignores the model), official protocol.
-# 2,700 steps per cell: projected at ~76 minutes on 2 cores from the cells measured (README).
+# 2,700 steps per cell (954 on Cube's 100 episodes): 64 minutes on 2 cores from a fresh store
+# (README, "All four tasks on a laptop").
 name: laptop-4task
 store: runs/laptop-4task
 executor:
