@@ -150,7 +150,8 @@ class RunProgress:
             self._cells[train_id] = fraction
             # set, not add: a sum of increments drifts below the whole number of cells
             self._progress.update(self._tasks["train"], completed=sum(self._cells.values()))
-            if self.plain and time.monotonic() - self._last_line >= self.interval_s:
+            finished = fraction >= 1.0  # a cell done is an event: always a line
+            if self.plain and (finished or time.monotonic() - self._last_line >= self.interval_s):
                 self._line("train")
 
     def log(self, message: str) -> None:
