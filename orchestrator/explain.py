@@ -71,7 +71,7 @@ def jobs(graph: JobGraph, store: Store, code: str) -> list[Found]:
         for j in graph.datasets
     ]  # fmt: skip
     for t in graph.trains:
-        epochs = sorted({s.epoch for s in graph.evals if s.train_id == t.id})
+        epochs = graph.epochs_of(t.id)
         have = sum(store.checkpoint(t.id, e) is not None for e in epochs)
         state = "done" if epochs and have == len(epochs) else f"{have}/{len(epochs)} checkpoints"
         out.append(Found("train", t.id, t.axes, t.config, t.inputs, state))

@@ -44,7 +44,7 @@ class RunReport:
 
 def train_done(graph: JobGraph, train: Job, store: Store) -> bool:
     """Done when the store holds every epoch checkpoint an evaluation of it needs."""
-    needed = {s.epoch for s in graph.evals if s.train_id == train.id}
+    needed = graph.epochs_of(train.id)
     return bool(needed) and all(store.checkpoint(train.id, e) for e in needed)
 
 
@@ -249,7 +249,7 @@ def run_matrix(
         )
         ok = attempt(tr.id, "train", lambda kw=kw, cb=on_metrics: train_job(on_metrics=cb, **kw))
         trk.log_metrics(tr.id, tail.poll())
-        for e in sorted({s.epoch for s in graph.evals if s.train_id == tr.id}):
+        for e in graph.epochs_of(tr.id):
             if ck := store.checkpoint(tr.id, e):
                 trk.log_checkpoint(tr.id, e, ck[1], str(ck[0]))
         trk.finish_train(tr.id, "FINISHED" if ok else "FAILED")
