@@ -8,7 +8,8 @@ For each size N (evaluation jobs) it writes a smoke-preset matrix whose training
 - resume, all done: the same against a store in which every checkpoint and every
   evaluation's records file (with its SHA-256 sidecar) exists, i.e. what a re-run checks
   before finding nothing to do (`--resume-max` caps the sizes this is measured at: it
-  writes 1 + 1/6 files per evaluation).
+  writes 2 + 1/6 files per evaluation). Cold: the plan plus a first check that hashes
+  every records file (and writes the verified index); warm: the plan with that index.
 
 Each figure is one run after one warm-up of the smaller sizes; memory is the peak RSS of
 the process. Fake checkpoints are a few bytes (their hashes are what is checked, not their
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import os
 import resource
 import tempfile
 import time
@@ -70,6 +72,10 @@ def fill_store(path: Path, store: Path) -> None:
         ck = st.checkpoint(slot.train_id, slot.epoch)
         assert ck is not None
         st.write_records(slot.job(ck[1], code).id, row, {})
+    old = time.time() - 3600  # as an earlier run left them: not "racy" for the hash index
+    for p in store.rglob("*"):
+        if p.is_file():
+            os.utime(p, (old, old))
 
 
 def main() -> None:
@@ -78,7 +84,10 @@ def main() -> None:
     ap.add_argument("--resume-max", type=int, default=10_000)
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
-    print(f"{'evaluations':>11} {'jobs':>8} {'plan s':>8} {'resume s':>9} {'peak RSS MB':>12}")
+    print(
+        f"{'evaluations':>11} {'jobs':>8} {'plan s':>8} {'resume, cold s':>15} "
+        f"{'resume, warm s':>15} {'peak RSS MB':>12}"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         for n in sizes:
             seeds = max(1, n // 12)
@@ -88,12 +97,20 @@ def main() -> None:
             path.write_text(MATRIX.format(store=root / "store", seeds=seeds))
             plan_seconds(path, root / "none")  # warm-up (imports, registries)
             took, jobs = plan_seconds(path, root / "none")
-            resume = "-"
+            cold = warm = "-"
             if n <= args.resume_max:
                 fill_store(path, root / "store")
-                resume = f"{plan_seconds(path, root / 'store')[0]:.2f}"
+                # cold: every hash checked (a run, which may write the index); warm: the
+                # index a first run wrote lets the next one skip unchanged files
+                t0 = time.perf_counter()
+                Store(root / "store").done_evals()
+                cold = f"{time.perf_counter() - t0 + took:.2f}"
+                warm = f"{plan_seconds(path, root / 'store')[0]:.2f}"
             rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-            print(f"{seeds * 12:>11,} {jobs:>8,} {took:>8.2f} {resume:>9} {rss:>12.0f}", flush=True)
+            print(
+                f"{seeds * 12:>11,} {jobs:>8,} {took:>8.2f} {cold:>15} {warm:>15} {rss:>12.0f}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

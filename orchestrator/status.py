@@ -10,7 +10,7 @@ from pathlib import Path
 
 from intact.contract import CHECKPOINTS_DIR, METRICS_FILE
 from orchestrator.graph import JobGraph
-from orchestrator.local import train_done, train_name
+from orchestrator.local import train_name
 from orchestrator.store import Failure, Store
 
 
@@ -69,6 +69,14 @@ def matrix_state(
     for all or per training job id."""
     kinds = {k: KindState(total=n) for k, n in graph.counts().items()}
     state = MatrixState(kinds)
+    seen: dict[tuple[str, int], tuple[Path, str] | None] = {}
+
+    def checkpoint(train_id: str, epoch: int) -> tuple[Path, str] | None:
+        """Each checkpoint looked up once per call (a cell's evaluations share it)."""
+        key = (train_id, epoch)
+        if key not in seen:
+            seen[key] = store.checkpoint(train_id, epoch)
+        return seen[key]
 
     def failed(job_id: str, kind: str) -> None:
         f = store.failure(job_id)
@@ -82,13 +90,14 @@ def matrix_state(
         else:
             failed(ds.id, "dataset")
     for tr in graph.trains:
-        done = train_done(graph, tr, store)
+        needed = graph.epochs_of(tr.id)
+        done = bool(needed) and all(checkpoint(tr.id, e) for e in needed)
         kinds["train"].done += done
         if not done:
             failed(tr.id, "train")
         ck_dir = Path(store.artifact_dir(CHECKPOINTS_DIR, tr.id))
         n = epochs[tr.id] if isinstance(epochs, dict) else epochs
-        got = sum(store.checkpoint(tr.id, e) is not None for e in range(1, n + 1))
+        got = sum(checkpoint(tr.id, e) is not None for e in range(1, n + 1))
         last = _last_metrics(ck_dir / METRICS_FILE) or {}
         state.cells.append(
             CellState(
@@ -103,7 +112,7 @@ def matrix_state(
         )
     done_evals = store.done_evals()
     for slot in graph.evals:
-        ck = store.checkpoint(slot.train_id, slot.epoch)
+        ck = checkpoint(slot.train_id, slot.epoch)
         if ck is None:
             state.waiting += 1
             continue

@@ -18,6 +18,7 @@ the root may later be a URI.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import functools
 import hashlib
@@ -62,6 +63,8 @@ class Failure:
 # orchestrator's own folder: no job writes or reads it)
 DAMAGED_DIR = "damaged"
 LOCK_FILE = ".lock"  # held by the driver of a run
+VERIFIED_FILE = ".verified"  # records/.verified: the hashes already checked (see done_evals)
+RACY_NS = 2_000_000_000  # files modified this recently are not trusted to the index
 
 
 def sha256_file(path: Path) -> str:
@@ -223,27 +226,87 @@ class Store:
         """The ids of every completed evaluation: a records file that hashes to its sidecar.
         A damaged one (truncated, edited) is never counted; in a writable store it is moved
         aside, so the evaluation runs again. A file written before sidecars existed counts
-        when it reads in full (its sidecar is written then, in a writable store)."""
+        when it reads in full (its sidecar is written then, in a writable store).
+
+        Hashes already checked are remembered in `records/.verified` by the size and mtime
+        of the file and of its sidecar (as git's index does): a file whose listing still
+        matches is not hashed again, so a resume of 100k evaluations reads no records."""
         sel = pafs.FileSelector(self._p(RECORDS_DIR), allow_not_found=True)
-        names = {
-            Path(info.path).name
+        infos = {
+            info.path.rsplit("/", 1)[-1]: info
             for info in self.fs.get_file_info(sel)
             if info.type == pafs.FileType.File
         }
+        local = isinstance(self.fs, pafs.LocalFileSystem)
+        known = self._read_verified() if local else {}
+        verified: dict[str, tuple[int, int, int, int, str]] = {}
         done = set()
-        for name in names:
+        for name, info in infos.items():
             if not name.endswith(".parquet") or name.startswith("."):
                 continue
             eval_id = name[: -len(".parquet")]
-            if isinstance(self.fs, pafs.LocalFileSystem):
+            if local:
+                side_info = infos.get(name + SHA256_SUFFIX)
+                if side_info is not None:
+                    key = (info.size, info.mtime_ns, side_info.size, side_info.mtime_ns)
+                    entry = known.get(name)
+                    if entry is not None and entry[:4] == key:
+                        verified[name] = entry
+                        done.add(eval_id)
+                        continue
                 path = Path(self.records_path(eval_id))
                 side = path.with_name(name + SHA256_SUFFIX)
-                if name + SHA256_SUFFIX not in names and not self._adopt(path, side):
+                if side_info is None and not self._adopt(path, side):
                     continue
-                if not self._verify(path, side):
+                digest = self._verify(path, side)
+                if not digest:
                     continue
+                if side_info is not None:
+                    verified[name] = (*key, digest)
             done.add(eval_id)
+        if local and self.writable and verified != known:
+            self._write_verified(verified)
         return done
+
+    def _verified_path(self) -> Path:
+        return Path(self._p(RECORDS_DIR, VERIFIED_FILE))
+
+    def _read_verified(self) -> dict[str, tuple[int, int, int, int, str]]:
+        """name -> (size, mtime_ns, sidecar size, sidecar mtime_ns, sha256); an unreadable
+        or torn index is simply empty (everything is hashed again)."""
+        out: dict[str, tuple[int, int, int, int, str]] = {}
+        try:
+            lines = self._verified_path().read_text(encoding="utf-8").splitlines()
+        except (FileNotFoundError, UnicodeDecodeError):
+            return out
+        for line in lines:
+            parts = line.split("\t")
+            if len(parts) != 6:
+                continue
+            try:
+                out[parts[0]] = (
+                    int(parts[1]),
+                    int(parts[2]),
+                    int(parts[3]),
+                    int(parts[4]),
+                    parts[5],
+                )
+            except ValueError:
+                continue
+        return out
+
+    def _write_verified(self, verified: dict[str, tuple[int, int, int, int, str]]) -> None:
+        """Writes the index, leaving out files modified in the last seconds: an edit within
+        the same clock tick as their listing would keep size and mtime, so they are hashed
+        again next time ("racy" entries, as git treats them)."""
+        recent = time.time_ns() - RACY_NS
+        text = "".join(
+            f"{name}\t{a}\t{b}\t{c}\t{d}\t{sha}\n"
+            for name, (a, b, c, d, sha) in sorted(verified.items())
+            if b < recent and d < recent
+        )
+        with contextlib.suppress(OSError):  # an optimisation: without it, hash again
+            _write_atomic(self._verified_path(), text)
 
     def _adopt(self, path: Path, side: Path) -> bool:
         """A records file without a sidecar (written by an older version): counted if it

@@ -194,3 +194,33 @@ def test_a_killed_driver_leaves_no_stale_lock(tmp_path):
         proc.wait(timeout=10)
     with Store(tmp_path).lock():
         pass
+
+
+@pytest.mark.parametrize("fault", ["truncate", "same-size-edit", "edited-sidecar"])
+def test_the_verified_index_never_hides_a_later_edit(tmp_path, fault):
+    """Hashes checked once are remembered by size and mtime; an edit after that changes one
+    of them (or the file is too recent to be trusted to the index) and is caught."""
+    store = Store(tmp_path)
+    path = _records(store)
+    side = path.with_name(path.name + ".sha256")
+    old = time.time() - 60
+    for p in (path, side):
+        os.utime(p, (old, old))
+    assert store.done_evals() == {"evaluate-a"}
+    assert (tmp_path / "records" / ".verified").read_text().startswith("evaluate-a.parquet\t")
+    data = path.read_bytes()
+    if fault == "truncate":
+        path.write_bytes(data[:-30])
+    elif fault == "same-size-edit":
+        path.write_bytes(data[:-20] + bytes(20))
+    else:
+        side.write_text("0" * 64 + "\n")
+    assert Store(tmp_path, create=False).done_evals() == set()
+
+
+def test_a_recent_file_is_not_trusted_to_the_index(tmp_path):
+    store = Store(tmp_path)
+    _records(store)
+    assert store.done_evals() == {"evaluate-a"}
+    index = tmp_path / "records" / ".verified"
+    assert not index.exists() or index.read_text() == ""
