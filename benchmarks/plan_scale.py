@@ -4,7 +4,7 @@ For each size N (evaluation jobs) it writes a smoke-preset matrix whose training
 `range` (12 evaluations per seed: 2 objectives x 2 planners x 3 evaluation seeds), then times:
 
 - plan, empty store: load + validate + resolve + expand + the state against an empty store
-  (what `intact plan` does before printing);
+  + the cost estimate (what `intact plan` does before printing);
 - resume, all done: the same against a store in which every checkpoint and every
   evaluation's records file (with its SHA-256 sidecar) exists, i.e. what a re-run checks
   before finding nothing to do (`--resume-max` caps the sizes this is measured at: it
@@ -29,7 +29,7 @@ import time
 from pathlib import Path
 
 from intact.provenance import code_identity
-from orchestrator.commands import Opened, _state
+from orchestrator.commands import Opened, _state, estimates
 from orchestrator.graph import expand_matrix
 from orchestrator.spec import load_matrix
 from orchestrator.store import Store
@@ -52,6 +52,7 @@ def plan_seconds(path: Path, store: Path) -> tuple[float, int]:
     loaded = load_matrix(path)
     o = Opened(loaded, Store(store, create=False), code_identity())
     state = _state(o)
+    estimates(o, state)  # the plan's cost column
     took = time.perf_counter() - t0
     return took, sum(k.total for k in state.kinds.values())
 

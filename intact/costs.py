@@ -36,10 +36,9 @@ SOLVE_CORE_S_DIRECT = 0.004
 
 @dataclass(frozen=True)
 class Cost:
-    """Core-seconds (and GPU-seconds) of one job; None where there is no measurement."""
+    """Core-seconds of one job; None where there is no measurement (GPU work included)."""
 
     core_s: float | None
-    gpu_s: float | None = None
 
 
 def dataset_cost(task: str, episodes: int, max_steps: int, resolution: int) -> Cost:
@@ -74,7 +73,7 @@ def steps_per_epoch(
     return min(steps, cap) if cap else steps
 
 
-def train_cost(preset: str, steps: int, tasks: int = 1) -> Cost:
+def train_cost(preset: str, steps: int) -> Cost:
     """Optimiser steps x per-step cost (a multitask step covers every task)."""
     per_step = STEP_CORE_S.get(preset)
     return Cost(steps * per_step if per_step is not None else None)

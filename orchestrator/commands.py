@@ -18,7 +18,7 @@ from rich.console import Console
 from rich.table import Table
 
 from intact.contract import CHECKPOINTS_DIR, METRICS_FILE, REPORT_DIR
-from orchestrator.graph import JobGraph, expand_matrix
+from orchestrator.graph import JobGraph, dataset_inputs, expand_matrix
 from orchestrator.resolve import ResolvedMatrix
 from orchestrator.spec import LoadedMatrix, load_matrix
 from orchestrator.status import MatrixState, matrix_state
@@ -95,9 +95,10 @@ def matrix_records(o: Opened) -> MatrixRecords:
     st = o.store
     about = [f"matrix `{o.loaded.spec.name}` ({o.loaded.path})", f"store `{st.root}`"]
     report_dir = Path(st.root) / REPORT_DIR
-    ids = matrix_eval_ids(o.graph, st, o.code) & st.done_evals()
+    done = st.done_evals()
+    ids = matrix_eval_ids(o.graph, st, o.code) & done
     if not ids:
-        other = len(st.done_evals())
+        other = len(done)
         hint = (
             f" ({other} evaluation files in the store belong to other matrices or code "
             "versions: job ids include the code version, so edited code runs anew)"
@@ -146,17 +147,13 @@ def estimates(o: Opened, state: MatrixState) -> dict[str, float | None]:
         else:
             hours[kind] = hours[kind] + cost.core_s / 3600  # type: ignore[operator]
 
-    for ds in o.graph.datasets:
-        if not o.store.dataset_done(ds.id):
-            d = o.loaded.blocks[ds.block].data[ds.axes["task"]]
-            add(
-                "dataset",
-                costs.dataset_cost(ds.axes["task"], d.episodes, d.max_steps, d.resolution),
-            )
+    for ds in state.open_datasets:
+        d = o.loaded.blocks[ds.block].data[ds.axes["task"]]
+        add("dataset", costs.dataset_cost(ds.axes["task"], d.episodes, d.max_steps, d.resolution))
     done_cells = {c.train_id: c for c in state.cells}
     for tr in o.graph.trains:
         m = o.loaded.blocks[tr.block]
-        tasks = [t for t in m.data if f"dataset:{t}" in tr.inputs or tr.axes.get("task") == t]
+        tasks = list(dataset_inputs(tr))
         task_rows = [costs.rows(t, m.data[t].episodes, m.data[t].max_steps) for t in tasks]
         per_epoch = costs.steps_per_epoch(
             task_rows, [m.data[t].episodes for t in tasks], m.train.frames, m.train.batch_size,
@@ -165,17 +162,20 @@ def estimates(o: Opened, state: MatrixState) -> dict[str, float | None]:
         cell = done_cells.get(tr.id)
         left = m.train.epochs - (cell.epochs_done if cell else 0)
         if not (cell and cell.done) and left > 0:
-            add("train", costs.train_cost(m.preset.name, per_epoch * left, len(tasks)))
-    for s in o.graph.evals:
-        ck = o.store.checkpoint(s.train_id, s.epoch)
-        if ck is not None and s.job(ck[1], o.code).id in o.store.done_evals():
-            continue
-        m = o.loaded.blocks[s.block]
-        setting = m.planners[s.axes["planner"]]
-        calls = setting.model_calls
-        # the protocols' budget of 50 steps, `execute_blocks` action blocks per solve
-        solves = -(-50 // (m.preset.model.action_block * setting.execute_blocks))
-        add("evaluate", costs.evaluate_cost(m.preset.name, s.config["episodes"], solves, calls))
+            add("train", costs.train_cost(m.preset.name, per_epoch * left))
+    # an evaluation's cost depends on its block's preset and planner setting only
+    per_setting: dict[tuple[int, str], costs.Cost] = {}
+    for s in state.open_evals:
+        key = (s.block, s.axes["planner"])
+        if key not in per_setting:
+            m = o.loaded.blocks[s.block]
+            setting = m.planners[s.axes["planner"]]
+            # the protocols' budget of 50 steps, `execute_blocks` action blocks per solve
+            solves = -(-50 // (m.preset.model.action_block * setting.execute_blocks))
+            per_setting[key] = costs.evaluate_cost(
+                m.preset.name, m.spec.eval.episodes, solves, setting.model_calls
+            )
+        add("evaluate", per_setting[key])
     return hours
 
 

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from orchestrator.graph import EvalSlot, Job, JobGraph
+from orchestrator.local import CheckpointLookup
 from orchestrator.spec import LoadedMatrix, _dotted, _file_of, _line_of
 from orchestrator.store import Store
 
@@ -63,6 +64,7 @@ def where(loaded: LoadedMatrix, path: tuple[str | int, ...]) -> str:
 
 def jobs(graph: JobGraph, store: Store, code: str) -> list[Found]:
     done_evals = store.done_evals()
+    checkpoint = CheckpointLookup(store)
     out = [
         Found(
             "dataset", j.id, j.axes, j.config, j.inputs,
@@ -72,16 +74,16 @@ def jobs(graph: JobGraph, store: Store, code: str) -> list[Found]:
     ]  # fmt: skip
     for t in graph.trains:
         epochs = graph.epochs_of(t.id)
-        have = sum(store.checkpoint(t.id, e) is not None for e in epochs)
+        have = sum(checkpoint(t.id, e) is not None for e in epochs)
         state = "done" if epochs and have == len(epochs) else f"{have}/{len(epochs)} checkpoints"
         out.append(Found("train", t.id, t.axes, t.config, t.inputs, state))
     for s in graph.evals:
-        out.append(_slot(s, store, code, done_evals))
+        out.append(_slot(s, checkpoint, code, done_evals))
     return out
 
 
-def _slot(s: EvalSlot, store: Store, code: str, done: set[str]) -> Found:
-    ck = store.checkpoint(s.train_id, s.epoch)
+def _slot(s: EvalSlot, checkpoint: CheckpointLookup, code: str, done: set[str]) -> Found:
+    ck = checkpoint(s.train_id, s.epoch)
     if ck is None:
         return Found(
             "evaluate", f"(after {s.train_id} epoch {s.epoch})", s.axes, s.config,

@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass, field
+from functools import cached_property
 from itertools import product
 from typing import Any
 
@@ -114,17 +115,17 @@ class JobGraph:
             "evaluate": len(self.evals),
         }
 
+    @cached_property
+    def _epochs(self) -> dict[str, list[int]]:
+        found: dict[str, set[int]] = {}
+        for slot in self.evals:
+            found.setdefault(slot.train_id, set()).add(slot.epoch)
+        return {t: sorted(e) for t, e in found.items()}
+
     def epochs_of(self, train_id: str) -> list[int]:
         """The epochs of a training job that evaluations need, sorted (indexed once: a
         scan of every slot per training job is quadratic, 37 s at 100k evaluations)."""
-        index = self.__dict__.get("_epochs_index")
-        if index is None:
-            found: dict[str, set[int]] = {}
-            for slot in self.evals:
-                found.setdefault(slot.train_id, set()).add(slot.epoch)
-            index = {t: sorted(e) for t, e in found.items()}
-            self.__dict__["_epochs_index"] = index
-        return index.get(train_id, [])
+        return self._epochs.get(train_id, [])
 
 
 def _train_config(m: ResolvedMatrix, objective: str, seed: int) -> dict[str, Any]:

@@ -42,10 +42,36 @@ class RunReport:
     blocked: int = 0  # evaluations whose checkpoint could not be produced
 
 
-def train_done(graph: JobGraph, train: Job, store: Store) -> bool:
+Checkpoint = tuple[Path, str]
+
+
+class CheckpointLookup:
+    """`store.checkpoint`, each (training job, epoch) looked up once: a cell's evaluations
+    share their checkpoint, so a pass over a graph's slots stats and verifies each file
+    once instead of once per slot. For one pass over a store that does not change under it
+    (plan, status, a table), not for a running executor's polling."""
+
+    def __init__(self, store: Store) -> None:
+        self.store = store
+        self._seen: dict[tuple[str, int], Checkpoint | None] = {}
+
+    def __call__(self, train_id: str, epoch: int) -> Checkpoint | None:
+        key = (train_id, epoch)
+        if key not in self._seen:
+            self._seen[key] = self.store.checkpoint(train_id, epoch)
+        return self._seen[key]
+
+
+def train_done(
+    graph: JobGraph,
+    train: Job,
+    store: Store,
+    checkpoint: Callable[[str, int], Checkpoint | None] | None = None,
+) -> bool:
     """Done when the store holds every epoch checkpoint an evaluation of it needs."""
+    find = checkpoint or store.checkpoint
     needed = graph.epochs_of(train.id)
-    return bool(needed) and all(store.checkpoint(train.id, e) for e in needed)
+    return bool(needed) and all(find(train.id, e) for e in needed)
 
 
 def dataset_kwargs(m: ResolvedMatrix, ds: Job) -> dict[str, Any]:
@@ -163,8 +189,9 @@ def matrix_eval_ids(graph: JobGraph, store: Store, code: str) -> set[str]:
     """The evaluation ids this matrix stands for today (those whose checkpoint exists), so a
     table shows this matrix's records even when the store holds other matrices' too."""
     ids = set()
+    checkpoint = CheckpointLookup(store)
     for slot in graph.evals:
-        ck = store.checkpoint(slot.train_id, slot.epoch)
+        ck = checkpoint(slot.train_id, slot.epoch)
         if ck is not None:
             ids.add(slot.job(ck[1], code).id)
     return ids

@@ -160,9 +160,6 @@ def run_matrix_ray(
     slots_of: dict[tuple[str, int], list[EvalSlot]] = {}
     for s in graph.evals:
         slots_of.setdefault((s.train_id, s.epoch), []).append(s)
-    epochs_of: dict[str, list[int]] = {}
-    for train_id, epoch in slots_of:
-        epochs_of.setdefault(train_id, []).append(epoch)
     submitted: set[tuple[str, int]] = set()
 
     def submit_evals(train: Job, epoch: int) -> None:
@@ -199,7 +196,7 @@ def run_matrix_ray(
         if train_done(graph, tr, store):
             report.skipped["train"] += 1
             prog.cell(tr.id, 1.0)
-            for epoch in epochs_of.get(tr.id, []):
+            for epoch in graph.epochs_of(tr.id):
                 submit_evals(tr, epoch)
             continue
         kw = train_kwargs(loaded.blocks[tr.block], tr, ds_dir, store)
@@ -222,7 +219,7 @@ def run_matrix_ray(
             if rows:
                 trk.log_metrics(train_id, rows)
                 prog.cell(train_id, tail.fraction)
-            for epoch in epochs_of.get(train_id, []):
+            for epoch in graph.epochs_of(train_id):
                 if (train_id, epoch) not in submitted and (ck := store.checkpoint(train_id, epoch)):
                     trk.log_checkpoint(train_id, epoch, ck[1], str(ck[0]))
                     submit_evals(tr, epoch)
@@ -242,7 +239,7 @@ def run_matrix_ray(
                 fail(kind, job_id, exc)
                 if kind == "train":
                     trk.finish_train(job_id, "FAILED")
-                    blocked = [e for e in epochs_of.get(job_id, []) if (job_id, e) not in submitted]
+                    blocked = [e for e in graph.epochs_of(job_id) if (job_id, e) not in submitted]
                     report.blocked += sum(len(slots_of[(job_id, e)]) for e in blocked)
                     tails.pop(job_id, None)
                     ray.kill(actors.pop(job_id))
@@ -257,7 +254,7 @@ def run_matrix_ray(
                 watch()  # the last rows and checkpoints before the cell leaves the watch list
                 tails.pop(job_id, None)
                 prog.cell(job_id, 1.0)
-                for epoch in epochs_of.get(job_id, []):
+                for epoch in graph.epochs_of(job_id):
                     if (job_id, epoch) not in submitted:
                         submit_evals(extra, epoch)
                 trk.finish_train(job_id, "FINISHED")

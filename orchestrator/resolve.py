@@ -94,7 +94,7 @@ def seed_range(
 # ranges and choices are what its loop accepts (lr_factor's schedules, the autocast
 # precisions): a wrong value is refused here, before a job fails on it or, worse, runs.
 _POSITIVE_INT = ("epochs", "batch_size", "window_stride", "sigreg_projections", "log_every",
-                 "diag_windows")  # fmt: skip
+                 "diag_windows", "max_steps_per_epoch")  # fmt: skip
 _CHOICES = {"schedule": ("cosine", "constant"), "precision": ("fp32", "bf16")}
 
 
@@ -125,7 +125,7 @@ def check_train_overrides(overrides: dict[str, Any], fail: Fail) -> None:
             fail(path, f"expected a string, got {v!r}", ", ".join(_CHOICES.get(key, ())))
         elif key in _CHOICES and v not in _CHOICES[key]:
             fail(path, f"unknown {key} {v!r}", ", ".join(_CHOICES[key]))
-        elif (key in _POSITIVE_INT or key == "max_steps_per_epoch") and v < 1:
+        elif key in _POSITIVE_INT and v < 1:
             fail(path, f"must be >= 1, got {v}", ">= 1")
         elif key == "frames" and v < 2:
             fail(path, f"a window needs at least 2 frames, got {v}", ">= 2")

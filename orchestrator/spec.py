@@ -346,7 +346,7 @@ def _document(p: Path, stack: tuple[Path, ...]) -> tuple[dict[str, Any], Lines, 
         d, l, o = _document(target, (*stack, target))
         merged = _merge(merged, d)
         all_lines.update(l)
-        origins.update(o or {path: str(target) for path in l})
+        origins.update(o)
     origins = {k: v for k, v in origins.items() if k not in lines}
     all_lines.update(lines)
     origins.update(mine)
@@ -435,11 +435,15 @@ def _read_text(p: Path, file: str) -> str:
 
 
 def _parse(text: str, file: str) -> tuple[yaml.Node | None, Any]:
+    """(node graph, data) from one parse: the graph gives the line map and the size check,
+    and the data is constructed from it (safe constructors only)."""
+    loader = yaml.SafeLoader(text)
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
-        if node is not None:
-            _check_size(node, file)
-        return node, yaml.safe_load(text)
+        node = loader.get_single_node()
+        if node is None:
+            return None, None
+        _check_size(node, file)
+        return node, loader.construct_document(node)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         line = mark.line + 1 if mark else None
@@ -448,6 +452,8 @@ def _parse(text: str, file: str) -> tuple[yaml.Node | None, Any]:
         ) from None
     except RecursionError:
         raise MatrixError(file, None, "<yaml>", f"nested deeper than {MAX_DEPTH} levels") from None
+    finally:
+        loader.dispose()
 
 
 def _schema_problems(
@@ -455,18 +461,13 @@ def _schema_problems(
 ) -> list[MatrixError]:
     """Every schema error of the document, in document order."""
     out = []
-    seen: dict[tuple[str | int, ...], MatrixError] = {}
+    # value errors by field: a union (`epochs: list | 'last' | 'all'`) reports once per
+    # member, tagged with the member's type; they make one problem at the field
+    wrong: dict[tuple[str | int, ...], tuple[list[str], Any]] = {}
     for err in exc.errors():
         loc = tuple(err["loc"])
-        # a union (`epochs: list | 'last' | 'all'`) reports once per member, tagged with the
-        # member's type: one problem at the field, its messages joined
         cut = next((i for i, p in enumerate(loc) if isinstance(p, str) and "[" in p), None)
-        if cut is not None:
-            loc = loc[:cut]
-            if loc in seen:
-                prev = seen[loc]
-                prev.args = (f"{prev.args[0]}; or {err['msg'].lower()}",)
-                continue
+        loc = loc if cut is None else loc[:cut]
         if err["type"] == "extra_forbidden":
             owner = _model_at(loc[:-1])
             allowed = _allowed_keys(owner) if owner else ""
@@ -476,10 +477,9 @@ def _schema_problems(
                 problem_at(file, lines, origins, loc, "required key is missing", near=loc[:-1])
             )
         else:
-            got = err.get("input")
-            problem = problem_at(file, lines, origins, loc, f"{err['msg'].lower()}, got {got!r}")
-            out.append(problem)
-            seen[loc] = problem
+            wrong.setdefault(loc, ([], err.get("input")))[0].append(err["msg"].lower())
+    for loc, (messages, got) in wrong.items():
+        out.append(problem_at(file, lines, origins, loc, f"{'; or '.join(messages)}, got {got!r}"))
     return sorted(out, key=lambda e: e.line or 0)
 
 

@@ -9,8 +9,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from intact.contract import CHECKPOINTS_DIR, METRICS_FILE
-from orchestrator.graph import JobGraph
-from orchestrator.local import train_name
+from orchestrator.graph import EvalSlot, Job, JobGraph
+from orchestrator.local import CheckpointLookup, train_done, train_name
 from orchestrator.store import Failure, Store
 
 
@@ -42,6 +42,9 @@ class MatrixState:
     cells: list[CellState] = field(default_factory=list)
     failures: list[Failure] = field(default_factory=list)
     waiting: int = 0  # evaluations whose checkpoint does not exist yet
+    # what a re-run would do: the datasets and evaluation slots not in the store yet
+    open_datasets: list[Job] = field(default_factory=list)
+    open_evals: list[EvalSlot] = field(default_factory=list)
 
 
 def _last_metrics(path: Path) -> dict | None:
@@ -69,14 +72,7 @@ def matrix_state(
     for all or per training job id."""
     kinds = {k: KindState(total=n) for k, n in graph.counts().items()}
     state = MatrixState(kinds)
-    seen: dict[tuple[str, int], tuple[Path, str] | None] = {}
-
-    def checkpoint(train_id: str, epoch: int) -> tuple[Path, str] | None:
-        """Each checkpoint looked up once per call (a cell's evaluations share it)."""
-        key = (train_id, epoch)
-        if key not in seen:
-            seen[key] = store.checkpoint(train_id, epoch)
-        return seen[key]
+    checkpoint = CheckpointLookup(store)
 
     def failed(job_id: str, kind: str) -> None:
         f = store.failure(job_id)
@@ -88,10 +84,10 @@ def matrix_state(
         if store.dataset_done(ds.id):
             kinds["dataset"].done += 1
         else:
+            state.open_datasets.append(ds)
             failed(ds.id, "dataset")
     for tr in graph.trains:
-        needed = graph.epochs_of(tr.id)
-        done = bool(needed) and all(checkpoint(tr.id, e) for e in needed)
+        done = train_done(graph, tr, store, checkpoint)
         kinds["train"].done += done
         if not done:
             failed(tr.id, "train")
@@ -115,10 +111,12 @@ def matrix_state(
         ck = checkpoint(slot.train_id, slot.epoch)
         if ck is None:
             state.waiting += 1
+            state.open_evals.append(slot)
             continue
         job = slot.job(ck[1], code)
         if job.id in done_evals:
             kinds["evaluate"].done += 1
         else:
+            state.open_evals.append(slot)
             failed(job.id, "evaluate")
     return state

@@ -49,6 +49,7 @@ from intact.contract import (
     SUMS_FILE,
     checkpoint_name,
 )
+from intact.data.manifest import sha256_file, write_text_atomic
 
 
 @dataclass(frozen=True)
@@ -65,33 +66,6 @@ DAMAGED_DIR = "damaged"
 LOCK_FILE = ".lock"  # held by the driver of a run
 VERIFIED_FILE = ".verified"  # records/.verified: the hashes already checked (see done_evals)
 RACY_NS = 2_000_000_000  # files modified this recently are not trusted to the index
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def _stat(path: Path) -> tuple[int, int]:
-    st = path.stat()
-    return st.st_size, st.st_mtime_ns
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
-def _exists(fs: pafs.FileSystem, path: str) -> bool:
-    return fs.get_file_info(path).type != pafs.FileType.NotFound
 
 
 _Run = TypeVar("_Run", bound=Callable[..., Any])
@@ -306,7 +280,7 @@ class Store:
             if b < recent and d < recent
         )
         with contextlib.suppress(OSError):  # an optimisation: without it, hash again
-            _write_atomic(self._verified_path(), text)
+            write_text_atomic(self._verified_path(), text)
 
     def _adopt(self, path: Path, side: Path) -> bool:
         """A records file without a sidecar (written by an older version): counted if it
@@ -318,10 +292,12 @@ class Store:
         except Exception as exc:  # noqa: BLE001 - any unreadable file is damaged
             self._damage([path], f"{path.name} cannot be read: {type(exc).__name__}")
             return False
+        digest = sha256_file(path)
         if not self.writable:
-            self._verified[str(path)] = (*_stat(path), sha256_file(path))
+            st = path.stat()
+            self._verified[str(path)] = (st.st_size, st.st_mtime_ns, digest)
             return True
-        _write_atomic(side, sha256_file(path) + "\n")
+        write_text_atomic(side, digest + "\n")
         return True
 
     def write_records(
@@ -338,16 +314,20 @@ class Store:
         )
         final = self.records_path(eval_id)
         tmp = self._p(RECORDS_DIR, f".{eval_id}.{uuid.uuid4().hex}.tmp")
+        buf = pa.BufferOutputStream()
+        pq.write_table(table, buf)
+        data = buf.getvalue().to_pybytes()
         try:
             with self.fs.open_output_stream(tmp) as out:
-                pq.write_table(table, out)
+                out.write(data)
             if isinstance(self.fs, pafs.LocalFileSystem):
                 # the sidecar first, the records file last: its rename is the commit
                 side = Path(final + SHA256_SUFFIX)
-                _write_atomic(side, sha256_file(Path(tmp)) + "\n")
+                write_text_atomic(side, hashlib.sha256(data).hexdigest() + "\n")
             self.fs.move(tmp, final)
         except BaseException:
-            self.fs.delete_file(tmp) if _exists(self.fs, tmp) else None
+            if self.fs.get_file_info(tmp).type != pafs.FileType.NotFound:
+                self.fs.delete_file(tmp)
             raise
         return final
 
@@ -367,7 +347,7 @@ class Store:
         prev = self.failure(job_id)
         f = Failure(job_id, (prev.attempts if prev else 0) + 1, error, traceback)
         try:
-            _write_atomic(
+            write_text_atomic(
                 self._ledger(job_id),
                 json.dumps({**f.__dict__, "time": time.time()}, sort_keys=True),
             )
@@ -428,7 +408,7 @@ class Store:
             folder = Path(self._p(sub))
             if not folder.is_dir():
                 continue
-            for p in folder.glob(".*.tmp"):
+            for p in folder.glob(".*.tmp*"):  # `.<name>.<uuid>.tmp`, `.<name>.tmp-<pid>`
                 try:
                     if now - p.stat().st_mtime > older_than_s:
                         p.unlink()

@@ -171,10 +171,10 @@ class Tracker:
     ) -> None:
         """Find or create the training cell's run, mark it RUNNING, tag it with the code it
         runs and log its params once."""
-        run_id = self._run(job_id, name=name, kind="train", tags=tags)
+        run_id = self._run(job_id, name=name, kind="train")
         client = self._connect()
         client.update_run(run_id, status="RUNNING")
-        for key, value in (tags or {}).items():
+        for key, value in (tags or {}).items():  # set on a found run too: a rerun's code
             client.set_tag(run_id, key, value[:MAX_TAG_VALUE])
         self._open.add(job_id)
         self._log_params(run_id, flatten(params))

@@ -208,19 +208,21 @@ class Results:
         from results.aggregate import DESIGN
 
         try:
-            n = self.count()
+            counts = "count(*)"
+            if "success" in self.types:  # counted in the same scan as the rows
+                s = quote("success")
+                num = f"TRY_CAST({s} AS DOUBLE)"
+                bad = f"{s} IS NOT NULL AND ({num} IS NULL OR {num} NOT IN (0, 1))"
+                counts += (
+                    f", count(*) FILTER (WHERE {s} IS NULL), count(*) FILTER (WHERE {bad}), "
+                    f"any_value({s}) FILTER (WHERE {bad})"
+                )
+            n, *success = self.fetch(counts)[0]
             if n == 0:
                 return [f"{self.source}: no records (0 rows)"]
             problems = []
-            if "success" in self.types:
-                s = quote("success")
-                num = f"TRY_CAST({s} AS DOUBLE)"
-                blank, bad, example = self.fetch(
-                    f"count(*) FILTER (WHERE {s} IS NULL), "
-                    f"count(*) FILTER (WHERE {s} IS NOT NULL AND ({num} IS NULL OR {num} NOT IN "
-                    f"(0, 1))), any_value({s}) FILTER (WHERE {s} IS NOT NULL AND ({num} IS NULL "
-                    f"OR {num} NOT IN (0, 1)))"
-                )[0]
+            if success:
+                blank, bad, example = success
                 if blank:
                     problems.append(f"{self.source}: {blank} of {n} rows have no success value")
                 if bad:
@@ -232,10 +234,11 @@ class Results:
                    if c in self.types]  # fmt: skip
             if "episode" in key:
                 cols = ", ".join(quote(c) for c in key)
+                rows_sql, params = self.sql("*")
                 dup, rows = self.con.execute(
                     f"SELECT count(*), coalesce(sum(c), 0) FROM (SELECT count(*) AS c FROM "
-                    f"({self.sql('*')[0]}) GROUP BY {cols} HAVING count(*) > 1)",
-                    self.sql("*")[1],
+                    f"({rows_sql}) GROUP BY {cols} HAVING count(*) > 1)",
+                    params,
                 ).fetchall()[0]
                 if dup:
                     problems.append(

@@ -115,7 +115,7 @@ def test_a_full_disk_does_not_crash_the_ledger(tmp_path, monkeypatch, capsys):
     def full_disk(*args, **kwargs):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(S, "_write_atomic", full_disk)
+    monkeypatch.setattr(S, "write_text_atomic", full_disk)
     f = store.record_failure("evaluate-a", "ValueError: x", "tb")
     assert f.attempts == 1
     assert "cannot record the failure of evaluate-a" in capsys.readouterr().err
