@@ -434,10 +434,33 @@ def _read_text(p: Path, file: str) -> str:
     return text
 
 
+class _DepthLimitedLoader(yaml.SafeLoader):
+    """A safe loader whose composer refuses nesting past MAX_DEPTH as it descends, so a
+    file of 20,000 opening brackets fails at bracket 65 instead of recursing until
+    Python's recursion limit (a second of unwinding on a slow box)."""
+
+    def __init__(self, text: str, file: str) -> None:
+        super().__init__(text)
+        self._file = file
+        self._depth = 0
+
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node:  # type: ignore[override]
+        self._depth += 1
+        try:
+            if self._depth > MAX_DEPTH + 1:
+                mark = self.peek_event().start_mark
+                raise MatrixError(
+                    self._file, mark.line + 1, "<yaml>", f"nested deeper than {MAX_DEPTH} levels"
+                )
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+
 def _parse(text: str, file: str) -> tuple[yaml.Node | None, Any]:
     """(node graph, data) from one parse: the graph gives the line map and the size check,
     and the data is constructed from it (safe constructors only)."""
-    loader = yaml.SafeLoader(text)
+    loader = _DepthLimitedLoader(text, file)
     try:
         node = loader.get_single_node()
         if node is None:

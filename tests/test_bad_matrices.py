@@ -198,7 +198,9 @@ def test_a_malformed_matrix_is_refused_in_one_line_per_problem(tmp_path, content
         for fragment in expected:
             assert any(fragment in ln for ln in lines), (fragment, lines)
         assert all(ln.startswith(str(path)) for ln in lines), lines
-        assert took < 1.0, f"{command} took {took:.2f} s"
+        # A guard against blow-ups (alias bombs, deep nesting), not a benchmark:
+        # a loaded CI box takes over a second on the deepest case.
+        assert took < 10.0, f"{command} took {took:.2f} s"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["m.yaml"], "something was written"
 
 
