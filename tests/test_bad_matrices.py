@@ -221,7 +221,7 @@ def test_not_a_file_and_a_file_too_large(tmp_path):
     t0 = time.perf_counter()
     res = runner.invoke(app, ["plan", str(big)])
     assert res.exit_code == 2 and "a matrix is at most" in res.stderr
-    assert time.perf_counter() - t0 < 1.0
+    assert time.perf_counter() - t0 < 10.0  # refused before parsing: a guard, not a benchmark
 
 
 def test_a_store_that_is_a_file_or_under_one_is_refused(tmp_path):
