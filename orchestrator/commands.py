@@ -212,13 +212,17 @@ def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
         loaded = load_matrix(matrix)
         spec = loaded.spec
         st = Store(store or spec.store_path)
+        lost: tuple[type[Exception], ...] = ()  # the executor's "gave up on its nodes"
         if local:
             from orchestrator.local import run_matrix
         else:
             addr = address or spec.executor.ray.address
             if addr:
                 os.environ["RAY_ADDRESS"] = addr  # read by orchestrator.ray_exec at import
+            from orchestrator.ray_exec import NodeLost
             from orchestrator.ray_exec import run_matrix_ray as run_matrix
+
+            lost = (NodeLost,)
         prog = RunProgress(console, enabled=progress)
         tracker = Tracker(
             st.root, spec.name, uri=spec.tracking.uri, log=prog.log, enabled=spec.tracking.enabled
@@ -234,6 +238,9 @@ def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
                 "again to resume"
             )
             raise typer.Exit(130) from None
+        except lost as exc:
+            console.print(f"[red]stopped[/]: {exc}", highlight=False)
+            raise typer.Exit(1) from None
         console.print(
             f"ran {dict(rep.ran)}, already done {dict(rep.skipped)}, failed {len(rep.failed)}"
             f"{f', blocked {rep.blocked}' if rep.blocked else ''} "

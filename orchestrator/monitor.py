@@ -127,7 +127,12 @@ class RunProgress:
         self._last_line = time.monotonic()
 
     def stage(self, name: str, total: int, done: int = 0) -> None:
-        self._tasks[name] = self._progress.add_task(name, total=total, completed=done, note="")
+        """A stage's bar; staged again (a run that restarted its Ray node), the same bar
+        starts over from what the store holds."""
+        if name in self._tasks:
+            self._progress.reset(self._tasks[name], total=total, completed=done)
+        else:
+            self._tasks[name] = self._progress.add_task(name, total=total, completed=done, note="")
         if self.plain:
             self._line(name)
 

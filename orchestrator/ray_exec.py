@@ -11,7 +11,9 @@ its config names, which `orchestrator.local` uses too, so both write the same by
 
 from __future__ import annotations
 
+import contextlib
 import os
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -26,7 +28,14 @@ os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 import ray  # noqa: E402
 
 from intact.contract import DATASETS_DIR, METRICS_FILE  # noqa: E402
-from orchestrator.graph import EvalSlot, Job, dataset_inputs, expand_matrix, torch_threads  # noqa: E402
+from orchestrator.graph import (  # noqa: E402
+    EvalSlot,
+    Job,
+    JobGraph,
+    dataset_inputs,
+    expand_matrix,
+    torch_threads,
+)
 from orchestrator.local import (  # noqa: E402
     RunReport,
     dataset_kwargs,
@@ -50,6 +59,48 @@ from orchestrator.tracking import Tracker  # noqa: E402
 Log = Callable[[str], None]
 EVAL_RETRIES = 2
 TRAIN_RESTARTS = 2
+NODE_RESTARTS = 2  # restarts of a lost Ray node (or reconnections to a cluster) per run
+NODE_CHECK_S = 30.0  # how long a system error waits for the cluster to report a live node
+
+# What a job raises when the machinery under it failed rather than its own code. Ray has
+# already retried the job (EVAL_RETRIES, TRAIN_RESTARTS); if no node is left, the job is
+# not at fault: the run restarts the node and the job runs again.
+_SYSTEM_ERRORS = (
+    ray.exceptions.LocalRayletDiedError,
+    ray.exceptions.NodeDiedError,
+    ray.exceptions.RaySystemError,
+    ray.exceptions.RayActorError,
+    ray.exceptions.WorkerCrashedError,
+    ray.exceptions.ObjectLostError,
+    ray.exceptions.OwnerDiedError,
+)
+
+
+class NodeLost(RuntimeError):
+    """The Ray node (every node of the cluster) went away under a running matrix."""
+
+
+def _nodes_alive() -> bool:
+    try:
+        return any(n.get("Alive") for n in ray.nodes())
+    except Exception:  # the GCS itself is gone
+        return False
+
+
+def _node_lost(exc: BaseException) -> bool:
+    """Whether a job's error means the node went away: the local raylet died, or no node
+    is alive within NODE_CHECK_S of the error (the cluster marks a dead node only after
+    missed heartbeats, so an error can arrive before the node is known to be dead)."""
+    if isinstance(exc, ray.exceptions.LocalRayletDiedError):
+        return True
+    if not isinstance(exc, _SYSTEM_ERRORS):
+        return False
+    deadline = time.monotonic() + NODE_CHECK_S
+    while time.monotonic() < deadline:
+        if not _nodes_alive():
+            return True
+        time.sleep(1.0)
+    return False
 
 
 def start_ray(address: str | None = None, num_cpus: int | None = None) -> None:
@@ -119,16 +170,68 @@ def run_matrix_ray(
     log: Log | None = None,
     progress: RunProgress | None = None,
     tracker: Tracker | None = None,
+    node_restarts: int = NODE_RESTARTS,
 ) -> RunReport:
+    """Run the matrix on Ray; if the Ray node is lost under it (the OOM killer took the
+    raylet, a cluster head went away), start a local node again (or reconnect to the
+    cluster) up to `node_restarts` times and go on: the store decides what is done, so only
+    the jobs that had not landed run again, and none is recorded as failed for it."""
     spec = loaded.spec
     prog, say, trk = observers(spec, store, log, progress, tracker)
-    start_ray(spec.executor.ray.address, spec.executor.ray.num_cpus)
     graph = expand_matrix(loaded, code)
-    report = RunReport()
+    total = RunReport()
+    try:
+        for attempt in range(node_restarts + 1):
+            start_ray(spec.executor.ray.address, spec.executor.ray.num_cpus)
+            report = RunReport()
+            try:
+                _run_once(loaded, graph, store, code, say, prog, trk, report)
+            except NodeLost as lost:
+                _shutdown()
+                total.ran.update(report.ran)
+                if attempt == 0:
+                    total.skipped = report.skipped
+                remote = bool(spec.executor.ray.address or os.environ.get("RAY_ADDRESS"))
+                where = "Ray cluster" if remote else "local Ray node"
+                if attempt == node_restarts:
+                    raise NodeLost(
+                        f"the {where} was lost {attempt + 1} times ({lost}); finished jobs "
+                        "are in the store, run the same command again to resume"
+                    ) from None
+                say(
+                    f"[yellow]the {where} was lost[/] ({lost}); "
+                    f"{'reconnecting' if remote else 'restarting it'} "
+                    f"({attempt + 1} of {node_restarts}) and going on"
+                )
+                continue
+            total.ran.update(report.ran)
+            if attempt == 0:
+                total.skipped = report.skipped
+            total.failed, total.blocked = report.failed, report.blocked
+            return total
+    finally:
+        trk.close()
+    raise AssertionError("unreachable")
+
+
+def _run_once(
+    loaded: LoadedMatrix,
+    graph: JobGraph,
+    store: Store,
+    code: str,
+    say: Log,
+    prog: RunProgress,
+    trk: Tracker,
+    report: RunReport,
+) -> None:
+    """One pass over the graph on the Ray session that is up; raises NodeLost (after
+    shutting Ray down) when the node goes away under it."""
     pending: dict[ray.ObjectRef, tuple[str, str, Any]] = {}  # ref -> (kind, job id, extra)
     actors: dict[str, Any] = {}
 
     def fail(kind: str, job_id: str, exc: BaseException) -> None:
+        if _node_lost(exc):
+            raise NodeLost(f"{type(exc).__name__} in {kind} {job_id}")
         cause = getattr(exc, "cause", None) or exc
         store.record_failure(job_id, f"{type(cause).__name__}: {cause}", str(exc))
         report.failed.append(job_id)
@@ -262,16 +365,19 @@ def run_matrix_ray(
                 slot, job = extra
                 prog.advance("evaluate")
                 trk.log_eval(slot.train_id, job_id, eval_name(slot), eval_params(slot, job), result)
-    except BaseException:  # Ctrl-C or a driver crash: stop the workers, keep what landed
+    except BaseException:  # Ctrl-C, a driver crash or a lost node: stop the workers
         # Shutting Ray down ends every worker; what they had finished is already in the store
         # (atomic renames), what they had not is simply absent and runs again next time.
         # (Cancelling task by task races with tasks that are finishing and can abort Ray.)
         for train_id in tails:
             trk.finish_train(train_id, "KILLED")
-        for actor in actors.values():
-            ray.kill(actor)
-        ray.shutdown()
+        _shutdown(actors.values())
         raise
-    finally:
-        trk.close()
-    return report
+
+
+def _shutdown(actors: Any = ()) -> None:
+    """End this driver's Ray session, killing its actors first where Ray still can."""
+    for actor in actors:
+        with contextlib.suppress(Exception):  # its node may be gone with it
+            ray.kill(actor)
+    ray.shutdown()

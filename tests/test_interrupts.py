@@ -1,6 +1,7 @@
 """A crash or a kill loses no completed result and duplicates none: `intact run` stopped by
-SIGINT mid-evaluation, and Ray worker processes killed mid-evaluation and mid-training, all
-end with exactly the expected episode rows once the matrix is run (again)."""
+SIGINT mid-evaluation, Ray worker processes killed mid-evaluation and mid-training, and the
+local Ray node itself killed mid-run, all end with exactly the expected episode rows once
+the matrix is run (again, or by the run itself restarting its node)."""
 
 from __future__ import annotations
 
@@ -166,3 +167,35 @@ def test_killed_workers_are_retried_and_resumed_without_duplicates(tmp_path, ray
     for metrics in ck_root.glob("*/metrics.jsonl"):
         steps = [json.loads(line)["step"] for line in metrics.read_text().splitlines()]
         assert steps == sorted(set(steps)), f"{metrics}: duplicated or unordered steps"
+
+
+def test_a_lost_local_ray_node_is_restarted_and_the_run_goes_on(tmp_path):
+    """The raylet killed mid-evaluation (as the OOM killer does): the same `intact run`
+    says so, starts a new local node and finishes every job, none recorded as failed."""
+    store_dir = tmp_path / "store"
+    path = tmp_path / "m.yaml"
+    path.write_text(_matrix(store_dir))
+    proc = _intact("run", str(path), "--no-progress")
+    records = store_dir / "records"
+    deadline = time.monotonic() + 240
+    raylets: list[int] = []
+    while time.monotonic() < deadline and proc.poll() is None and not raylets:
+        if records.exists() and len(list(records.glob("*.parquet"))) >= 2:
+            for p in psutil.Process(proc.pid).children(recursive=True):
+                try:
+                    if p.name() == "raylet":
+                        p.kill()
+                        raylets.append(p.pid)
+                except psutil.Error:
+                    continue
+        time.sleep(0.2)
+    assert raylets, "the run ended before its node could be killed:\n" + (
+        proc.stdout.read() if proc.stdout else ""
+    )
+    out, _ = proc.communicate(timeout=600)
+    assert proc.returncode == 0, out
+    assert "the local Ray node was lost" in out and "restarting it (1 of 2)" in out, out
+    assert "failed 0" in out, out
+    store = Store(store_dir)
+    _check_rows(store, JOBS)
+    assert not list((store_dir / "ledger").glob("*.json")), "a job was recorded as failed"
