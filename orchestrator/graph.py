@@ -16,6 +16,7 @@ from functools import cached_property
 from itertools import product
 from typing import Any
 
+from orchestrator.devices import held_device
 from orchestrator.resolve import ResolvedMatrix, resolve
 from orchestrator.spec import LoadedMatrix, MatrixSpec, Resources, keep
 
@@ -142,6 +143,8 @@ def _train_config(m: ResolvedMatrix, objective: str, seed: int) -> dict[str, Any
         t_cfg["train_overrides"] = m.train_overrides
     if (threads := torch_threads(m.spec.train.resources)) != DEFAULT_THREADS:
         t_cfg["threads"] = threads
+    if m.spec.train.resources.gpus > 0:  # a GPU's checkpoint has other bytes than a CPU's
+        t_cfg["device"] = held_device(m.spec.train.resources.gpus)
     return t_cfg
 
 
@@ -288,6 +291,8 @@ def _eval_slots(
             e_cfg["history"] = spec.eval.history
         if p:
             e_cfg["planner_params"] = p
+        if spec.eval.resources.gpus > 0:
+            e_cfg["device"] = held_device(spec.eval.resources.gpus)
         if cls_name != planner:
             e_cfg["setting"] = planner
         cost = setting.model_calls * spec.eval.episodes

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from intact.contract import CHECKPOINTS_DIR, DATASETS_DIR, METRICS_FILE
+from orchestrator.devices import usable_device
 from orchestrator.graph import (
     DEFAULT_THREADS,
     EvalSlot,
@@ -274,7 +275,11 @@ def run_matrix(
         trk.start_train(
             tr.id, train_name(tr), train_params(loaded.blocks[tr.block], tr), train_tags()
         )
-        ok = attempt(tr.id, "train", lambda kw=kw, cb=on_metrics: train_job(on_metrics=cb, **kw))
+
+        def fit(kw: dict[str, Any] = kw, cb: Any = on_metrics, gpus: float = tr.resources.gpus):
+            train_job(on_metrics=cb, device=usable_device(gpus), **kw)
+
+        ok = attempt(tr.id, "train", fit)
         trk.log_metrics(tr.id, tail.poll())
         for e in graph.epochs_of(tr.id):
             if ck := store.checkpoint(tr.id, e):
@@ -306,6 +311,7 @@ def run_matrix(
                 checkpoint=ck,
                 dataset_dir=ds,
                 threads=torch_threads(slot.resources),  # as a Ray task does
+                device=usable_device(slot.resources.gpus),
                 **slot.evaluate_kwargs(),
             )
             store.write_records(job.id, recs, records_meta(slot, job))

@@ -28,6 +28,7 @@ os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 import ray  # noqa: E402
 
 from intact.contract import DATASETS_DIR, METRICS_FILE  # noqa: E402
+from orchestrator.devices import usable_device  # noqa: E402
 from orchestrator.graph import (  # noqa: E402
     EvalSlot,
     Job,
@@ -131,22 +132,25 @@ def _dataset_task(threads: int, out_dir: str, **kwargs: Any) -> str:
 
 @ray.remote(max_restarts=TRAIN_RESTARTS, max_task_retries=TRAIN_RESTARTS)
 class TrainActor:
-    def __init__(self, threads: int) -> None:
+    def __init__(self, threads: int, gpus: float = 0.0) -> None:
         import torch
 
         torch.set_num_threads(threads)
         self.threads = threads
+        self.gpus = gpus
 
     def train(self, **kwargs: Any) -> list[tuple[int, str]]:
         from intact.jobs import train_job
 
-        res = train_job(**kwargs)  # kwargs["threads"]: the job's own, as in the serial executor
+        # kwargs["threads"]: the job's own, as in the serial executor; the device is the one
+        # this actor's GPUs give it (checked here, where CUDA is or is not)
+        res = train_job(device=usable_device(self.gpus), **kwargs)
         return [(c.epoch, c.sha256) for c in res.checkpoints]
 
 
 @ray.remote(max_retries=EVAL_RETRIES)
 def _eval_task(
-    threads: int, store_root: str, job_id: str, meta: dict, **kwargs: Any
+    threads: int, gpus: float, store_root: str, job_id: str, meta: dict, **kwargs: Any
 ) -> dict[str, float]:
     import torch
 
@@ -154,7 +158,7 @@ def _eval_task(
     from intact.jobs import evaluate_job
 
     torch.set_num_threads(threads)
-    recs = evaluate_job(threads=threads, **kwargs)
+    recs = evaluate_job(threads=threads, device=usable_device(gpus), **kwargs)
     Store(store_root).write_records(job_id, recs, meta)
     return summarize(recs)
 
@@ -278,6 +282,7 @@ def _run_once(
                 num_cpus=slot.resources.cpus, num_gpus=slot.resources.gpus
             ).remote(
                 torch_threads(slot.resources),
+                slot.resources.gpus,
                 store.root,
                 job.id,
                 records_meta(slot, job),
@@ -304,7 +309,7 @@ def _run_once(
             continue
         kw = train_kwargs(loaded.blocks[tr.block], tr, ds_dir, store)
         actor = TrainActor.options(num_cpus=tr.resources.cpus, num_gpus=tr.resources.gpus).remote(
-            kw["threads"]
+            kw["threads"], tr.resources.gpus
         )
         trk.start_train(
             tr.id, train_name(tr), train_params(loaded.blocks[tr.block], tr), train_tags()

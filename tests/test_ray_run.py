@@ -113,3 +113,55 @@ def test_mlflow_mirrors_the_matrix_without_duplicates(toy):
     again = run_matrix_ray(loaded, store, code="c0", tracker=Tracker(store.root, "toy"))
     assert sum(again.ran.values()) == 0
     assert len(runs("train")) == 2 and len(runs("evaluate")) == 16
+
+
+def test_gpu_jobs_land_on_gpu_nodes_and_never_fall_back_to_the_cpu(toy, tmp_path):
+    """On a cluster whose second node declares a GPU (none is real here): a fractional-GPU
+    task is placed there and handed `cuda`; a matrix whose cells hold a GPU has `device`
+    in their ids, and on a node without CUDA each cell fails saying so instead of training
+    on the CPU."""
+    import torch
+    from ray.cluster_utils import Cluster
+
+    from orchestrator.devices import held_device
+    from orchestrator.graph import expand_matrix
+
+    _, store = toy
+    gpu_matrix = tmp_path / "gpu.yaml"
+    gpu_matrix.write_text(
+        MATRIX.replace("  resources: {cpus: 1}\neval:", "  resources: {cpus: 1, gpus: 1}\neval:")
+    )
+    loaded = load_matrix(gpu_matrix)
+    graph = expand_matrix(loaded, "c0")
+    assert all(t.config["device"] == "cuda" for t in graph.trains)
+    assert all("device" not in s.config for s in graph.evals)  # the CPU default stays out
+
+    cluster = Cluster(
+        initialize_head=True,
+        head_node_args={"num_cpus": 2, "node_ip_address": "127.0.0.1", "include_dashboard": False},
+    )
+    cluster.add_node(num_cpus=2, num_gpus=1, node_ip_address="127.0.0.1")
+    try:
+        ray.init(address=cluster.address, log_to_driver=False)
+        gpu_nodes = {n["NodeID"] for n in ray.nodes() if n["Alive"] and n["Resources"].get("GPU")}
+        assert len(gpu_nodes) == 1
+
+        @ray.remote(num_gpus=0.5)
+        def probe() -> tuple[str, str, list]:
+            return held_device(0.5), ray.get_runtime_context().get_node_id(), ray.get_gpu_ids()
+
+        device, node, ids = ray.get(probe.remote())
+        assert device == "cuda" and node in gpu_nodes and len(ids) == 1
+
+        rep = run_matrix_ray(loaded, store, code="c0")
+        if torch.cuda.is_available():  # a real GPU machine: the cells train on it
+            assert not rep.failed
+            return
+        assert sorted(rep.failed) == sorted(t.id for t in graph.trains)
+        for job_id in rep.failed:
+            assert "sees no CUDA device" in store.failure(job_id).error
+        assert rep.ran.get("train", 0) == 0 and rep.blocked == len(graph.evals)
+    finally:
+        ray.shutdown()
+        cluster.shutdown()
+        os.environ.pop("RAY_ADDRESS", None)
