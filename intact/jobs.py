@@ -17,10 +17,10 @@ from intact.contract import MANIFEST_FILE
 from intact.data.collect import GeneratedDataset, generate_dataset
 from intact.data.hdf5 import EpisodeDataset
 from intact.data.manifest import load_manifest
-from intact.data.sources import source_factory
 from intact.evaluation import evaluate
 from intact.objectives import Objective, resolve_objective
 from intact.presets import Preset, get_preset
+from intact.tasks import source_factory
 from intact.train import MetricsCallback, TaskData, TrainResult, train, train_multitask
 
 

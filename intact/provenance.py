@@ -39,7 +39,8 @@ def code_version() -> str:
 
 
 # What each job kind's outputs can depend on, as paths under intact/ (a directory stands for
-# every module in it). A dataset rests on the simulators, experts and data code; a checkpoint
+# every module in it). A dataset rests on the tasks (each task's folder holds its simulator,
+# env, expert and data source) and the data code; a checkpoint
 # also on the models, objectives and training loop; an episode record on all of that plus the
 # planners and the evaluator. Interface modules (the `data` command, this file)
 # change no artifact and are left out, so editing them re-runs nothing.
@@ -50,7 +51,6 @@ KIND_SOURCES: dict[str, tuple[str, ...]] = {
         "contract.py",
         "presets.py",
         "tasks",
-        "experts",
         "data",
     ),
     "train": ("models", "objectives.py", "diagnostics.py", "train.py", "jobs.py"),

@@ -17,8 +17,8 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 pytest.importorskip("mujoco")
 pytest.importorskip("ogbench")
 
-from intact.experts import cube as E  # noqa: E402
 from intact.tasks import cube as C  # noqa: E402
+from intact.tasks.cube import expert as E  # noqa: E402
 
 CUBE_ID = "intact/Cube-v0"
 RES = 32  # small frames keep the tests fast; 64 and 224 are checked once
@@ -45,7 +45,6 @@ def _random_quat(rng: np.random.Generator) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
-@pytest.mark.filterwarnings("ignore::UserWarning")  # check_env: the state Box is unbounded
 def test_spaces_step_and_gymnasium_checks(env: C.CubeEnv) -> None:
     obs, info = env.reset(seed=0)
     assert obs["pixels"].shape == (RES, RES, 3) and obs["pixels"].dtype == np.uint8
@@ -57,10 +56,8 @@ def test_spaces_step_and_gymnasium_checks(env: C.CubeEnv) -> None:
     assert set(info) >= {"success", "distance", "orientation_error", "state", "goal_state"}
     assert reward == pytest.approx(-info["distance"])
     assert terminated == info["success"] and truncated is False
-    check_env(C.CubeEnv(resolution=RES), skip_render_check=False)
-    if CUBE_ID not in gymnasium.registry:  # the package registers it; harmless here
-        gymnasium.register(id=CUBE_ID, entry_point="intact.tasks.cube:CubeEnv")
-    made = gymnasium.make(CUBE_ID, resolution=RES)
+    made = gymnasium.make(CUBE_ID, resolution=RES)  # `import intact` registered it
+    check_env(made.unwrapped, skip_render_check=False)
     assert made.reset(seed=1)[0]["pixels"].shape == (RES, RES, 3)
     made.close()
 

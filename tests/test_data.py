@@ -21,8 +21,8 @@ from intact.data.manifest import (
     sha256_file,
     split_episodes,
 )
-from intact.experts.tworoom import DEFAULT_NOISE_STD, TwoRoomExpert, rollout, sample_task
 from intact.tasks import tworoom as T
+from intact.tasks.tworoom.expert import DEFAULT_NOISE_STD, TwoRoomExpert, rollout, sample_task
 
 SMALL = {"episodes": 20, "resolution": 32, "seed": 5}
 

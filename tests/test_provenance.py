@@ -52,7 +52,7 @@ def test_each_job_kind_rests_on_its_own_sources(tmp_path, monkeypatch):
     edit("models/actor.py")
     again = kinds()
     assert again["dataset"] == base["dataset"] and again["train"] != base["train"]
-    edit("tasks/pusht.py")
+    edit("tasks/pusht/sim.py")
     assert kinds()["dataset"] != base["dataset"]
     before_commands = kinds()
     edit("commands.py")

@@ -12,8 +12,8 @@ from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from intact.experts import pusht as X
 from intact.tasks import pusht as P
+from intact.tasks.pusht import expert as X
 
 PUSHT_ID = "intact/PushT-v0"
 
@@ -60,9 +60,7 @@ def test_env_api_spaces_and_checker() -> None:
 
 
 def test_gymnasium_make() -> None:
-    if PUSHT_ID not in gymnasium.registry:  # until intact.tasks registers it
-        gymnasium.register(id=PUSHT_ID, entry_point="intact.tasks.pusht:PushTEnv")
-    env = gymnasium.make(PUSHT_ID, resolution=32)
+    env = gymnasium.make(PUSHT_ID, resolution=32)  # `import intact` registered it
     obs, _ = env.reset(seed=1)
     assert obs["pixels"].shape == (32, 32, 3)
     env.close()

@@ -17,8 +17,8 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
-from intact.experts import reacher as E  # noqa: E402
 from intact.tasks import reacher as T  # noqa: E402
+from intact.tasks.reacher import expert as E  # noqa: E402
 
 REACHER_ID = "intact/Reacher-v0"
 # A restored row re-renders to its stored frame: the largest absolute pixel difference allowed.
@@ -63,9 +63,7 @@ def test_model_is_the_suite_reacher_with_the_target_hidden() -> None:
 
 
 def test_env_api_spaces_and_check_env() -> None:
-    if REACHER_ID not in gymnasium.registry:
-        gymnasium.register(id=REACHER_ID, entry_point="intact.tasks.reacher:ReacherEnv")
-    env = gymnasium.make(REACHER_ID, resolution=32)
+    env = gymnasium.make(REACHER_ID, resolution=32)  # `import intact` registered it
     obs, info = env.reset(seed=0)
     assert obs["pixels"].shape == (32, 32, 3) and obs["pixels"].dtype == np.uint8
     assert obs["state"].shape == (4,) and obs["state"].dtype == np.float32
@@ -78,7 +76,7 @@ def test_env_api_spaces_and_check_env() -> None:
     assert reward == pytest.approx(-info["distance"])
     assert terminated == info["success"] and truncated is False
     env.close()
-    check_env(T.ReacherEnv(resolution=32), skip_render_check=False)
+    check_env(env.unwrapped, skip_render_check=False)
 
 
 @pytest.mark.parametrize("resolution", [64, 224])

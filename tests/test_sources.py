@@ -10,8 +10,7 @@ import torch  # noqa: F401 - before any MuJoCo GL context (the reverse order cra
 from intact.data.collect import generate_dataset
 from intact.data.hdf5 import EpisodeDataset
 from intact.data.manifest import load_manifest
-from intact.data.sources import SOURCES, make_source, source_factory
-from intact.tasks import TASKS
+from intact.tasks import SOURCES, TASKS, make_source, source_factory
 
 TINY = {"reacher": {}, "cube": {"style": "goal"}, "pusht": {}}
 

@@ -17,8 +17,8 @@ from intact.data.collect import (
     generate_dataset,
 )
 from intact.data.manifest import SPLIT_FRACTIONS
-from intact.data.sources import source_factory
-from intact.experts.tworoom import DEFAULT_NOISE_STD
+from intact.tasks import source_factory
+from intact.tasks.tworoom.expert import DEFAULT_NOISE_STD
 
 TASK = "tworoom"
 DATASET_FILE = "tworoom.h5"

@@ -38,7 +38,8 @@ from typing import Any
 import numpy as np
 from ogbench.manipspace.oracles.markov.cube_markov import CubeMarkovOracle
 
-from intact.tasks import cube as C
+from intact.tasks.cube import sim as C
+from intact.tasks.cube.env import CubeEnv
 
 DEFAULT_NOISE = 0.1  # the maximum per-episode noise level (OGBench's --noise)
 NOISE_SCALE = np.array([1.0, 1.0, 1.0, 3.0, 10.0])  # per action component, times xi
@@ -120,14 +121,14 @@ class ExpertEpisode:
         return int(self.actions.shape[0])
 
 
-_SIM: C.CubeEnv | None = None
+_SIM: CubeEnv | None = None
 
 
-def _sim() -> C.CubeEnv:
+def _sim() -> CubeEnv:
     """A private env used for expert rollouts (no rendering)."""
     global _SIM
     if _SIM is None:
-        _SIM = C.CubeEnv(resolution=64)
+        _SIM = CubeEnv(resolution=64)
     return _SIM
 
 

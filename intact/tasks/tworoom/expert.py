@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from intact.tasks import tworoom as T
+from intact.tasks.tworoom import sim as T
 
 DEFAULT_NOISE_STD = 1.0
 DEFAULT_MAX_STEPS = 100

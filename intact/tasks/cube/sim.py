@@ -42,7 +42,8 @@ Protocols (`PROTOCOLS`, NOTES section 5): "official" and "moderate" share the pe
 predicate "cube centre within 4 cm of the goal's" (moderate's other change, dropping pairs that
 are solved at the start, is the evaluator's); "strict" asks for <= 3 cm and an orientation
 error <= 15 degrees modulo the 24 proper rotations of a cube, held for `HOLD_STEPS["strict"]`
-consecutive steps (the hold is counted by the evaluator).
+consecutive steps (the evaluator counts the hold; `CubeEnv` counts it in `info["hold"]` and
+terminates when it is reached).
 
 Import torch before the first frame is rendered (the module does so itself when torch is
 installed): loading torch after Mesa's GL libraries crashed Python on these machines.
@@ -59,10 +60,8 @@ from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import gymnasium  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from gymnasium import spaces  # noqa: E402
 
 # --- State layout -----------------------------------------------------------------------------
 NQ = 21
@@ -92,6 +91,7 @@ PROTOCOLS: tuple[str, ...] = ("official", "moderate", "strict")
 # Consecutive successful steps each protocol asks for (the evaluator counts them) and whether
 # it drops pairs that are solved before acting.
 HOLD_STEPS: dict[str, int] = {"official": 1, "moderate": 1, "strict": 3}
+HOLDS = HOLD_STEPS  # the name the other tasks use
 DROPS_INITIALLY_SOLVED: dict[str, bool] = {"official": False, "moderate": True, "strict": True}
 CAMERA = "front_pixels"
 CONTROL_DT = 0.05  # s per action (25 physics steps of 2 ms)
@@ -240,7 +240,7 @@ def _strict(state: Any, goal_state: Any) -> bool:
     return err <= STRICT_ANGLE_DEG
 
 
-# Per-step predicates by protocol; holds and dropped pairs are the evaluator's business.
+# Per-step predicates by protocol; holds are counted by the env and the evaluator.
 PREDICATES: dict[str, Callable[[Any, Any], bool]] = {
     "official": _official,
     "moderate": _official,
@@ -452,125 +452,3 @@ def oracle_info(state: Any, goal_state: Any) -> dict[str, Any]:
     with eng.bind(d) as ogb:
         ogb._target_block = 0
         return ogb.compute_ob_info()
-
-
-# --- Environment ------------------------------------------------------------------------------
-class CubeEnv(gymnasium.Env):
-    """Gymnasium environment for OGBench cube-single; observations are the frame and state.
-
-    The target is never drawn; planners get a goal *image* from `render_state(goal_state)`.
-    `reset(options={"state": s, "goal_state": g})` restores a dataset pair exactly (the goal's
-    cube pose becomes the target); missing entries are drawn as OGBench's data collection
-    draws them (`sample_pair`)."""
-
-    metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1.0 / CONTROL_DT))}
-    HOLDS = HOLD_STEPS
-    PROTOCOLS = PROTOCOLS
-
-    def __init__(
-        self,
-        resolution: int = 64,
-        protocol: str = "official",
-        max_episode_steps: int | None = None,
-        render_mode: str = "rgb_array",
-    ) -> None:
-        if render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
-        if protocol not in PROTOCOLS:
-            raise ValueError(f"unknown Cube protocol {protocol!r}; allowed: {PROTOCOLS}")
-        if int(resolution) < 8:
-            raise ValueError(f"resolution must be >= 8, got {resolution}")
-        self.resolution = int(resolution)
-        self.protocol = protocol
-        self.max_episode_steps = max_episode_steps
-        self.render_mode = render_mode
-        self.observation_space = spaces.Dict(
-            {
-                "pixels": spaces.Box(0, 255, (self.resolution, self.resolution, 3), np.uint8),
-                "state": spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32),
-            }
-        )
-        self.action_space = spaces.Box(-1.0, 1.0, (ACTION_DIM,), np.float32)
-        eng = engine()
-        self._data = mujoco.MjData(eng.model)
-        start, goal = sample_pair(np.random.default_rng(0))
-        write_state(self._data, start)
-        self._goal = goal
-        self._steps = 0
-
-    # state access
-    def get_state(self) -> np.ndarray:
-        """The current state (75,) as float64, float32-exact (a copy)."""
-        return read_state(self._data)
-
-    def set_state(self, state: Any) -> None:
-        """Restore a state exactly (rounded to float32, like every state the env produces)."""
-        write_state(self._data, quantize(state))
-
-    def get_goal_state(self) -> np.ndarray:
-        """The goal state (75,) (a copy); its cube pose is the target."""
-        return self._goal.copy()
-
-    def set_goal_state(self, goal_state: Any) -> None:
-        """Set the goal (a full state); the current state's target pose follows its cube."""
-        g = quantize(goal_state)
-        self._goal = g
-        pose = cube_pose(g)
-        self._data.mocap_pos[0] = pose[:3]
-        self._data.mocap_quat[0] = pose[3:]
-        mujoco.mj_forward(engine().model, self._data)
-
-    # gymnasium API
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        super().reset(seed=seed)
-        options = options or {}
-        state, goal = options.get("state"), options.get("goal_state")
-        if state is None or goal is None:
-            start, sampled_goal = sample_pair(self.np_random)
-            state = start if state is None else state
-            goal = sampled_goal if goal is None else goal
-        self.set_state(state)
-        self.set_goal_state(goal)
-        self._steps = 0
-        return self._obs(), self._info()
-
-    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        physics_step(self._data, action)
-        self._steps += 1
-        info = self._info()
-        terminated = bool(info["success"])
-        truncated = self.max_episode_steps is not None and self._steps >= self.max_episode_steps
-        return self._obs(), -info["distance"], terminated, bool(truncated), info
-
-    def simulate(self, action: Any) -> np.ndarray:
-        """Advance one action without rendering or counting steps; returns the new state."""
-        return physics_step(self._data, action)
-
-    def render(self) -> np.ndarray:
-        return engine().render(self._data, self.resolution)
-
-    def render_state(self, state: Any) -> np.ndarray:
-        """Render any state at this env's resolution without touching the env."""
-        return render_state(state, self.resolution)
-
-    def success(self, state: Any | None = None, goal_state: Any | None = None) -> bool:
-        """The env's per-step protocol predicate, by default on the current state and goal."""
-        s = self.get_state() if state is None else state
-        g = self._goal if goal_state is None else goal_state
-        return success(s, g, self.protocol)
-
-    def _obs(self) -> dict[str, np.ndarray]:
-        return {"pixels": self.render(), "state": self.get_state().astype(np.float32)}
-
-    def _info(self) -> dict[str, Any]:
-        state = self.get_state()
-        pose, goal = cube_pose(state), cube_pose(self._goal)
-        return {
-            "success": self.success(state),
-            "distance": distance(pose, goal),
-            "orientation_error": orientation_error(pose[3:], goal[3:]),
-            "state": state,
-            "goal_state": self._goal.copy(),
-        }

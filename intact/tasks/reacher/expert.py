@@ -11,7 +11,7 @@
 
 Measured with `measure` (1,000 `sample_task` pairs per row, seed 0; a pair is solved at its
 first hit; "final" is the share whose last state still satisfies the predicate), by
-`python -m intact.experts.reacher`:
+`python -m intact.tasks.reacher.expert`:
 
 | policy                        | protocol | steps | success | mean steps to hit | final  |
 |-------------------------------|----------|-------|---------|-------------------|--------|
@@ -36,7 +36,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from intact.tasks import reacher as T
+from intact.tasks.reacher import sim as T
 
 DEFAULT_MAX_STEPS = 200  # the public episodes are 200 steps long
 

@@ -10,7 +10,7 @@ planner over a fixed set of push contacts, re-evaluated every step:
   normal; contacts whose touching disk would overlap the T elsewhere, or whose pre-push
   point lies inside the inflated T (below), are dropped (62 remain).
 * Push model. The floor takes all momentum at every substep and contacts are frictionless
-  (see `intact.tasks.pusht`), so a push at body point c along the inward normal f moves the
+  (see `intact.tasks.pusht.sim`), so a push at body point c along the inward normal f moves the
   block, per px of pusher travel, by k f / m and turns it by k (r x f) / I, r = c - cog,
   k = 1 / (1/m + (r x f)^2 / I). The block error is the twist E = (cog error, L * angle
   error) with L = `ROTATION_SCALE` px per rad; a contact whose twist T points along E can
@@ -54,7 +54,7 @@ mean a walk across the floor).
 
 Success at the official predicate (first hit) within 300 actions over 200 `sample_task`
 pairs per row, episode e drawing its pair and noise from default_rng([0, 0, e]) as the data
-generator does: `python -m intact.experts.pusht --episodes 200 --noise 0 0.1 0.2 0.3 0.4 0.5`
+generator does: `python -m intact.tasks.pusht.expert --episodes 200 --noise 0 0.1 0.2 0.3 0.4 0.5`
 (about 0.55 ms per step with the simulator on a 2-core laptop). Rows count states
 (actions + 1); ">= 26 rows" is the share long enough to hold an official +25 pair.
 
@@ -81,7 +81,7 @@ from typing import Any
 
 import numpy as np
 
-from intact.tasks import pusht as P
+from intact.tasks.pusht import sim as P
 
 DEFAULT_NOISE_STD = 0.3
 DEFAULT_MAX_STEPS = 300

@@ -52,11 +52,9 @@ from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import gymnasium  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 from dm_control.suite import reacher as dmc_reacher  # noqa: E402
-from gymnasium import spaces  # noqa: E402
 
 # --- Task constants -------------------------------------------------------------------------
 ACTION_REPEAT = 2
@@ -153,6 +151,12 @@ def _advance(data: mujoco.MjData, state: np.ndarray, action: np.ndarray) -> np.n
     return quantize(np.concatenate([data.qpos, data.qvel]))
 
 
+def advance(data: mujoco.MjData, state: np.ndarray, action: Any) -> np.ndarray:
+    """One environment step of a canonical `state` on the caller's MjData (every env owns one,
+    so envs never share scratch memory); `step_state` is the same on a module-wide one."""
+    return _advance(data, state, _clean_action(action))
+
+
 _STEP_DATA: mujoco.MjData | None = None
 
 
@@ -160,7 +164,7 @@ def step_state(state: Any, action: Any) -> np.ndarray:
     """One environment step of the dynamics as a pure function: the next float32-exact state.
 
     The action is cast to float32 (the dataset's dtype) and clipped to [-1, 1]; it is held for
-    two physics steps. `ReacherEnv.step` runs exactly this."""
+    two physics steps. `ReacherEnv.step` runs exactly this (`advance`)."""
     global _STEP_DATA
     if _STEP_DATA is None:
         _STEP_DATA = mujoco.MjData(MODEL)
@@ -257,7 +261,8 @@ class _Renderer:
 _RENDERERS: dict[int, _Renderer] = {}
 
 
-def _renderer(resolution: int) -> _Renderer:
+def renderer(resolution: int) -> _Renderer:
+    """The process's renderer at `resolution`, opened on first use (one GL context each)."""
     r = _RENDERERS.get(resolution)
     if r is None:
         if not 8 <= resolution <= min(MODEL.vis.global_.offwidth, MODEL.vis.global_.offheight):
@@ -280,7 +285,7 @@ def render_states(states: Any, resolution: int) -> np.ndarray:
     Only the (float32-rounded) joint angles are read, so a frame is a function of them."""
     arr = np.atleast_2d(np.asarray(states, dtype=np.float64))
     arr = arr.reshape(-1, arr.shape[-1])
-    r = _renderer(int(resolution))
+    r = renderer(int(resolution))
     out = np.empty((arr.shape[0], r.resolution, r.resolution, 3), dtype=np.uint8)
     for i, s in enumerate(arr):
         out[i] = r.render(quantize(s)[:2])
@@ -290,126 +295,3 @@ def render_states(states: Any, resolution: int) -> np.ndarray:
 def render_state(state: Any, resolution: int) -> np.ndarray:
     """Render one state to a uint8 (R, R, 3) frame (the goal image is rendered this way)."""
     return render_states(np.asarray(state, dtype=np.float64).reshape(1, -1), resolution)[0]
-
-
-# --- Environment ----------------------------------------------------------------------------
-class ReacherEnv(gymnasium.Env):
-    """Gymnasium environment for Reacher; observations are the frame and the state (4,).
-
-    The goal is never drawn; planners get a goal *image* from `render_state(goal_state)`.
-    `reset(options={"state": s, "goal_state": g})` restores a dataset pair exactly (a goal may
-    be given as qpos only); missing entries are drawn like the suite's initialisation.
-    `info["success"]` is the protocol's per-step predicate, `info["distance"]` the quantity it
-    thresholds, `info["hold"]` the number of consecutive steps it has held; `terminated`
-    becomes true once it has held HOLDS[protocol] steps."""
-
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
-    HOLDS = HOLDS
-    PROTOCOLS = PROTOCOLS
-
-    def __init__(
-        self,
-        resolution: int = 64,
-        protocol: str = "official",
-        max_episode_steps: int | None = None,
-        render_mode: str = "rgb_array",
-    ) -> None:
-        if render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}")
-        if protocol not in PROTOCOLS:
-            raise ValueError(f"unknown Reacher protocol {protocol!r}; allowed: {PROTOCOLS}")
-        self.resolution = int(resolution)
-        self.protocol = protocol
-        self.max_episode_steps = max_episode_steps
-        self.render_mode = render_mode
-        self.observation_space = spaces.Dict(
-            {
-                "pixels": spaces.Box(0, 255, (self.resolution, self.resolution, 3), np.uint8),
-                "state": spaces.Box(-np.inf, np.inf, (STATE_DIM,), np.float32),
-            }
-        )
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
-        self._data = mujoco.MjData(MODEL)
-        self._state = quantize([0.0, 0.0])
-        self._goal = quantize([math.pi / 2, 0.0])
-        self._steps = 0
-        self._hold = 0
-        _renderer(self.resolution)  # validates the resolution and opens the shared context
-
-    # state access
-    def get_state(self) -> np.ndarray:
-        """[shoulder, wrist, d_shoulder, d_wrist] as float64 (4,) (a copy)."""
-        return self._state.copy()
-
-    def set_state(self, state: Any) -> None:
-        """Restore a state; raises ValueError if the wrist is far outside its range."""
-        s = quantize(state)
-        if not is_valid(s):
-            raise ValueError(f"Reacher wrist {s[WRIST]:.4f} rad is outside its range")
-        self._state = s
-
-    def get_goal_state(self) -> np.ndarray:
-        """The goal state (4,); only its joint angles matter."""
-        return self._goal.copy()
-
-    def set_goal_state(self, goal_state: Any) -> None:
-        g = quantize(goal_state)
-        if not is_valid(g):
-            raise ValueError(f"Reacher goal wrist {g[WRIST]:.4f} rad is outside its range")
-        self._goal = g
-
-    # gymnasium API
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        super().reset(seed=seed)
-        options = options or {}
-        if options.get("state") is not None:
-            self.set_state(options["state"])
-        else:
-            self._state = sample_configuration(self.np_random)
-        if options.get("goal_state") is not None:
-            self.set_goal_state(options["goal_state"])
-        else:
-            self._goal = sample_configuration(self.np_random)
-        self._steps = 0
-        self._hold = 0
-        info = self._info()
-        self._hold = int(info["success"])
-        info["hold"] = self._hold
-        return self._obs(), info
-
-    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        self._state = _advance(self._data, self._state, _clean_action(action))
-        self._steps += 1
-        info = self._info()
-        self._hold = self._hold + 1 if info["success"] else 0
-        info["hold"] = self._hold
-        terminated = self._hold >= HOLDS[self.protocol]
-        truncated = self.max_episode_steps is not None and self._steps >= self.max_episode_steps
-        return self._obs(), -info["distance"], bool(terminated), bool(truncated), info
-
-    def render(self) -> np.ndarray:
-        return render_state(self._state, self.resolution)
-
-    def render_state(self, state: Any) -> np.ndarray:
-        """Render any state at this env's resolution (used for goal images)."""
-        return render_state(state, self.resolution)
-
-    def success(self, state: Any | None = None, goal_state: Any | None = None) -> bool:
-        """The env's per-step predicate, by default on the current state and goal."""
-        s = self._state if state is None else state
-        g = self._goal if goal_state is None else goal_state
-        return success(s, g, self.protocol)
-
-    def _obs(self) -> dict[str, np.ndarray]:
-        return {"pixels": self.render(), "state": self._state.astype(np.float32)}
-
-    def _info(self) -> dict[str, Any]:
-        return {
-            "success": self.success(),
-            "distance": distance(self._state, self._goal, self.protocol),
-            "fingertip_distance": fingertip_distance(self._state, self._goal),
-            "state": self._state.copy(),
-            "goal_state": self._goal.copy(),
-        }
