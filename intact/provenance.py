@@ -48,7 +48,6 @@ KIND_SOURCES: dict[str, tuple[str, ...]] = {
     "dataset": (
         "__init__.py",
         "configs.py",
-        "contract.py",
         "presets.py",
         "tasks",
         "data",
@@ -57,7 +56,9 @@ KIND_SOURCES: dict[str, tuple[str, ...]] = {
     "evaluate": ("planners", "evaluation.py"),
 }
 KIND_ORDER: tuple[str, ...] = ("dataset", "train", "evaluate")
-INTERFACE_MODULES: tuple[str, ...] = ("commands.py", "costs.py", "provenance.py")
+# The store contract (file names, record columns) names where artifacts go, not what is in
+# them: renaming a file re-finds nothing, it changes no checkpoint or episode.
+INTERFACE_MODULES: tuple[str, ...] = ("commands.py", "contract.py", "costs.py", "provenance.py")
 
 
 class CodeIdentity(str):

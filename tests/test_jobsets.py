@@ -29,10 +29,10 @@ def _digest(items: list[Any]) -> str:
 
 def jobset(path: Path) -> dict[str, Any]:
     """Counts, and digests of the axes and configs of each kind, under a fixed code string."""
-    from orchestrator.graph import expand
+    from orchestrator.graph import expand_matrix
     from orchestrator.spec import load_matrix
 
-    g = expand(load_matrix(path).resolved, "c0")
+    g = expand_matrix(load_matrix(path), "c0")  # every block's jobs
     return {
         "counts": g.counts(),
         "dataset": _digest([[j.id, j.config, j.axes] for j in g.datasets]),

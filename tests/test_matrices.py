@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.graph import expand
+from orchestrator.graph import expand, expand_matrix
 from orchestrator.spec import load_matrix
 
 MATRICES = Path(__file__).resolve().parent.parent / "matrices"
@@ -37,8 +37,7 @@ EXPECTED = {
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))
 def test_matrix_job_counts(name):
-    spec = load_matrix(MATRICES / f"{name}.yaml").spec
-    counts = expand(spec, "c0").counts()
+    counts = expand_matrix(load_matrix(MATRICES / f"{name}.yaml"), "c0").counts()
     assert (counts["dataset"], counts["train"], counts["evaluate"]) == EXPECTED[name]
 
 
