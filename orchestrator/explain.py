@@ -24,11 +24,14 @@ class Found:
     config: dict[str, Any]
     inputs: dict[str, str]
     state: str
+    block: int = 0  # the matrix block that declared it
 
 
-def axis_path(loaded: LoadedMatrix, axis: str, value: Any) -> tuple[str | int, ...] | None:
-    """The matrix path that declares `value` on `axis`."""
-    spec = loaded.spec
+def axis_path(
+    loaded: LoadedMatrix, axis: str, value: Any, block: int = 0
+) -> tuple[str | int, ...] | None:
+    """The path inside block `block` that declares `value` on `axis`."""
+    spec = loaded.blocks[block].spec
     lists = {
         "task": ("tasks",),
         "seed": ("train", "axes", "seed"),
@@ -56,10 +59,16 @@ def axis_path(loaded: LoadedMatrix, axis: str, value: Any) -> tuple[str | int, .
     return None
 
 
-def where(loaded: LoadedMatrix, path: tuple[str | int, ...]) -> str:
-    file = _file_of(loaded.origins, path, str(loaded.path))
-    line = _line_of(loaded.lines, path)
-    return f"{file}:{line}: {_dotted(path)}" if line else f"{file}: {_dotted(path)}"
+def where(loaded: LoadedMatrix, path: tuple[str | int, ...], block: int = 0) -> str:
+    """`file:line: key` of a path inside block `block` (the key as the file spells it:
+    `blocks[1].tasks[0]` where the block declared it, `tasks[0]` where it is shared)."""
+    lines, origins = loaded.block_lines[block], loaded.block_origins[block]
+    file = _file_of(origins, path, str(loaded.path))
+    line = _line_of(lines, path)
+    key = _dotted(path)
+    if len(loaded.blocks) > 1 and ("blocks", block, *path) in loaded.lines:
+        key = _dotted(("blocks", block, *path))
+    return f"{file}:{line}: {key}" if line else f"{file}: {key}"
 
 
 def jobs(graph: JobGraph, store: Store, code: str) -> list[Found]:
@@ -68,7 +77,7 @@ def jobs(graph: JobGraph, store: Store, code: str) -> list[Found]:
     out = [
         Found(
             "dataset", j.id, j.axes, j.config, j.inputs,
-            "done" if store.dataset_done(j.id) else "to run",
+            "done" if store.dataset_done(j.id) else "to run", j.block,
         )
         for j in graph.datasets
     ]  # fmt: skip
@@ -76,7 +85,7 @@ def jobs(graph: JobGraph, store: Store, code: str) -> list[Found]:
         epochs = graph.epochs_of(t.id)
         have = sum(checkpoint(t.id, e) is not None for e in epochs)
         state = "done" if epochs and have == len(epochs) else f"{have}/{len(epochs)} checkpoints"
-        out.append(Found("train", t.id, t.axes, t.config, t.inputs, state))
+        out.append(Found("train", t.id, t.axes, t.config, t.inputs, state, t.block))
     for s in graph.evals:
         out.append(_slot(s, checkpoint, code, done_evals))
     return out
@@ -87,12 +96,11 @@ def _slot(s: EvalSlot, checkpoint: CheckpointLookup, code: str, done: set[str]) 
     if ck is None:
         return Found(
             "evaluate", f"(after {s.train_id} epoch {s.epoch})", s.axes, s.config,
-            {"train": s.train_id}, "waits for its checkpoint",
+            {"train": s.train_id}, "waits for its checkpoint", s.block,
         )  # fmt: skip
     job: Job = s.job(ck[1], code)
-    return Found(
-        "evaluate", job.id, s.axes, s.config, job.inputs, "done" if job.id in done else "to run"
-    )
+    state = "done" if job.id in done else "to run"
+    return Found("evaluate", job.id, s.axes, s.config, job.inputs, state, s.block)
 
 
 def matches(f: Found, query: str) -> bool:
@@ -118,9 +126,10 @@ def explain(loaded: LoadedMatrix, graph: JobGraph, store: Store, code: str, quer
     for f in found[:SHOWN]:
         lines.append(f"{f.kind} {f.id}: {f.state}")
         for axis, value in f.axes.items():
-            path = axis_path(loaded, axis, value)
-            declared = path is not None and (path in loaded.lines or path[:-1] in loaded.lines)
-            origin = f"  ({where(loaded, path)})" if declared and path else "  (default)"
+            path = axis_path(loaded, axis, value, f.block)
+            lines_ = loaded.block_lines[f.block]
+            declared = path is not None and (path in lines_ or path[:-1] in lines_)
+            origin = f"  ({where(loaded, path, f.block)})" if declared and path else "  (default)"
             lines.append(f"  {axis} = {value}{origin}")
         lines.append(f"  config {json.dumps(f.config, sort_keys=True)}")
         if f.inputs:

@@ -185,10 +185,17 @@ class LoadedMatrix:
     origins: dict[tuple[str | int, ...], str] = field(default_factory=dict)
     # every block resolved: a matrix's jobs are the union of its blocks' jobs
     blocks: tuple[ResolvedMatrix, ...] = ()
+    # each block's line map and origins, by paths inside the block (the file's shared keys
+    # included), so that a job can say which line declared it
+    block_lines: tuple[dict[tuple[str | int, ...], int], ...] = ()
+    block_origins: tuple[dict[tuple[str | int, ...], str], ...] = ()
 
     def __post_init__(self) -> None:
         if not self.blocks:
             object.__setattr__(self, "blocks", (self.resolved,))
+        if not self.block_lines:
+            object.__setattr__(self, "block_lines", (self.lines,) * len(self.blocks))
+            object.__setattr__(self, "block_origins", (self.origins,) * len(self.blocks))
 
 
 # -- YAML with line numbers ----------------------------------------------------------------
@@ -546,7 +553,8 @@ def load_matrix(path: str | Path) -> LoadedMatrix:
     data, lines, origins = _document(p, (p.resolve(),))
     problems: list[MatrixError] = []
     resolved: list[ResolvedMatrix] = []
-    for sub, sub_lines, sub_origins in _blocks(data, lines, origins, file):
+    parts = _blocks(data, lines, origins, file)
+    for sub, sub_lines, sub_origins in parts:
         try:
             spec = MatrixSpec.model_validate(sub)
             resolved.append(resolve(spec, file, sub_lines, sub_origins))
@@ -561,7 +569,8 @@ def load_matrix(path: str | Path) -> LoadedMatrix:
     first = resolved[0]
     return LoadedMatrix(
         spec=first.spec, path=p, lines=lines, resolved=first, origins=origins,
-        blocks=tuple(resolved),
+        blocks=tuple(resolved), block_lines=tuple(b[1] for b in parts),
+        block_origins=tuple(b[2] for b in parts),
     )  # fmt: skip
 
 

@@ -145,3 +145,19 @@ def test_plan_explain_shows_where_a_job_comes_from(tmp_path):
     res = runner.invoke(app, [*args, "planner=nope"])
     assert res.exit_code == 0 and "no job of this matrix matches" in res.stdout
     assert not (tmp_path / "s").exists()
+
+
+def test_plan_explain_names_the_block_that_declared_a_job(tmp_path):
+    """In a matrix of blocks, a job's task comes from its own block's line, and the shared
+    axes from the file's: not the first block's (which knows nothing of PushT)."""
+    args = ["plan", "matrices/laptop-4task.yaml", "--store", str(tmp_path / "s"), "--explain"]
+    res = runner.invoke(app, [*args, "kind=train,task=pusht,objective=lewm,seed=42"])
+    assert res.exit_code == 0, res.output
+    lines = res.stdout.splitlines()
+    assert "  task = pusht  (matrices/laptop-4task.yaml:14: blocks[1].tasks[0])" in lines
+    assert "  seed = 42  (matrices/laptop-4task.yaml:23: train.axes.seed[1])" in lines
+    assert '"epochs": 18' in res.stdout  # the block's own training override
+    res = runner.invoke(app, [*args, "kind=train,task=cube,objective=lewm,seed=0"])
+    assert "  task = cube  (matrices/laptop-4task.yaml:13: blocks[0].tasks[0])" in res.stdout
+    assert '"epochs": 9' in res.stdout
+    assert not (tmp_path / "s").exists()
