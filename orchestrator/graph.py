@@ -108,6 +108,9 @@ class JobGraph:
     datasets: list[Job]
     trains: list[Job]
     evals: list[EvalSlot]
+    # train id -> its last epoch: what a cell no evaluation reads is trained to (the matrix
+    # declares it, so it runs once and is then done, like any other job)
+    final_epochs: dict[str, int] = field(default_factory=dict)
 
     def counts(self) -> dict[str, int]:
         return {
@@ -125,8 +128,13 @@ class JobGraph:
 
     def epochs_of(self, train_id: str) -> list[int]:
         """The epochs of a training job that evaluations need, sorted (indexed once: a
-        scan of every slot per training job is quadratic, 37 s at 100k evaluations)."""
-        return self._epochs.get(train_id, [])
+        scan of every slot per training job is quadratic, 37 s at 100k evaluations); its
+        last epoch when no evaluation needs any."""
+        needed = self._epochs.get(train_id)
+        if needed:
+            return needed
+        final = self.final_epochs.get(train_id)
+        return [final] if final is not None else []
 
 
 def _train_config(m: ResolvedMatrix, objective: str, seed: int) -> dict[str, Any]:
@@ -156,15 +164,18 @@ def expand_matrix(loaded: LoadedMatrix, code: str) -> JobGraph:
     datasets: dict[str, Job] = {}
     trains: dict[str, Job] = {}
     evals: dict[tuple[str, int, str], EvalSlot] = {}
+    final: dict[str, int] = {}
     for i, m in enumerate(loaded.blocks):
         g = expand(m, code, block=i)
+        for t_id, epoch in g.final_epochs.items():
+            final.setdefault(t_id, epoch)
         for j in g.datasets:
             datasets.setdefault(j.id, j)
         for j in g.trains:
             trains.setdefault(j.id, j)
         for s in g.evals:
             evals.setdefault((s.train_id, s.epoch, canonical_json(s.config)), s)
-    return JobGraph(list(datasets.values()), list(trains.values()), list(evals.values()))
+    return JobGraph(list(datasets.values()), list(trains.values()), list(evals.values()), final)
 
 
 def expand(matrix: ResolvedMatrix | MatrixSpec, code: str, block: int = 0) -> JobGraph:
@@ -218,7 +229,7 @@ def expand(matrix: ResolvedMatrix | MatrixSpec, code: str, block: int = 0) -> Jo
                 axes = {"task": task, "objective": objective, "seed": seed}
                 tr = add_train(_train_config(m, objective, seed), {"dataset": ds.id}, axes)
                 evals += _eval_slots(m, tr, axes, {}, block)
-    return JobGraph(datasets, trains, evals)
+    return JobGraph(datasets, trains, evals, {t.id: m.train.epochs for t in trains})
 
 
 def combinations(

@@ -273,7 +273,8 @@ def _run_once(
         submitted.add((train.id, epoch))
         # Longest first, so the cheap jobs fill the cores at the end instead of one long CEM
         # job running alone (the classic longest-processing-time rule).
-        for slot in sorted(slots_of[(train.id, epoch)], key=lambda s: s.cost, reverse=True):
+        slots = slots_of.get((train.id, epoch), [])
+        for slot in sorted(slots, key=lambda s: s.cost, reverse=True):
             ready = ready_evaluation(slot, store, code, done_evals, report)
             if ready is None:
                 continue
@@ -348,7 +349,7 @@ def _run_once(
                 if kind == "train":
                     trk.finish_train(job_id, "FAILED")
                     blocked = [e for e in graph.epochs_of(job_id) if (job_id, e) not in submitted]
-                    report.blocked += sum(len(slots_of[(job_id, e)]) for e in blocked)
+                    report.blocked += sum(len(slots_of.get((job_id, e), [])) for e in blocked)
                     tails.pop(job_id, None)
                     ray.kill(actors.pop(job_id))
                 else:

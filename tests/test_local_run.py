@@ -187,3 +187,25 @@ def test_mlflow_holds_every_resolved_training_value_and_the_code_version(toy_mat
         assert params["objective"] in ("lewm", "goal_intact")
         assert tags["intact.code_version"] == code_version()
         assert tags["mlflow.source.git.commit"] == code_version().split("+")[0]
+
+
+def test_a_cell_no_evaluation_reads_trains_to_its_last_epoch_once(
+    tmp_path, toy_preset, monkeypatch
+):
+    """The matrix declares the LeWM cell although every evaluation of it is excepted: it
+    is trained (to its last epoch), then done, and a re-run neither trains it again nor
+    shows it as still to run."""
+    from orchestrator.graph import expand_matrix
+
+    monkeypatch.setitem(PRESETS, "toy", toy_preset)
+    path = tmp_path / "toy.yaml"
+    path.write_text(MATRIX.replace("- {objective: lewm, planner: direct}", "- {objective: lewm}"))
+    loaded, store = load_matrix(path), Store(tmp_path / "store")
+    graph = expand_matrix(loaded, "c0")
+    (lewm,) = [t for t in graph.trains if t.axes["objective"] == "lewm"]
+    assert graph.epochs_of(lewm.id) == [toy_preset.train.epochs]
+    first = run_matrix(loaded, store, code="c0")
+    assert first.ran == {"dataset": 1, "train": 2, "evaluate": 8} and not first.failed
+    assert store.checkpoint(lewm.id, toy_preset.train.epochs) is not None
+    again = run_matrix(loaded, store, code="c0")
+    assert sum(again.ran.values()) == 0 and again.skipped["train"] == 2
