@@ -46,6 +46,7 @@ class MatrixRecords:
     about: list[str]
     report_dir: Path
     empty_reason: str = ""
+    jobs: frozenset[str] | None = None  # the ids to keep from parts other matrices share
 
 
 @dataclass
@@ -108,7 +109,9 @@ def matrix_records(o: Opened) -> MatrixRecords:
         return MatrixRecords([], "", about, report_dir, f"no records yet for this matrix{hint}")
     name = f"{st.root}/records"
     if isinstance(st.fs, pafs.LocalFileSystem):
-        return MatrixRecords([st.records_path(i) for i in sorted(ids)], name, about, report_dir)
+        files, shared = st.record_files(ids)  # compacted parts, and the per-job files
+        keep = frozenset(ids) if shared else None
+        return MatrixRecords(files, name, about, report_dir, jobs=keep)
     return MatrixRecords(st.read_records(ids), name, about, report_dir)
 
 
@@ -229,6 +232,7 @@ def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
         )
         t0 = time.perf_counter()
         st.clean_temporaries()
+        st.clean_folded()  # what a compaction stopped before its deletions left
         try:
             with prog.running():
                 rep = run_matrix(loaded, st, _code(), progress=prog, tracker=tracker)

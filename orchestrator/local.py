@@ -26,6 +26,7 @@ from orchestrator.graph import (
     torch_threads,
 )
 from orchestrator.monitor import MetricsTail, RunProgress
+from orchestrator.records import matrix_identity
 from orchestrator.resolve import ResolvedMatrix
 from orchestrator.spec import LoadedMatrix, MatrixSpec
 from orchestrator.store import Store, holding_lock
@@ -132,9 +133,10 @@ def ready_evaluation(
     return job, ck[0]
 
 
-def records_meta(slot: EvalSlot, job: Job) -> dict[str, Any]:
-    """What an evaluation's Parquet file records about the job that wrote it."""
-    return {"train_job": slot.train_id, "config": slot.config, **job.inputs}
+def records_meta(slot: EvalSlot, job: Job, matrix: dict[str, str]) -> dict[str, Any]:
+    """What an evaluation's Parquet file records about the job that wrote it; `matrix` is
+    `orchestrator.records.matrix_identity` of the matrix run (its name and spec hash)."""
+    return {"train_job": slot.train_id, "config": slot.config, **job.inputs, **matrix}
 
 
 def train_name(train: Job) -> str:
@@ -226,6 +228,7 @@ def run_matrix(
     spec = loaded.spec
     prog, say, trk = observers(spec, store, log, progress, tracker)
     graph = expand_matrix(loaded, code)
+    identity = matrix_identity(loaded)
     report = RunReport()
 
     def attempt(job_id: str, kind: str, fn: Callable[[], Any]) -> bool:
@@ -308,7 +311,7 @@ def run_matrix(
                 threads=torch_threads(slot.resources),  # as a Ray task does
                 **slot.evaluate_kwargs(),
             )
-            store.write_records(job.id, recs, records_meta(slot, job))
+            store.write_records(job.id, recs, records_meta(slot, job, identity))
             summary.update(summarize(recs))
 
         if attempt(job.id, "evaluate", evaluate):

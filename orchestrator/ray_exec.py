@@ -52,6 +52,7 @@ from orchestrator.local import (  # noqa: E402
     train_tags,
 )
 from orchestrator.monitor import MetricsTail, RunProgress  # noqa: E402
+from orchestrator.records import matrix_identity  # noqa: E402
 from orchestrator.spec import LoadedMatrix  # noqa: E402
 from orchestrator.store import Store, holding_lock  # noqa: E402
 from orchestrator.tracking import Tracker  # noqa: E402
@@ -228,6 +229,7 @@ def _run_once(
     shutting Ray down) when the node goes away under it."""
     pending: dict[ray.ObjectRef, tuple[str, str, Any]] = {}  # ref -> (kind, job id, extra)
     actors: dict[str, Any] = {}
+    identity = matrix_identity(loaded)
 
     def fail(kind: str, job_id: str, exc: BaseException) -> None:
         if _node_lost(exc):
@@ -280,7 +282,7 @@ def _run_once(
                 torch_threads(slot.resources),
                 store.root,
                 job.id,
-                records_meta(slot, job),
+                records_meta(slot, job, identity),
                 checkpoint=str(checkpoint),
                 dataset_dir=str(eval_dataset_dir(slot, train, ds_dir)),
                 **slot.evaluate_kwargs(),

@@ -4,13 +4,18 @@ Layout under the root:
     datasets/<dataset-id>/        HDF5 + manifest.json + SHA256SUMS (read locally by training)
     checkpoints/<train-id>/       epoch_N.pt + epoch_N.pt.sha256
     records/<eval-id>.parquet     one file per evaluation job, many episode rows, + .sha256
+    records/parts/                what `intact store compact` folded them into: partitions
+                                  task=<t>/objective=<o>/part-<sha>.parquet (+ .sha256) and
+                                  manifest.json, the list of committed parts and their ids
     ledger/<job-id>.json          failures (with traceback) and attempt counts
     damaged/...                   artefacts that failed their hash, moved aside
 
 Completion is decided by what the store holds, never by a controller's memory: an
 evaluation is done when its Parquet file exists under its id and hashes to its sidecar, and
 that file only appears by an atomic rename of a complete temporary file (the sidecar written
-before it), so a crash leaves either nothing or the whole result. A checkpoint counts only
+before it), so a crash leaves either nothing or the whole result; or when its id is listed
+in the parts manifest under a part that hashes to the manifest's digest (the manifest, too,
+only changes by one atomic rename). An id found in both counts once. A checkpoint counts only
 when it hashes to its sidecar. A damaged file is never counted: a writable store moves it
 under `damaged/`, so the next run recomputes it. Records go through a pyarrow filesystem, so
 the root may later be a URI.
@@ -35,6 +40,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 import pyarrow as pa
+import pyarrow.compute as pc
 import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
@@ -50,6 +56,28 @@ from intact.contract import (
     checkpoint_name,
 )
 from intact.data.manifest import sha256_file, write_text_atomic
+from orchestrator.records import PARTS_DIR, PARTS_MANIFEST, SCHEMA_VERSION, records_table
+
+
+@dataclass(frozen=True)
+class Part:
+    """One committed part of compacted records: its path under `records/parts/`, the
+    digest of its bytes, its rows and size, and the evaluations whose rows it holds."""
+
+    path: str
+    sha256: str
+    rows: int
+    bytes: int
+    evals: tuple[str, ...]
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "path": self.path,
+            "sha256": self.sha256,
+            "rows": self.rows,
+            "bytes": self.bytes,
+            "evals": list(self.evals),
+        }
 
 
 @dataclass(frozen=True)
@@ -69,6 +97,10 @@ RACY_NS = 2_000_000_000  # files modified this recently are not trusted to the i
 
 
 _Run = TypeVar("_Run", bound=Callable[..., Any])
+
+
+def _path(part: Part) -> str:
+    return part.path
 
 
 def holding_lock(run: _Run) -> _Run:
@@ -238,9 +270,114 @@ class Store:
                 if side_info is not None:
                     verified[name] = (*key, digest)
             done.add(eval_id)
+        if local:
+            done |= self._done_parts(known, verified)
         if local and self.writable and verified != known:
             self._write_verified(verified)
         return done
+
+    # -- compacted parts ------------------------------------------------------------------
+    def parts_dir(self) -> Path:
+        return Path(self._p(RECORDS_DIR, PARTS_DIR))
+
+    def parts(self) -> list[Part]:
+        """The committed parts, as the manifest lists them (none before a compaction). A
+        manifest that does not parse is an error, not an empty list: reading it as empty
+        would recompute every compacted evaluation."""
+        path = self.parts_dir() / PARTS_MANIFEST
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+            return [
+                Part(
+                    str(p["path"]),
+                    str(p["sha256"]),
+                    int(p["rows"]),
+                    int(p["bytes"]),
+                    tuple(str(e) for e in p["evals"]),
+                )
+                for p in doc["parts"]
+            ]
+        except FileNotFoundError:
+            return []
+        except (ValueError, KeyError, TypeError) as exc:
+            raise StoreError(
+                f"store {self.root}: {path} is not a parts manifest ({type(exc).__name__}: "
+                f"{exc}); restore it from a backup, or move it away to recompute its evaluations"
+            ) from None
+
+    def write_parts(self, parts: list[Part]) -> None:
+        """Replaces the manifest by one atomic rename: the commit point of a compaction (or
+        of a gc that rewrote parts). Parts not listed here do not exist for any reader."""
+        doc = {"schema": SCHEMA_VERSION, "parts": [p.to_json() for p in sorted(parts, key=_path)]}
+        write_text_atomic(self.parts_dir() / PARTS_MANIFEST, json.dumps(doc, indent=1) + "\n")
+
+    def verified_parts(
+        self,
+        known: dict[str, tuple[int, int, int, int, str]] | None = None,
+        verified: dict[str, tuple[int, int, int, int, str]] | None = None,
+    ) -> list[Part]:
+        """The committed parts whose bytes hash to the manifest's digest. A damaged one is
+        never counted (its evaluations run again) and, in a writable store, moved under
+        `damaged/`; a missing one (moved aside earlier) is simply absent. Checked digests
+        go in `verified` under `parts/<path>` (the index `done_evals` keeps)."""
+        known = self._read_verified() if known is None else known
+        good = []
+        for part in self.parts():
+            path = self.parts_dir() / part.path
+            name = f"{PARTS_DIR}/{part.path}"
+            try:
+                st = path.stat()
+            except FileNotFoundError:
+                continue
+            key = (st.st_size, st.st_mtime_ns, 0, 0)
+            entry = known.get(name)
+            trusted = entry is not None and entry[:4] == key and entry[4] == part.sha256
+            if not trusted and sha256_file(path) != part.sha256:
+                side = path.with_name(path.name + SHA256_SUFFIX)
+                self._damage([path, side], f"{path.name} does not hash to the manifest")
+                continue
+            if verified is not None:
+                verified[name] = (*key, part.sha256)
+            good.append(part)
+        return good
+
+    def per_job_files(self) -> dict[str, Path]:
+        """eval id -> its per-job records file under `records/` (local stores)."""
+        folder = Path(self._p(RECORDS_DIR))
+        if not folder.is_dir():
+            return {}
+        return {
+            p.name[: -len(".parquet")]: p
+            for p in folder.glob("*.parquet")
+            if not p.name.startswith(".") and p.is_file()
+        }
+
+    def clean_folded(self, parts: list[Part] | None = None) -> int:
+        """Deletes the per-job files (and sidecars) whose evaluation a committed, verified
+        part holds: what a compaction stopped between its commit and its deletions leaves.
+        Safe at any time (their rows are in the part); returns how many records files."""
+        if not isinstance(self.fs, pafs.LocalFileSystem) or not self.writable:
+            return 0
+        good = self.verified_parts() if parts is None else parts
+        held = {e for p in good for e in p.evals}
+        files = self.per_job_files()
+        doomed = sorted(held & set(files))
+        for eval_id in doomed:
+            path = files[eval_id]
+            path.with_name(path.name + SHA256_SUFFIX).unlink(missing_ok=True)
+            path.unlink(missing_ok=True)
+        return len(doomed)
+
+    def _done_parts(
+        self,
+        known: dict[str, tuple[int, int, int, int, str]],
+        verified: dict[str, tuple[int, int, int, int, str]],
+    ) -> set[str]:
+        """The ids of the verified parts, less any that a failed part also lists (an
+        evaluation whose rows span two parts is done only while both check out)."""
+        good = self.verified_parts(known, verified)
+        lost = {e for part in self.parts() if part not in good for e in part.evals}
+        return {e for part in good for e in part.evals} - lost
 
     def _verified_path(self) -> Path:
         return Path(self._p(RECORDS_DIR, VERIFIED_FILE))
@@ -303,15 +440,13 @@ class Store:
     def write_records(
         self, eval_id: str, records: list[dict[str, Any]], meta: dict[str, Any]
     ) -> str:
-        """Write all rows of one evaluation atomically; the job id travels in every row and
-        in the file's metadata. Writing the same id twice keeps exactly one file."""
+        """Write all rows of one evaluation atomically, in the declared schema
+        (`orchestrator.records`); the job id, and the `matrix` and `matrix_hash` of `meta`
+        when given, travel in every row and in the file's metadata. Writing the same id
+        twice keeps exactly one file."""
         if not records:
             raise ValueError(f"evaluation {eval_id}: no records to write")
-        rows = [{**r, "job_id": eval_id} for r in records]
-        table = pa.Table.from_pylist(rows)
-        table = table.replace_schema_metadata(
-            {"intact.job": json.dumps({"job_id": eval_id, **meta}, sort_keys=True)}
-        )
+        table = records_table(records, {"job_id": eval_id, **meta})
         final = self.records_path(eval_id)
         tmp = self._p(RECORDS_DIR, f".{eval_id}.{uuid.uuid4().hex}.tmp")
         buf = pa.BufferOutputStream()
@@ -331,10 +466,36 @@ class Store:
             raise
         return final
 
+    def record_files(self, eval_ids: set[str] | None = None) -> tuple[list[str], bool]:
+        """The files holding the records of `eval_ids` (default: every done evaluation):
+        the parts that hold any of them and the per-job files of the others, each id in
+        exactly one file. The flag says whether a part also holds other evaluations, so a
+        reader must keep only the rows of `eval_ids`."""
+        ids = self.done_evals() if eval_ids is None else set(eval_ids)
+        files: list[str] = []
+        folded: set[str] = set()
+        mixed = False
+        for part in self.verified_parts():
+            held = ids.intersection(part.evals)
+            if held:
+                files.append(str(self.parts_dir() / part.path))
+                folded |= held
+                mixed = mixed or len(held) < len(part.evals)
+        files += [self.records_path(i) for i in sorted(ids - folded)]
+        return files, mixed
+
     def read_records(self, eval_ids: set[str] | None = None) -> pa.Table:
-        ids = sorted(self.done_evals() if eval_ids is None else eval_ids)
-        tables = [pq.read_table(self.records_path(i), filesystem=self.fs) for i in ids]
-        return pa.concat_tables(tables, promote_options="default") if tables else pa.table({})
+        """The rows of `eval_ids` (default: every done evaluation), each exactly once, in
+        the declared schema where the files have it (older files as they were written)."""
+        ids = self.done_evals() if eval_ids is None else set(eval_ids)
+        files, mixed = self.record_files(ids)
+        tables = [pq.read_table(f, filesystem=self.fs) for f in files]
+        if not tables:
+            return pa.table({})
+        table = pa.concat_tables(tables, promote_options="permissive")
+        if mixed:
+            table = table.filter(pc.is_in(table["job_id"], pa.array(sorted(ids), pa.string())))
+        return table
 
     # -- the ledger ---------------------------------------------------------------------------
     def _ledger(self, job_id: str) -> Path:

@@ -9,7 +9,7 @@ and exit code 2."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Protocol
@@ -25,13 +25,16 @@ MACHINE_FORMATS = ("csv", "json", "latex", "html")
 class MatrixRecords(Protocol):
     """A matrix's records as the orchestrator finds them in its store: what `results.load`
     reads (Parquet files or an Arrow table), how a report names them, and where its report
-    goes by default. `sources` is empty, with `empty_reason`, before any evaluation lands."""
+    goes by default. `sources` is empty, with `empty_reason`, before any evaluation lands.
+    `jobs`, when not None, are the evaluation ids to keep: compacted parts may hold other
+    matrices' rows too."""
 
     sources: Sequence[str] | Any
     name: str
     about: list[str]
     report_dir: Path
     empty_reason: str
+    jobs: Collection[str] | None
 
 
 class MatrixSource(Protocol):
@@ -82,7 +85,8 @@ def load_source(source: Path, store: Path | None, matrices: MatrixSource) -> Loa
         recs = matrices.records(source, store)
         if not recs.sources:
             return Loaded(None, recs.about, recs.report_dir, recs.empty_reason)
-        got = Loaded(load(recs.sources, name=recs.name), recs.about, recs.report_dir)
+        records = load(recs.sources, name=recs.name, jobs=recs.jobs)
+        got = Loaded(records, recs.about, recs.report_dir)
     elif store is not None:
         raise typer.BadParameter(
             "--store: only with a matrix YAML; give the store itself as SOURCE"

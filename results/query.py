@@ -9,8 +9,9 @@ shared and reused (the report asks one query many questions).
 
 from __future__ import annotations
 
+import json
 import os
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,6 +28,11 @@ if TYPE_CHECKING:
     from results.paired import Paired
 
 VIEW = "records"
+# A compacted store keeps its parts under records/parts/, listed by manifest.json (written by
+# `intact store compact`; the names are `orchestrator.records.PARTS_DIR` / `PARTS_MANIFEST`,
+# which this room may not import: tests/test_store_compact.py checks that they agree).
+PARTS_DIR = "parts"
+PARTS_MANIFEST = "manifest.json"
 _NUMERIC = ("TINYINT", "SMALLINT", "INTEGER", "BIGINT", "HUGEINT", "UTINYINT", "USMALLINT")
 _NUMERIC += ("UINTEGER", "UBIGINT", "FLOAT", "DOUBLE", "REAL")
 
@@ -54,21 +60,29 @@ def to_arrow(con: duckdb.DuckDBPyConnection, sql: str, params: Sequence[Any] = (
     return fetch()
 
 
-def load(source: Any, *, name: str | None = None) -> Results:
+def load(source: Any, *, name: str | None = None, jobs: Collection[str] | None = None) -> Results:
     """Records from anything with the record columns (`intact.contract.RECORD_FIELDS`):
 
-    - a store directory (its `records/*.parquet`), or any directory of Parquet files, hive
+    - a store directory (its per-job `records/*.parquet` and the parts its compaction
+      manifest lists, each evaluation once), or any directory of Parquet files, hive
       partitions (`task=pusht/part.parquet`) included;
     - one `.parquet` or `.csv` file, or a list of Parquet files;
     - a pyarrow Table, a pandas DataFrame, or a list of record dicts.
+
+    `jobs` keeps only the rows of those evaluation ids (`job_id`): a matrix's rows inside
+    compacted parts that other matrices share. Files written before the declared records
+    schema (`planner_params`, `objective_config` as JSON strings) read beside current ones
+    (structs): DuckDB's `union_by_name` casts the strings to the structs.
 
     Files are read lazily by each query; a file that cannot be read fails here, by name."""
     con = duckdb.connect()
     # Every answer that has an order says so (ORDER BY); not keeping file order lets DuckDB
     # aggregate without a final reordering pass.
     con.execute("SET preserve_insertion_order = false")
+    if jobs is not None:
+        con.register("_jobs", pa.table({"job_id": pa.array(sorted(jobs), pa.string())}))
     try:
-        described = _attach(con, source)
+        described = _attach(con, source, jobs is not None)
     except duckdb.Error as exc:
         raise ResultsError(f"{source}: cannot read the records: {one_line(exc)}") from None
     label = name or described
@@ -80,8 +94,9 @@ def load(source: Any, *, name: str | None = None) -> Results:
     return Results(con, label, types)
 
 
-def _attach(con: duckdb.DuckDBPyConnection, source: Any) -> str:
-    """Defines the view over `source`; returns how messages name it."""
+def _attach(con: duckdb.DuckDBPyConnection, source: Any, only_jobs: bool = False) -> str:
+    """Defines the view over `source` (only the rows of the registered `_jobs` when
+    `only_jobs`); returns how messages name it."""
     if isinstance(source, pa.Table):
         con.register("_records_arrow", source)
         con.execute(f"CREATE VIEW {VIEW} AS SELECT * FROM _records_arrow")
@@ -98,7 +113,7 @@ def _attach(con: duckdb.DuckDBPyConnection, source: Any) -> str:
             for f in files:
                 if not f.is_file():
                     raise ResultsError(f"{f}: no such file")
-            _parquet_view(con, [str(f) for f in files], hive=False)
+            _parquet_view(con, [str(f) for f in files], hive=False, only_jobs=only_jobs)
             return f"{len(files)} Parquet files"
         if all(isinstance(s, Mapping) for s in source):
             return _attach(con, pa.Table.from_pylist([dict(s) for s in source]))
@@ -116,8 +131,8 @@ def _attach_path(con: duckdb.DuckDBPyConnection, path: Path) -> str:
         raise ResultsError(f"{path}: no such file or directory")
     if path.is_dir():
         store_records = path / RECORDS_DIR
-        if store_records.is_dir():  # a store: one flat folder of evaluation files
-            files = sorted(str(p) for p in store_records.glob("*.parquet"))
+        if store_records.is_dir():  # a store: per-job files and compacted parts
+            files = store_files(store_records)
             if not files:
                 raise ResultsError(f"{path}: the store holds no record files yet")
             _parquet_view(con, files, hive=False)
@@ -138,11 +153,40 @@ def _attach_path(con: duckdb.DuckDBPyConnection, path: Path) -> str:
     return str(path)
 
 
-def _parquet_view(con: duckdb.DuckDBPyConnection, files: list[str], *, hive: bool) -> None:
+def store_files(records: Path) -> list[str]:
+    """A store's record files, each evaluation in exactly one: the parts the compaction
+    manifest lists (those still there: a damaged one is moved aside), and the per-job files
+    of the evaluations no listed part holds (a compaction stopped before its deletions
+    leaves files its parts already hold). Hashes are the orchestrator's to check."""
+    manifest = records / PARTS_DIR / PARTS_MANIFEST
+    held: set[str] = set()
+    files: list[str] = []
+    try:
+        doc = json.loads(manifest.read_text(encoding="utf-8"))
+        parts = [(str(p["path"]), [str(e) for e in p["evals"]]) for p in doc["parts"]]
+    except FileNotFoundError:
+        parts = []
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ResultsError(f"{manifest}: not a parts manifest ({type(exc).__name__})") from None
+    for rel, evals in parts:
+        path = records / PARTS_DIR / rel
+        if path.is_file():
+            files.append(str(path))
+            held.update(evals)
+    for p in sorted(records.glob("*.parquet")):
+        if not p.name.startswith(".") and p.name[: -len(".parquet")] not in held:
+            files.append(str(p))
+    return files
+
+
+def _parquet_view(
+    con: duckdb.DuckDBPyConnection, files: list[str], *, hive: bool, only_jobs: bool = False
+) -> None:
     listing = "[" + ", ".join(literal(f) for f in files) + "]"
+    where = f" WHERE {quote('job_id')} IN (SELECT job_id FROM _jobs)" if only_jobs else ""
     con.execute(
         f"CREATE VIEW {VIEW} AS SELECT * FROM read_parquet({listing}, union_by_name = true, "
-        f"hive_partitioning = {'true' if hive else 'false'})"
+        f"hive_partitioning = {'true' if hive else 'false'}){where}"
     )
 
 

@@ -1,0 +1,155 @@
+"""The `intact store` commands: `compact` (fold per-job records into partitioned parts) and
+`gc` (remove what none of the named matrices references), over `orchestrator.compact`.
+
+Bad input (a matrix that does not load, matrices on different stores, a path that is not a
+store, a store in use by a run) raises `MatrixError` or `StoreError`: the console script
+prints it on stderr and exits 2, having removed nothing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from intact.contract import RECORDS_DIR
+from orchestrator.compact import Collected, Referenced, collect, compact
+from orchestrator.store import Store, StoreError
+
+
+def _mb(n: int) -> str:
+    return f"{n / 1e6:,.2f} MB"
+
+
+def _records_bytes(store: Store) -> tuple[int, int]:
+    """(files, bytes) under `records/`: what a query or a listing walks."""
+    folder = Path(store.base) / RECORDS_DIR
+    files = [p for p in folder.rglob("*") if p.is_file()] if folder.is_dir() else []
+    return len(files), sum(p.stat().st_size for p in files)
+
+
+def _is_matrix(path: Path) -> bool:
+    return path.suffix.lower() in (".yaml", ".yml")
+
+
+def open_store(target: Path) -> Store:
+    """A store to maintain: a matrix's (its `store:`), or a store directory that exists."""
+    if _is_matrix(target):
+        from orchestrator.spec import load_matrix
+
+        root = Path(load_matrix(target).spec.store_path)
+    else:
+        root = target
+    if not (root / RECORDS_DIR).is_dir():
+        what = "does not exist" if not root.exists() else f"holds no {RECORDS_DIR}/ folder"
+        raise StoreError(f"store {root}: {what}; give a store directory or a matrix YAML")
+    return Store(root)
+
+
+def referenced(matrices: list[Path], store: Path | None) -> tuple[Store, Referenced]:
+    """The store the matrices share and the ids they reference: every one must load and
+    name the same store."""
+    from orchestrator.commands import open_matrix
+    from orchestrator.local import matrix_eval_ids
+
+    opened = [open_matrix(m, store) for m in matrices]
+    roots = {Path(o.store.root).resolve() for o in opened}
+    if len(roots) > 1:
+        named = ", ".join(f"{m} -> {o.store.root}" for m, o in zip(matrices, opened, strict=True))
+        raise StoreError(f"the matrices use different stores ({named}); gc one store at a time")
+    root = roots.pop()
+    if not (root / RECORDS_DIR).is_dir():
+        raise StoreError(f"store {root}: does not exist or holds no {RECORDS_DIR}/ folder")
+    ref = Referenced(
+        frozenset(j.id for o in opened for j in o.graph.datasets),
+        frozenset(j.id for o in opened for j in o.graph.trains),
+        frozenset(e for o in opened for e in matrix_eval_ids(o.graph, o.store, o.code)),
+    )
+    return Store(root), ref
+
+
+def _print_collection(console: Console, store: Store, got: Collected, dry_run: bool) -> None:
+    base = Path(store.base)
+    verb = "would remove" if dry_run else "removed"
+    for r in got.removals:
+        line = f"{verb} {r.path.relative_to(base)} ({_mb(r.bytes)}): {r.why}"
+        console.print(line, highlight=False)
+    for part, rows, evals in got.rewrites:
+        action = "would rewrite" if dry_run else "rewrote"
+        if rows == part.rows:
+            action = "would drop" if dry_run else "dropped"
+        console.print(
+            f"{action} records/parts/{part.path}: {rows} of {part.rows} rows, {evals} "
+            "evaluations not referenced",
+            highlight=False,
+        )
+    dropped_rows = sum(rows for _, rows, _ in got.rewrites)
+    console.print(
+        f"{'dry run: ' if dry_run else ''}{verb} {len(got.removals)} files or folders "
+        f"({_mb(got.bytes)}) and {dropped_rows} rows from {len(got.rewrites)} parts "
+        f"in store {store.root}",
+        highlight=False,
+    )
+
+
+def build(console: Console) -> typer.Typer:
+    app = typer.Typer(no_args_is_help=True, help="Keep a store fast and small: compact, gc.")
+
+    @app.command("compact")
+    def compact_cmd(
+        target: Annotated[
+            Path, typer.Argument(metavar="STORE_OR_MATRIX", help="A store, or a matrix YAML.")
+        ],
+    ) -> None:
+        """Fold the per-job records files into partitioned parts under records/parts/
+        (task=<t>/objective=<o>/part-<sha>.parquet), committed by one manifest rename;
+        then delete the folded files. Idempotent: a second pass with nothing new writes
+        nothing. Refused while a run holds the store."""
+        st = open_store(target)
+        before = _records_bytes(st)
+        got = compact(st)
+        after = _records_bytes(st)
+        console.print(
+            f"store {st.root}: folded {got.folded} records files ({_mb(got.bytes_before)}) "
+            f"into {len(got.parts)} parts ({_mb(got.bytes_after)}), {got.rows} rows",
+            highlight=False,
+        )
+        for p in got.parts:
+            console.print(
+                f"  wrote records/parts/{p.path}: {p.rows} rows of {len(p.evals)} evaluations",
+                highlight=False,
+            )
+        if got.cleaned or got.strays or got.dropped:
+            console.print(
+                f"cleaned {got.cleaned} files an interrupted pass had folded, {got.strays} "
+                f"uncommitted part files; {len(got.dropped)} parts gone from the manifest "
+                "(damaged: their evaluations run again)",
+                highlight=False,
+            )
+        console.print(
+            f"records/: {before[0]} files, {_mb(before[1])} -> {after[0]} files, {_mb(after[1])}",
+            highlight=False,
+        )
+
+    @app.command("gc")
+    def gc_cmd(
+        matrices: Annotated[
+            list[Path], typer.Argument(metavar="MATRIX...", help="Every matrix to keep.")
+        ],
+        store: Annotated[
+            Path | None, typer.Option(help="Store directory (default: the matrices').")
+        ] = None,
+        dry_run: Annotated[
+            bool, typer.Option("--dry-run", help="List what would go, with sizes; remove nothing.")
+        ] = False,
+    ) -> None:
+        """Remove from the store what none of the named matrices references under this code
+        version: datasets, checkpoints, records (per-job files, and rows of parts, which are
+        rewritten), ledger entries, and damaged/ leftovers. Records of an older code version
+        count as unreferenced: run with --dry-run first."""
+        st, _ = referenced(list(matrices), store)  # refuses before anything is locked
+        got = collect(st, lambda: referenced(list(matrices), store)[1], dry_run=dry_run)
+        _print_collection(console, st, got, dry_run)
+
+    return app
