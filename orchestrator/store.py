@@ -56,7 +56,13 @@ from intact.contract import (
     checkpoint_name,
 )
 from intact.data.manifest import sha256_file, write_text_atomic
-from orchestrator.records import PARTS_DIR, PARTS_MANIFEST, SCHEMA_VERSION, records_table
+from orchestrator.records import (
+    PARTS_DIR,
+    PARTS_MANIFEST,
+    SCHEMA_VERSION,
+    conform,
+    records_table,
+)
 
 
 @dataclass(frozen=True)
@@ -486,10 +492,10 @@ class Store:
 
     def read_records(self, eval_ids: set[str] | None = None) -> pa.Table:
         """The rows of `eval_ids` (default: every done evaluation), each exactly once, in
-        the declared schema where the files have it (older files as they were written)."""
+        the declared schema (a file written before it is upgraded as it is read)."""
         ids = self.done_evals() if eval_ids is None else set(eval_ids)
         files, mixed = self.record_files(ids)
-        tables = [pq.read_table(f, filesystem=self.fs) for f in files]
+        tables = [conform(pq.read_table(f, filesystem=self.fs)) for f in files]
         if not tables:
             return pa.table({})
         table = pa.concat_tables(tables, promote_options="permissive")

@@ -26,7 +26,7 @@ import duckdb
 import pyarrow as pa
 
 from results.errors import ResultsError
-from results.query import Results, quote, to_arrow
+from results.query import Results, quote, text_of, to_arrow
 
 # Columns that name an evaluation condition: each one is kept apart or refused, never pooled.
 DESIGN = (
@@ -76,7 +76,7 @@ def _cols(names: list[str] | tuple[str, ...]) -> str:
 
 
 def label_of(values: tuple[Any, ...]) -> str:
-    return "/".join(str(v) for v in values)
+    return "/".join(text_of(v) for v in values)
 
 
 @dataclass(frozen=True)

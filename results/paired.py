@@ -26,7 +26,7 @@ import pyarrow.compute as pc
 
 from results.aggregate import DESIGN, PROTOCOL, RUN, label_of
 from results.errors import ResultsError
-from results.query import Results, quote, to_arrow
+from results.query import Results, distinct_texts, quote, to_arrow
 from results.stats import mcnemar_exact, percentile_ci
 
 MATCH = ("task", "train_seed", "eval_seed", "episode")
@@ -222,9 +222,11 @@ def _conclude(
             "them (planner_params, objective_config, a repeated evaluation); filter it"
         )
     for col in cells:
-        if col not in DESIGN or pc.count_distinct(counts[col], mode="all").as_py() <= 1:
+        if col not in DESIGN:
             continue
-        values = sorted(map(str, pc.unique(counts[col]).to_pylist()))
+        values = distinct_texts(counts[col])
+        if len(values) <= 1:
+            continue
         if col in PROTOCOL and not pool_protocols:
             raise ResultsError(
                 f"{q.source}: the comparison spans {col} values {values}; official and "

@@ -53,6 +53,21 @@ def one_line(exc: BaseException) -> str:
     return lines[0] if lines else type(exc).__name__
 
 
+def text_of(value: Any) -> str:
+    """How a value reads in a label, a listing or a message. A parameter struct (a dict:
+    `planner_params`, `objective_config`) reads as the JSON its older files held, with the
+    parameters its planner does not take (null in the union struct) left out."""
+    if isinstance(value, Mapping):
+        return json.dumps({k: v for k, v in value.items() if v is not None}, sort_keys=True)
+    return str(value)
+
+
+def distinct_texts(values: pa.Array | pa.ChunkedArray) -> list[str]:
+    """The distinct values of a column as `text_of` shows them, sorted (pyarrow's own
+    `unique` has no kernel for structs)."""
+    return sorted({text_of(v) for v in values.to_pylist()})
+
+
 def to_arrow(con: duckdb.DuckDBPyConnection, sql: str, params: Sequence[Any] = ()) -> pa.Table:
     """The result of one statement as an Arrow table, on DuckDB 1.x and 2.x alike."""
     rel = con.sql(sql, params=list(params)) if params else con.sql(sql)

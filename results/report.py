@@ -21,7 +21,7 @@ from typing import Any
 from results import plots
 from results.aggregate import PROTOCOL, Table
 from results.errors import ResultsError
-from results.query import Results
+from results.query import Results, text_of
 from results.render import (
     CORR_HEADER,
     PAIRED_HEADER,
@@ -268,7 +268,7 @@ def _fingerprints(doc: Doc, q: Results) -> None:
         sel = ", ".join(f'"{c}"' for c in have)
         rows = q.fetch(f"{sel}, count(*) AS records", "GROUP BY ALL ORDER BY ALL")
         doc.heading(3, title)
-        doc.grid([*have, "records"], [[str(v) for v in r] for r in rows], len(have))
+        doc.grid([*have, "records"], [[text_of(v) for v in r] for r in rows], len(have))
 
     listing("Code version", ["code_version"])
     listing("Training code version", ["train_code_version"])
