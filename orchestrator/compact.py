@@ -146,7 +146,9 @@ def compact(store: Store) -> Compacted:
             tables = []
             for eval_id in fold:
                 try:
-                    tables.append(conform(pq.read_table(files[eval_id]), job_id=eval_id))
+                    # ParquetFile: half the overhead of read_table's dataset layer
+                    table = pq.ParquetFile(files[eval_id]).read()
+                    tables.append(conform(table, job_id=eval_id))
                 except RecordsError as exc:
                     raise StoreError(f"{files[eval_id]}: cannot fold: {exc}") from None
             try:
