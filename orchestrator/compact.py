@@ -125,6 +125,32 @@ def _strays(store: Store, committed: list[Part]) -> list[Path]:
     return sorted(p for p in root.rglob("*") if p.is_file() and p not in keep)
 
 
+FOLD_BATCH = 1000  # files read before their tables are combined into one
+
+
+def _concat(store: Store, tables: list[pa.Table]) -> pa.Table:
+    try:
+        return pa.concat_tables(tables, promote_options="permissive").combine_chunks()
+    except (pa.ArrowInvalid, pa.ArrowTypeError) as exc:
+        raise StoreError(f"store {store.root}: records do not combine: {exc}") from None
+
+
+def _read_folded(store: Store, files: list[tuple[str, Path]]) -> pa.Table:
+    """The rows of the files, in the declared schema. Combined a batch at a time: ten
+    thousand small tables held at once cost some 2 GB of per-table overhead."""
+    batches = []
+    for start in range(0, len(files), FOLD_BATCH):
+        tables = []
+        for eval_id, path in files[start : start + FOLD_BATCH]:
+            try:
+                # ParquetFile: half the overhead of read_table's dataset layer
+                tables.append(conform(pq.ParquetFile(path).read(), job_id=eval_id))
+            except RecordsError as exc:
+                raise StoreError(f"{path}: cannot fold: {exc}") from None
+        batches.append(_concat(store, tables))
+    return _concat(store, batches)
+
+
 def compact(store: Store) -> Compacted:
     """Folds every done per-job records file into new parts (see the module docstring).
     A pass with nothing new to fold writes nothing; committed parts are never rewritten."""
@@ -143,18 +169,7 @@ def compact(store: Store) -> Compacted:
         files = store.per_job_files()
         fold = sorted(set(files) & done)
         if fold:
-            tables = []
-            for eval_id in fold:
-                try:
-                    # ParquetFile: half the overhead of read_table's dataset layer
-                    table = pq.ParquetFile(files[eval_id]).read()
-                    tables.append(conform(table, job_id=eval_id))
-                except RecordsError as exc:
-                    raise StoreError(f"{files[eval_id]}: cannot fold: {exc}") from None
-            try:
-                table = pa.concat_tables(tables, promote_options="permissive")
-            except (pa.ArrowInvalid, pa.ArrowTypeError) as exc:
-                raise StoreError(f"store {store.root}: records do not combine: {exc}") from None
+            table = _read_folded(store, [(i, files[i]) for i in fold])
             out.parts = write_parts(store, table)
             out.rows = table.num_rows
             out.folded = len(fold)

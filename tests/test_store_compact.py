@@ -488,3 +488,31 @@ def test_store_commands_refuse_bad_input_with_exit_2_and_remove_nothing(tmp_path
     assert tree(root) == snapshot
     res = runner.invoke(app, ["store", "compact", str(a)])  # a matrix names its store
     assert res.exit_code == 0 and "folded 4 records files" in res.stdout
+
+
+def test_a_file_that_does_not_fit_the_schema_stops_compaction_before_the_commit(tmp_path):
+    store = Store(tmp_path)
+    fill(store)
+    bad = rows("evaluate-bad", "pusht", "lewm", "direct", 0, 0)
+    bad[0]["planner_params"] = json.dumps({"horizon": 5, "warp_factor": 9})
+    write_old(store, "evaluate-bad", bad)
+    files = set(store.per_job_files())
+    res = runner.invoke(app, ["store", "compact", str(tmp_path)])
+    assert res.exit_code == 2 and "evaluate-bad.parquet: cannot fold" in res.stderr
+    assert "warp_factor" in res.stderr
+    assert store.parts() == [] and set(store.per_job_files()) == files
+
+
+def test_the_executors_record_the_matrix_name_and_a_hash_of_its_spec(tmp_path):
+    from orchestrator.commands import open_matrix
+    from orchestrator.local import records_meta
+    from orchestrator.records import matrix_identity
+
+    a = open_matrix(matrix_file(tmp_path, "a", 0, tmp_path / "s"), None)
+    slot = a.graph.evals[0]
+    meta = records_meta(slot, slot.job("c" * 64, a.code), matrix_identity(a.loaded))
+    assert meta["matrix"] == "a" and len(meta["matrix_hash"]) == 16
+    again = open_matrix(matrix_file(tmp_path, "a", 0, tmp_path / "s"), None)
+    other = open_matrix(matrix_file(tmp_path, "a", 1, tmp_path / "s"), None)
+    assert matrix_identity(again.loaded) == matrix_identity(a.loaded)
+    assert matrix_identity(other.loaded)["matrix_hash"] != meta["matrix_hash"]
