@@ -99,16 +99,18 @@ def write_part(store: Store, folder: str, table: pa.Table) -> Part:
 
 
 def write_parts(store: Store, table: pa.Table) -> list[Part]:
-    """The rows split by task and objective, one part each."""
-    keys = table.select(list(PARTITIONS)).group_by(list(PARTITIONS)).aggregate([])
+    """The rows split by task and objective, one part each. An evaluation goes whole into
+    the part of its first row, so each evaluation's rows are in exactly one part (a damaged
+    part then loses whole evaluations, which run again, never half of one)."""
+    keys: dict[tuple[object, ...], list[str]] = {}
+    seen: set[str] = set()
+    for row in table.select(["job_id", *PARTITIONS]).to_pylist():
+        if row["job_id"] not in seen:
+            seen.add(row["job_id"])
+            keys.setdefault(tuple(row[k] for k in PARTITIONS), []).append(row["job_id"])
     parts = []
-    for values in keys.to_pylist():
-        mask = None
-        for k in PARTITIONS:
-            v = values[k]
-            term = pc.is_null(table[k]) if v is None else pc.equal(table[k], v)
-            mask = term if mask is None else pc.and_(mask, term)
-        key = tuple(values[k] for k in PARTITIONS)
+    for key, ids in sorted(keys.items(), key=lambda kv: str(kv[0])):
+        mask = pc.is_in(table["job_id"], pa.array(ids, pa.string()))
         parts.append(write_part(store, _partition_dir(key), table.filter(mask)))
     return parts
 
