@@ -138,8 +138,9 @@ def _concat(store: Store, tables: list[pa.Table]) -> pa.Table:
 
 
 def _read_folded(store: Store, files: list[tuple[str, Path]]) -> pa.Table:
-    """The rows of the files, in the declared schema. Combined a batch at a time: ten
-    thousand small tables held at once cost some 2 GB of per-table overhead."""
+    """The rows of the files, in the declared schema. Combined a batch at a time: small
+    tables held at once cost about 80 KB each in overhead (116 MB for 1,500 measured), so
+    100k of them would need gigabytes for a few megabytes of rows."""
     batches = []
     for start in range(0, len(files), FOLD_BATCH):
         tables = []
