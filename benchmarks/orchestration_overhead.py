@@ -12,8 +12,9 @@ with `--cem-iterations` for longer jobs) are run three ways on the same machine:
 
 The overhead of a way is its wall time on the cores it holds against the ideal
 `compute / cores` (`wall * cores / compute - 1`), and its rate is jobs per second of wall
-time. Ray is started before the clocks start (a fixed cost a matrix pays once, said apart),
-and its workers are warmed by one round of tasks, as a long run's are after its first jobs.
+time. Ray is started before the clocks start (a fixed cost a matrix pays once, said apart), the
+MLflow store already exists, and the workers are warmed by one round of tasks, as a long
+run's are after its first jobs.
 
     .venv/bin/python -m benchmarks.orchestration_overhead --jobs 300
     .venv/bin/python -m benchmarks.orchestration_overhead --jobs 150 --cem-iterations 10
@@ -135,7 +136,9 @@ def main() -> None:
         # the dataset, the trained cell and one evaluation: not timed
         warm = _matrix(tmp, base, 10_000, 10_001, args)
         settings = max(1, args.jobs // 3)
-        run_matrix_ray(load_matrix(warm), Store(base), code)
+        spec = load_matrix(warm).spec  # its tracking store is created here, not timed
+        tracker = Tracker(base, spec.name, uri=spec.tracking.uri, enabled=spec.tracking.enabled)
+        run_matrix_ray(load_matrix(warm), Store(base), code, tracker=tracker)
         jobs = _matrix(tmp, base, 0, settings, args)
         calls = _eval_calls(jobs, base, code)
 
