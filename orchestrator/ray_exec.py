@@ -112,7 +112,10 @@ def start_ray(address: str | None = None, num_cpus: int | None = None) -> None:
     if address:
         ray.init(address=address, log_to_driver=False)
     else:
+        # "local": always a new Ray of this run's own, never one that another process
+        # (a `ray start`, another test's cluster) left registered on this machine
         ray.init(
+            address="local",
             num_cpus=num_cpus or os.cpu_count() or 1,
             _node_ip_address="127.0.0.1",
             include_dashboard=False,
