@@ -165,3 +165,30 @@ def test_gpu_jobs_land_on_gpu_nodes_and_never_fall_back_to_the_cpu(toy, tmp_path
         ray.shutdown()
         cluster.shutdown()
         os.environ.pop("RAY_ADDRESS", None)
+
+
+def test_a_local_run_never_attaches_to_another_cluster_on_the_machine():
+    """Another process's cluster registered on this machine (a test's, a `ray start`): a
+    run without an address still starts a Ray of its own (it used to attach and fail)."""
+    import subprocess
+    import sys
+
+    from ray.cluster_utils import Cluster
+
+    cluster = Cluster(
+        initialize_head=True,
+        head_node_args={"num_cpus": 1, "node_ip_address": "127.0.0.1", "include_dashboard": False},
+    )
+    code = (
+        "import ray\nfrom orchestrator.ray_exec import start_ray\nstart_ray(num_cpus=1)\n"
+        "print(ray.get_runtime_context().gcs_address)\nray.shutdown()\n"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    try:
+        res = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=180
+        )
+        assert res.returncode == 0, res.stderr[-2000:]
+        assert res.stdout.strip().splitlines()[-1] != cluster.address
+    finally:
+        cluster.shutdown()
