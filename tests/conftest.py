@@ -36,3 +36,22 @@ def toy_preset(tiny_cfg):
         train=replace(LAPTOP.train, epochs=2, batch_size=16, max_steps_per_epoch=3),
         data=replace(LAPTOP.data, episodes=24, resolution=32, pairs_per_seed=6),
     )
+
+
+@pytest.fixture(scope="session")
+def s3_endpoint():
+    """A real S3 API on loopback for the session: moto's standalone server on 127.0.0.1
+    at a free port (a dev dependency: its absence is an error, not a skip)."""
+    import socket
+
+    from moto.server import ThreadedMotoServer
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    server = ThreadedMotoServer(ip_address="127.0.0.1", port=port, verbose=False)
+    server.start()
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.stop()
