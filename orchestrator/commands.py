@@ -17,7 +17,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from intact.contract import CHECKPOINTS_DIR, METRICS_FILE, REPORT_DIR
+from intact.contract import REPORT_DIR
 from orchestrator.graph import JobGraph, dataset_inputs, expand_matrix
 from orchestrator.resolve import ResolvedMatrix
 from orchestrator.spec import LoadedMatrix, load_matrix
@@ -25,10 +25,14 @@ from orchestrator.status import MatrixState, matrix_state
 from orchestrator.store import Store
 
 MatrixArg = Annotated[Path, typer.Argument(help="The matrix YAML file.")]
-StoreOpt = Annotated[Path | None, typer.Option(help="Store directory (default: the matrix's).")]
+# Text, not a Path: a store may be a URI (`s3://bucket/prefix`), which a Path would mangle.
+StoreOpt = Annotated[
+    str | None,
+    typer.Option(help="Store directory or s3://bucket/prefix URI (default: the matrix's)."),
+]
 
 # What `intact run` calls when a run ends: print the matrix's table (the results room's).
-AfterRun = Callable[[Path, Path | None], None]
+AfterRun = Callable[[Path, str | None], None]
 
 
 def _code() -> str:
@@ -61,7 +65,7 @@ class Opened:
         self.graph = expand_matrix(self.loaded, self.code)
 
 
-def open_matrix(matrix: Path, store: Path | None) -> Opened:
+def open_matrix(matrix: Path, store: str | Path | None) -> Opened:
     """A matrix with its store opened for reading: nothing is written."""
     loaded = load_matrix(matrix)
     return Opened(loaded, Store(store or loaded.spec.store_path, create=False), _code())
@@ -70,18 +74,16 @@ def open_matrix(matrix: Path, store: Path | None) -> Opened:
 class StoreMatrices:
     """The results room's `MatrixSource`: a matrix's records and cells, read from its store."""
 
-    def records(self, matrix: Path, store: Path | None) -> MatrixRecords:
+    def records(self, matrix: Path, store: str | Path | None) -> MatrixRecords:
         o = open_matrix(matrix, store)
         return matrix_records(o)
 
-    def cells(self, matrix: Path, store: Path | None) -> list[tuple[str, int, Path]]:
+    def cells(self, matrix: Path, store: str | Path | None) -> list[tuple[str, int, Path]]:
+        from orchestrator.remote import metrics_file
+
         o = open_matrix(matrix, store)
         return [
-            (
-                str(t.axes["objective"]),
-                int(t.axes["seed"]),
-                Path(o.store.artifact_dir(CHECKPOINTS_DIR, t.id)) / METRICS_FILE,
-            )
+            (str(t.axes["objective"]), int(t.axes["seed"]), metrics_file(o.store, t.id))
             for t in o.graph.trains
         ]
 

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from intact.contract import CHECKPOINTS_DIR, DATASETS_DIR, METRICS_FILE
+from intact.contract import CHECKPOINTS_DIR, DATASETS_DIR
+from orchestrator import remote
 from orchestrator.devices import usable_device
 from orchestrator.graph import (
     DEFAULT_THREADS,
@@ -26,7 +27,8 @@ from orchestrator.graph import (
     expand_matrix,
     torch_threads,
 )
-from orchestrator.monitor import MetricsTail, RunProgress
+from orchestrator.monitor import RunProgress
+from orchestrator.objstore import Published
 from orchestrator.resolve import ResolvedMatrix
 from orchestrator.spec import LoadedMatrix, MatrixSpec
 from orchestrator.store import Store, holding_lock
@@ -43,7 +45,8 @@ class RunReport:
     blocked: int = 0  # evaluations whose checkpoint could not be produced
 
 
-Checkpoint = tuple[Path, str]
+Checkpoint = tuple[Path | Published, str]  # a remote store's checkpoints are references
+DatasetDirs = dict[str, Path | Published | None]  # dataset job id -> what its readers get
 
 
 class CheckpointLookup:
@@ -89,16 +92,17 @@ def dataset_kwargs(m: ResolvedMatrix, ds: Job) -> dict[str, Any]:
 
 
 def train_kwargs(
-    m: ResolvedMatrix, train: Job, ds_dir: dict[str, Path], store: Store
+    m: ResolvedMatrix, train: Job, ds_dir: DatasetDirs, store: Store
 ) -> dict[str, Any]:
     """`intact.jobs.train_job` arguments with the preset and objective from the resolved
-    matrix; `ds_dir` maps dataset job ids to their directories. The torch thread count comes
-    from the job's config (its id), never from the process or executor it runs in: it
-    changes the bytes."""
+    matrix; `ds_dir` maps dataset job ids to their directories (on a remote store: their
+    references, and `out_dir` is a `Destination`; `orchestrator.remote.train_job` makes
+    them local). The torch thread count comes from the job's config (its id), never from
+    the process or executor it runs in: it changes the bytes."""
     cfg = train.config
-    dirs = {task: str(ds_dir[i]) for task, i in dataset_inputs(train).items()}
+    dirs = {task: _input(ds_dir[i]) for task, i in dataset_inputs(train).items()}
     kw: dict[str, Any] = {
-        "out_dir": str(store.local_dir(CHECKPOINTS_DIR, train.id)),
+        "out_dir": store.out_dir(CHECKPOINTS_DIR, train.id),
         "preset": m.preset,
         "objective": m.objectives[cfg["objective"]].objective,
         "seed": cfg["seed"],
@@ -112,14 +116,23 @@ def train_kwargs(
     return kw
 
 
-def eval_dataset_dir(slot: EvalSlot, train: Job, ds_dir: dict[str, Path]) -> Path:
+def _input(value: Path | Published | None) -> str | Published:
+    if value is None:
+        raise ValueError("a dataset that is not in the store")
+    return remote.job_arg(value)
+
+
+def eval_dataset_dir(slot: EvalSlot, train: Job, ds_dir: DatasetDirs) -> Path | Published:
     """The dataset an evaluation slot draws its pairs from: its task's."""
-    return ds_dir[dataset_inputs(train)[slot.axes["task"]]]
+    found = ds_dir[dataset_inputs(train)[slot.axes["task"]]]
+    if found is None:
+        raise ValueError(f"{slot.train_id}: its dataset is not in the store")
+    return found
 
 
 def ready_evaluation(
     slot: EvalSlot, store: Store, code: str, done: set[str], report: RunReport
-) -> tuple[Job, Path] | None:
+) -> tuple[Job, Path | Published] | None:
     """The evaluation job of a slot and its checkpoint, if it is still to run; counts the
     slot as blocked (no checkpoint) or skipped (its records are in the store) otherwise."""
     ck = store.checkpoint(slot.train_id, slot.epoch)
@@ -222,8 +235,6 @@ def run_matrix(
 ) -> RunReport:
     import torch
 
-    from intact.jobs import dataset_job, evaluate_job, train_job
-
     spec = loaded.spec
     prog, say, trk = observers(spec, store, log, progress, tracker)
     graph = expand_matrix(loaded, code)
@@ -241,21 +252,22 @@ def run_matrix(
         report.ran[kind] += 1
         return True
 
-    ds_dir = {}
+    ds_dir: DatasetDirs = {}
     prog.stage("dataset", len(graph.datasets))
     prog.stage("train", len(graph.trains))
     prog.stage("evaluate", len(graph.evals))
     for ds in graph.datasets:
-        ds_dir[ds.id] = store.local_dir(DATASETS_DIR, ds.id)
+        out = store.out_dir(DATASETS_DIR, ds.id)
         if store.dataset_done(ds.id):
             report.skipped["dataset"] += 1
         else:
 
-            def generate(ds: Job = ds) -> None:
+            def generate(ds: Job = ds, out: Any = out) -> None:
                 torch.set_num_threads(torch_threads(ds.resources))  # as a Ray task does
-                dataset_job(ds_dir[ds.id], **dataset_kwargs(loaded.blocks[ds.block], ds))
+                remote.dataset_job(out, **dataset_kwargs(loaded.blocks[ds.block], ds))
 
             attempt(ds.id, "dataset", generate)
+        ds_dir[ds.id] = store.dataset_input(ds.id)
         prog.advance("dataset")
 
     for tr in graph.trains:
@@ -266,7 +278,7 @@ def run_matrix(
         if any(i in report.failed for i in dataset_inputs(tr).values()):
             continue
         kw = train_kwargs(loaded.blocks[tr.block], tr, ds_dir, store)
-        tail = MetricsTail(Path(kw["out_dir"]) / METRICS_FILE)
+        tail = remote.metrics_tail(store, tr.id)
 
         def on_metrics(_step: int, _epoch: int, _m: dict, tr: Job = tr, tail=tail) -> None:
             trk.log_metrics(tr.id, tail.poll())
@@ -277,7 +289,7 @@ def run_matrix(
         )
 
         def fit(kw: dict[str, Any] = kw, cb: Any = on_metrics, gpus: float = tr.resources.gpus):
-            train_job(on_metrics=cb, device=usable_device(gpus), **kw)
+            remote.train_job(on_metrics=cb, device=usable_device(gpus), **kw)
 
         ok = attempt(tr.id, "train", fit)
         trk.log_metrics(tr.id, tail.poll())
@@ -301,13 +313,13 @@ def run_matrix(
         def evaluate(
             slot: EvalSlot = slot,
             job: Job = job,
-            ck: Path = checkpoint,
-            ds: Path = ds,
+            ck: Path | Published = checkpoint,
+            ds: Path | Published = ds,
             summary: dict[str, float] = summary,
         ) -> None:
             from intact.evaluation import summarize
 
-            recs = evaluate_job(
+            recs = remote.evaluate_job(
                 checkpoint=ck,
                 dataset_dir=ds,
                 threads=torch_threads(slot.resources),  # as a Ray task does

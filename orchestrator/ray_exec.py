@@ -15,7 +15,6 @@ import contextlib
 import os
 import time
 from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 # Ray resolves "127.0.0.1" to the machine's reachable address unless it is told the cluster
@@ -27,7 +26,8 @@ os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 
 import ray  # noqa: E402
 
-from intact.contract import DATASETS_DIR, METRICS_FILE  # noqa: E402
+from intact.contract import DATASETS_DIR  # noqa: E402
+from orchestrator import remote  # noqa: E402
 from orchestrator.devices import usable_device  # noqa: E402
 from orchestrator.graph import (  # noqa: E402
     EvalSlot,
@@ -52,7 +52,8 @@ from orchestrator.local import (  # noqa: E402
     train_params,
     train_tags,
 )
-from orchestrator.monitor import MetricsTail, RunProgress  # noqa: E402
+from orchestrator.monitor import RunProgress  # noqa: E402
+from orchestrator.objstore import Destination  # noqa: E402
 from orchestrator.spec import LoadedMatrix  # noqa: E402
 from orchestrator.store import Store, holding_lock  # noqa: E402
 from orchestrator.tracking import Tracker  # noqa: E402
@@ -121,13 +122,11 @@ def start_ray(address: str | None = None, num_cpus: int | None = None) -> None:
 
 
 @ray.remote
-def _dataset_task(threads: int, out_dir: str, **kwargs: Any) -> str:
+def _dataset_task(threads: int, out_dir: str | Destination, **kwargs: Any) -> str:
     import torch
 
-    from intact.jobs import dataset_job
-
     torch.set_num_threads(threads)
-    return dataset_job(out_dir, **kwargs).manifest_sha256
+    return remote.dataset_job(out_dir, **kwargs).manifest_sha256
 
 
 @ray.remote(max_restarts=TRAIN_RESTARTS, max_task_retries=TRAIN_RESTARTS)
@@ -140,11 +139,10 @@ class TrainActor:
         self.gpus = gpus
 
     def train(self, **kwargs: Any) -> list[tuple[int, str]]:
-        from intact.jobs import train_job
-
         # kwargs["threads"]: the job's own, as in the serial executor; the device is the one
-        # this actor's GPUs give it (checked here, where CUDA is or is not)
-        res = train_job(device=usable_device(self.gpus), **kwargs)
+        # this actor's GPUs give it (checked here, where CUDA is or is not). On a remote
+        # store the actor resumes from, and publishes each epoch to, the store.
+        res = remote.train_job(device=usable_device(self.gpus), **kwargs)
         return [(c.epoch, c.sha256) for c in res.checkpoints]
 
 
@@ -155,10 +153,9 @@ def _eval_task(
     import torch
 
     from intact.evaluation import summarize
-    from intact.jobs import evaluate_job
 
     torch.set_num_threads(threads)
-    recs = evaluate_job(threads=threads, device=usable_device(gpus), **kwargs)
+    recs = remote.evaluate_job(threads=threads, device=usable_device(gpus), **kwargs)
     Store(store_root).write_records(job_id, recs, meta)
     return summarize(recs)
 
@@ -242,14 +239,14 @@ def _run_once(
         say(f"[red]failed[/] {kind} {job_id}: {type(cause).__name__}: {cause}")
 
     # 1. datasets (every later job needs them)
-    ds_dir = {ds.id: store.local_dir(DATASETS_DIR, ds.id) for ds in graph.datasets}
+    outs = {ds.id: store.out_dir(DATASETS_DIR, ds.id) for ds in graph.datasets}
     todo_ds = [ds for ds in graph.datasets if not store.dataset_done(ds.id)]
     report.skipped["dataset"] += len(graph.datasets) - len(todo_ds)
     prog.stage("dataset", len(graph.datasets), len(graph.datasets) - len(todo_ds))
     refs = {
         _dataset_task.options(num_cpus=ds.resources.cpus).remote(
             torch_threads(ds.resources),
-            str(ds_dir[ds.id]),
+            outs[ds.id],
             **dataset_kwargs(loaded.blocks[ds.block], ds),
         ): ds
         for ds in todo_ds
@@ -262,6 +259,7 @@ def _run_once(
         except Exception as exc:
             fail("dataset", ds.id, exc)
         prog.advance("dataset")
+    ds_dir = {ds.id: store.dataset_input(ds.id) for ds in graph.datasets}
 
     done_evals = store.done_evals()
     slots_of: dict[tuple[str, int], list[EvalSlot]] = {}
@@ -286,8 +284,8 @@ def _run_once(
                 store.root,
                 job.id,
                 records_meta(slot, job),
-                checkpoint=str(checkpoint),
-                dataset_dir=str(eval_dataset_dir(slot, train, ds_dir)),
+                checkpoint=remote.job_arg(checkpoint),
+                dataset_dir=remote.job_arg(eval_dataset_dir(slot, train, ds_dir)),
                 **slot.evaluate_kwargs(),
             )
             pending[ref] = ("evaluate", job.id, (slot, job))
@@ -297,7 +295,7 @@ def _run_once(
     prog.stage("evaluate", n_evals)
 
     # 2. training cells as actors; an epoch's evaluations go out as soon as its checkpoint lands
-    tails: dict[str, tuple[Job, MetricsTail]] = {}
+    tails: dict[str, tuple[Job, remote.MetricsTail | remote.CommittedMetrics]] = {}
     for tr in graph.trains:
         if any(i in report.failed for i in dataset_inputs(tr).values()):
             continue
@@ -317,7 +315,7 @@ def _run_once(
         ref = actor.train.remote(**kw)
         actors[tr.id] = actor
         pending[ref] = ("train", tr.id, tr)
-        tails[tr.id] = (tr, MetricsTail(Path(kw["out_dir"]) / METRICS_FILE))
+        tails[tr.id] = (tr, remote.metrics_tail(store, tr.id))
     prog.advance("evaluate", report.skipped["evaluate"])
 
     def watch() -> None:

@@ -142,9 +142,7 @@ class Cache:
         os.replace(tmp, cached)  # atomic: a concurrent fetch of the same content is harmless
         return cached
 
-    def materialise(
-        self, fs: pafs.FileSystem, remote_dir: str, commit: Commit, into: Path
-    ) -> Path:
+    def materialise(self, fs: pafs.FileSystem, remote_dir: str, commit: Commit, into: Path) -> Path:
         """A local folder holding every committed file under its name (hard links into the
         cache where the filesystem allows, copies elsewhere), for code that reads a folder."""
         into.mkdir(parents=True, exist_ok=True)

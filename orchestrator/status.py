@@ -11,6 +11,7 @@ from pathlib import Path
 from intact.contract import CHECKPOINTS_DIR, METRICS_FILE
 from orchestrator.graph import EvalSlot, Job, JobGraph
 from orchestrator.local import CheckpointLookup, train_done, train_name
+from orchestrator.remote import last_metrics
 from orchestrator.store import Failure, Store
 
 
@@ -91,10 +92,13 @@ def matrix_state(
         kinds["train"].done += done
         if not done:
             failed(tr.id, "train")
-        ck_dir = Path(store.artifact_dir(CHECKPOINTS_DIR, tr.id))
         n = epochs[tr.id] if isinstance(epochs, dict) else epochs
         got = sum(checkpoint(tr.id, e) is not None for e in range(1, n + 1))
-        last = _last_metrics(ck_dir / METRICS_FILE) or {}
+        if store.local:
+            ck_dir = Path(store.artifact_dir(CHECKPOINTS_DIR, tr.id))
+            last = _last_metrics(ck_dir / METRICS_FILE) or {}
+        else:  # a remote store: its newest committed epoch's metrics
+            last = last_metrics(store, tr.id) or {}
         state.cells.append(
             CellState(
                 train_name(tr),

@@ -7,6 +7,14 @@ Layout under the root:
     ledger/<job-id>.json          failures (with traceback) and attempt counts
     damaged/...                   artefacts that failed their hash, moved aside
 
+A store on object storage (`s3://bucket/prefix`, see `orchestrator.objstore`) has no shared
+disk: datasets and checkpoints are published there by `orchestrator.staging` (files under
+`<dir>/attempts/<uuid>/`, visible once `<dir>/COMMIT.json` names them), as
+`datasets/<id>/` and `checkpoints/<train-id>/epoch_<N>/` (the checkpoint, its sidecar, its
+training state and the metrics so far), and read by workers through a node-local cache
+(`orchestrator.remote`). There a dataset or a checkpoint is done when its commit exists and
+names its files; a checkpoint's hash is the committed one.
+
 Completion is decided by what the store holds, never by a controller's memory: an
 evaluation is done when its Parquet file exists under its id and hashes to its sidecar, and
 that file only appears by an atomic rename of a complete temporary file (the sidecar written
@@ -50,6 +58,16 @@ from intact.contract import (
     checkpoint_name,
 )
 from intact.data.manifest import sha256_file, write_text_atomic
+from orchestrator.objstore import (
+    Destination,
+    Published,
+    StoreURIError,
+    display,
+    epoch_dir,
+    lock_path,
+    open_filesystem,
+)
+from orchestrator.staging import ATTEMPTS_DIR, COMMIT_FILE, read_commit
 
 
 @dataclass(frozen=True)
@@ -96,13 +114,20 @@ class Store:
         # damaged artefacts met so far: path -> why (moved aside when the store is writable)
         self.damaged: dict[str, str] = {}
         self._verified: dict[str, tuple[int, int, str]] = {}  # path -> (size, mtime, sha)
+        self._committed: dict[str, str] = {}  # remote checkpoint folder -> attempt checked
         text = str(root)
         if "://" not in text:
             text = str(Path(text).resolve())
-        self.fs, self.base = pafs.FileSystem.from_uri(text)
+        try:
+            self.fs, self.base = open_filesystem(text)
+        except StoreURIError as exc:
+            raise StoreError(f"store {exc}") from None
         self.root = text
+        self.local = isinstance(self.fs, pafs.LocalFileSystem)
         self._check_root()
-        if create:
+        if not self.local:
+            self._check_remote()
+        elif create:
             for sub in STORE_DIRS:
                 try:
                     self.fs.create_dir(self._p(sub), recursive=True)
@@ -122,6 +147,21 @@ class Store:
                     raise StoreError(f"store {self.root}: {what}; give a directory")
                 return
 
+    def _check_remote(self) -> None:
+        """A store on object storage must answer and its bucket must exist: one line naming
+        the problem now, rather than a traceback from the first job that writes."""
+        bucket = self.base.split("/", 1)[0]
+        try:
+            info = self.fs.get_file_info(bucket)
+        except OSError as exc:
+            why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise StoreError(f"store {display(self.root)}: cannot reach it: {why}") from None
+        if info.type == pafs.FileType.NotFound:
+            raise StoreError(
+                f"store {display(self.root)}: the bucket {bucket!r} does not exist; create it "
+                "first (intact never creates buckets)"
+            )
+
     def _p(self, *parts: str) -> str:
         return "/".join([self.base.rstrip("/"), *parts])
 
@@ -138,21 +178,88 @@ class Store:
             raise NotImplementedError(f"{self.root}: artifacts need a local store for now")
         return Path(self._p(kind, job_id))
 
+    def artefact_path(self, kind: str, job_id: str) -> str:
+        """A job's artefact folder as a path of the store's filesystem (any kind of store)."""
+        return self._p(kind, job_id)
+
+    def out_dir(self, kind: str, job_id: str) -> str | Destination:
+        """Where a job writes its artefacts: its folder (created) on a local store, a
+        `Destination` to publish to on a remote one (`orchestrator.remote` does)."""
+        if self.local:
+            return str(self.local_dir(kind, job_id))
+        return Destination(self.root, f"{kind}/{job_id}")
+
     def dataset_done(self, dataset_id: str) -> bool:
+        if not self.local:
+            return self.dataset_input(dataset_id) is not None
         d = Path(self._p(DATASETS_DIR, dataset_id))
         return (d / MANIFEST_FILE).exists() and (d / SUMS_FILE).exists()
 
-    def checkpoint(self, train_id: str, epoch: int) -> tuple[Path, str] | None:
+    def dataset_input(self, dataset_id: str) -> Path | Published | None:
+        """What a job reading a dataset is handed: its folder on a local store (whether
+        it is complete or not, as `dataset_done` says), its commit on a remote one (None
+        until it is published with a manifest and its sums)."""
+        if self.local:
+            return Path(self._p(DATASETS_DIR, dataset_id))
+        rel = f"{DATASETS_DIR}/{dataset_id}"
+        commit = read_commit(self.fs, self._p(rel))
+        if commit is None or not {MANIFEST_FILE, SUMS_FILE} <= set(commit.files):
+            return None
+        return Published(self.root, rel, commit)
+
+    def checkpoint(self, train_id: str, epoch: int) -> tuple[Path | Published, str] | None:
         """(path, sha256) of a finished epoch checkpoint whose bytes hash to its sidecar, or
         None. A checkpoint that does not (truncated, edited, a sidecar edited or empty) is
         damaged: never counted, moved aside when the store is writable, so its training
-        job runs again (and resumes from the last state that still checks out)."""
+        job runs again (and resumes from the last state that still checks out). On a remote
+        store: (its `Published` reference, the committed sha256), see `_remote_checkpoint`."""
+        if not self.local:
+            return self._remote_checkpoint(train_id, epoch)
         path = Path(self._p(CHECKPOINTS_DIR, train_id, checkpoint_name(epoch)))
         side = path.with_name(path.name + SHA256_SUFFIX)
         if not (path.exists() and side.exists()):
             return None
         digest = self._verify(path, side)
         return (path, digest) if digest else None
+
+    def _remote_checkpoint(self, train_id: str, epoch: int) -> tuple[Published, str] | None:
+        """A committed epoch whose checkpoint object exists at its committed size (one
+        listing per new commit; its bytes are hashed by the cache of whoever reads it). A
+        commit that lacks its checkpoint, or names an object that is gone or of another
+        size, is damaged: moved aside when writable, so training publishes the epoch again
+        (resuming from the last epoch still committed)."""
+        rel = f"{CHECKPOINTS_DIR}/{train_id}/{epoch_dir(epoch)}"
+        remote = self._p(rel)
+        commit = read_commit(self.fs, remote)
+        if commit is None:
+            return None
+        name = checkpoint_name(epoch)
+        entry = commit.files.get(name)
+        if entry is None:
+            self._damage_remote(remote, f"{rel}/{COMMIT_FILE} names no {name}")
+            return None
+        if self._committed.get(remote) != commit.attempt:
+            obj = f"{remote}/{ATTEMPTS_DIR}/{commit.attempt}/{name}"
+            info = self.fs.get_file_info(obj)
+            if info.type != pafs.FileType.File or info.size != entry.size:
+                self._damage_remote(remote, f"{rel}: the committed {name} is missing or cut")
+                return None
+            self._committed[remote] = commit.attempt
+        return Published(self.root, rel, commit, name), entry.sha256
+
+    def _damage_remote(self, remote_dir: str, why: str) -> None:
+        """A remote artefact that fails its checks: noted, and in a writable store its
+        commit object is moved under `damaged/` (the attempt's files stay where they are,
+        for inspection), so the artefact no longer exists and its job runs again."""
+        key = f"{remote_dir}/{COMMIT_FILE}"
+        self.damaged[key] = why
+        self._committed.pop(remote_dir, None)
+        if not self.writable:
+            return
+        stamp = time.strftime("%Y%m%dT%H%M%S") + f"-{uuid.uuid4().hex[:6]}"
+        rel = remote_dir[len(self.base.rstrip("/")) + 1 :]
+        with contextlib.suppress(FileNotFoundError):
+            self.fs.move(key, self._p(DAMAGED_DIR, rel, f"{COMMIT_FILE}.{stamp}"))
 
     def _verify(self, path: Path, side: Path) -> str | None:
         """The file's SHA-256 if it matches its sidecar (cached by size and mtime)."""
@@ -340,6 +447,30 @@ class Store:
     def _ledger(self, job_id: str) -> Path:
         return Path(self._p(LEDGER_DIR, f"{job_id}.json"))
 
+    def _write_ledger(self, job_id: str, text: str) -> None:
+        """Atomically: a rename on a local disk, one PUT (whole or absent) on object storage."""
+        if self.local:
+            write_text_atomic(self._ledger(job_id), text)
+            return
+        with self.fs.open_output_stream(self._p(LEDGER_DIR, f"{job_id}.json")) as out:
+            out.write(text.encode("utf-8"))
+
+    def _read_ledger(self, job_id: str) -> str:
+        """The entry's text; FileNotFoundError when there is none."""
+        if self.local:
+            return self._ledger(job_id).read_text()
+        try:
+            with self.fs.open_input_stream(self._p(LEDGER_DIR, f"{job_id}.json")) as f:
+                return f.read().decode("utf-8", "replace")
+        except FileNotFoundError:
+            raise
+        except OSError as exc:  # pyarrow's S3 reports a missing key as a plain OSError
+            if self.fs.get_file_info(self._p(LEDGER_DIR, f"{job_id}.json")).type == (
+                pafs.FileType.NotFound
+            ):
+                raise FileNotFoundError(job_id) from None
+            raise exc
+
     def record_failure(self, job_id: str, error: str, traceback: str) -> Failure:
         """Counts attempts across restarts; the latest error and traceback are kept. A
         ledger that cannot be written (a full disk) is said on stderr, never raised: the
@@ -347,9 +478,8 @@ class Store:
         prev = self.failure(job_id)
         f = Failure(job_id, (prev.attempts if prev else 0) + 1, error, traceback)
         try:
-            write_text_atomic(
-                self._ledger(job_id),
-                json.dumps({**f.__dict__, "time": time.time()}, sort_keys=True),
+            self._write_ledger(
+                job_id, json.dumps({**f.__dict__, "time": time.time()}, sort_keys=True)
             )
         except OSError as exc:
             print(
@@ -360,23 +490,26 @@ class Store:
     def failure(self, job_id: str) -> Failure | None:
         path = self._ledger(job_id)
         try:
-            d = json.loads(path.read_text())
+            d = json.loads(self._read_ledger(job_id))
             return Failure(d["job_id"], int(d["attempts"]), d["error"], d["traceback"])
         except FileNotFoundError:
             return None
         except (ValueError, KeyError, TypeError):  # a torn or edited ledger entry
-            self._damage([path], f"{path.name} is not a ledger entry")
+            if self.local:
+                self._damage([path], f"{path.name} is not a ledger entry")
+            else:
+                self.damaged[str(path)] = f"{path.name} is not a ledger entry"
             return None
 
     @contextmanager
     def lock(self) -> Iterator[None]:
         """Holds the store for one driver: a second `intact run` on the same store is
         refused while the first runs (an advisory `flock`, released by the kernel when the
-        holder dies, so a killed driver leaves no stale lock). Object stores: not yet."""
-        if not isinstance(self.fs, pafs.LocalFileSystem):
-            yield
-            return
-        path = Path(self._p(LOCK_FILE))
+        holder dies, so a killed driver leaves no stale lock). A store on object storage has
+        no disk to lock on: its lock is a local file keyed by the store's URI
+        (`objstore.lock_path`), so it keeps out a second driver on the same machine only;
+        run one driver per remote store."""
+        path = Path(self._p(LOCK_FILE)) if self.local else lock_path(self.root)
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             try:
@@ -396,12 +529,18 @@ class Store:
 
     def set_aside(self) -> list[Path]:
         """The files earlier runs moved under `damaged/`."""
+        if not self.local:
+            sel = pafs.FileSelector(self._p(DAMAGED_DIR), recursive=True, allow_not_found=True)
+            files = self.fs.get_file_info(sel)
+            return sorted(Path(i.path) for i in files if i.type == pafs.FileType.File)
         folder = Path(self._p(DAMAGED_DIR))
         return sorted(p for p in folder.rglob("*") if p.is_file()) if folder.is_dir() else []
 
     def clean_temporaries(self, older_than_s: float = 3600.0) -> int:
         """Removes the temporary files of writes that never finished (a killed process, a
         full disk) once they are older than any write in flight; returns how many."""
+        if not self.local:
+            return 0  # object stores: no temporaries of renames (a PUT is whole or absent)
         now = time.time()
         removed = 0
         for sub in (RECORDS_DIR, LEDGER_DIR):
@@ -418,4 +557,8 @@ class Store:
         return removed
 
     def clear_failure(self, job_id: str) -> None:
-        self._ledger(job_id).unlink(missing_ok=True)
+        if self.local:
+            self._ledger(job_id).unlink(missing_ok=True)
+            return
+        with contextlib.suppress(FileNotFoundError):
+            self.fs.delete_file(self._p(LEDGER_DIR, f"{job_id}.json"))

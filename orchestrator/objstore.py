@@ -1,0 +1,172 @@
+"""A store root given as a URI: the filesystem it names, opened so that a mistake costs one
+clear line in seconds, and the references a driver hands its workers instead of paths.
+
+`s3://bucket/prefix` reads its endpoint, region and credentials from the standard AWS
+environment (`AWS_ENDPOINT_URL_S3` or `AWS_ENDPOINT_URL`, `AWS_REGION` or
+`AWS_DEFAULT_REGION`, `AWS_ACCESS_KEY_ID`, `AWS_SECRET_ACCESS_KEY`, `AWS_SESSION_TOKEN`,
+`~/.aws/...`) or from URI query options (`?endpoint_override=host:port&scheme=http`, see
+`S3_OPTIONS`). pyarrow itself ignores `AWS_ENDPOINT_URL`, and its defaults retry an
+unreachable endpoint for many seconds, so both are set here: a short connect timeout and
+`retries` attempts (default 3).
+
+A path in a store on object storage means nothing to another machine, so the driver hands
+workers a `Destination` (where a job publishes) or a `Published` artefact (what a job
+reads: the store's URI, the artefact's folder and its commit); `orchestrator.remote` turns
+them into node-local files. Both pickle (Ray sends them to workers)."""
+
+from __future__ import annotations
+
+import functools
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import parse_qsl, urlsplit
+
+import pyarrow.fs as pafs
+
+from orchestrator.staging import ATTEMPTS_DIR, Commit
+
+# query options of an s3:// root -> how each is parsed
+S3_OPTIONS: dict[str, type] = {
+    "endpoint_override": str,
+    "scheme": str,
+    "region": str,
+    "access_key": str,
+    "secret_key": str,
+    "session_token": str,
+    "anonymous": bool,
+    "force_virtual_addressing": bool,
+    "allow_bucket_creation": bool,
+    "connect_timeout": float,
+    "retries": int,
+}
+CONNECT_TIMEOUT_S = 3.0
+RETRIES = 3
+
+
+class StoreURIError(ValueError):
+    """A store URI that cannot be opened as written (an unknown option, a bad value)."""
+
+
+def _flag(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes"):
+        return True
+    if text.lower() in ("0", "false", "no"):
+        return False
+    raise ValueError(f"not a boolean: {text!r}")
+
+
+def _s3(uri: str) -> tuple[pafs.FileSystem, str]:
+    parts = urlsplit(uri)
+    if not parts.netloc:
+        raise StoreURIError(f"{uri}: no bucket (write s3://bucket/prefix)")
+    opts: dict[str, object] = {}
+    for key, value in parse_qsl(parts.query, keep_blank_values=True):
+        kind = S3_OPTIONS.get(key)
+        if kind is None:
+            raise StoreURIError(f"{uri}: unknown option {key!r}; allowed: {sorted(S3_OPTIONS)}")
+        try:
+            opts[key] = _flag(value) if kind is bool else kind(value)
+        except ValueError as exc:
+            raise StoreURIError(f"{uri}: option {key}: {exc}") from None
+    endpoint = opts.pop("endpoint_override", None) or os.environ.get(
+        "AWS_ENDPOINT_URL_S3", os.environ.get("AWS_ENDPOINT_URL")
+    )
+    region = opts.pop("region", None) or os.environ.get(
+        "AWS_REGION", os.environ.get("AWS_DEFAULT_REGION", "us-east-1")
+    )
+    retries = int(opts.pop("retries", RETRIES))  # type: ignore[call-overload]
+    fs = pafs.S3FileSystem(
+        endpoint_override=endpoint or None,
+        region=region,
+        connect_timeout=float(opts.pop("connect_timeout", CONNECT_TIMEOUT_S)),  # type: ignore[arg-type]
+        retry_strategy=pafs.AwsStandardS3RetryStrategy(max_attempts=max(1, retries)),
+        **opts,  # type: ignore[arg-type]
+    )
+    return fs, f"{parts.netloc}/{parts.path.strip('/')}".rstrip("/")
+
+
+ENV_KEYS = ("AWS_ENDPOINT_URL_S3", "AWS_ENDPOINT_URL", "AWS_REGION", "AWS_DEFAULT_REGION")
+
+
+def open_filesystem(uri: str) -> tuple[pafs.FileSystem, str]:
+    """(filesystem, base path) of a store root: a local path or `file://` as pyarrow reads
+    it, `s3://` as described above, any other scheme as pyarrow's `from_uri` reads it.
+    Opened once per process, root and environment (a worker opens the root of every job it
+    runs)."""
+    return _open(uri, tuple(os.environ.get(k, "") for k in ENV_KEYS))
+
+
+@functools.lru_cache(maxsize=16)
+def _open(uri: str, _env: tuple[str, ...]) -> tuple[pafs.FileSystem, str]:
+    if uri.startswith("s3://"):
+        return _s3(uri)
+    try:
+        return pafs.FileSystem.from_uri(uri)
+    except (ValueError, OSError) as exc:
+        raise StoreURIError(f"{uri}: {exc}") from None
+
+
+def is_local(uri: str) -> bool:
+    return "://" not in uri or uri.startswith("file://")
+
+
+def display(uri: str) -> str:
+    """A store URI as it may be printed: without the query (it may carry credentials)."""
+    return uri.split("?", 1)[0]
+
+
+@dataclass(frozen=True)
+class Destination:
+    """Where a job on a store without a shared disk publishes its outputs: the folder
+    `path` (relative to the root) of the store at `store` (its URI)."""
+
+    store: str
+    path: str
+
+    def remote_dir(self) -> str:
+        return "/".join([open_filesystem(self.store)[1], self.path])
+
+    def __str__(self) -> str:
+        return f"{display(self.store).rstrip('/')}/{self.path}"
+
+
+@dataclass(frozen=True)
+class Published:
+    """A committed artefact on such a store: its folder, its commit, and `name` when the
+    reader wants one file of it (a checkpoint) rather than the folder (a dataset)."""
+
+    store: str
+    path: str
+    commit: Commit
+    name: str | None = None
+
+    def remote_dir(self) -> str:
+        return "/".join([open_filesystem(self.store)[1], self.path])
+
+    @property
+    def sha256(self) -> str | None:
+        return self.commit.files[self.name].sha256 if self.name else None
+
+    def __str__(self) -> str:
+        where = f"{display(self.store).rstrip('/')}/{self.path}"
+        if self.name is None:
+            return where
+        return f"{where}/{ATTEMPTS_DIR}/{self.commit.attempt}/{self.name}"
+
+
+def epoch_dir(epoch: int) -> str:
+    """`checkpoints/<train-id>/epoch_<N>/`: one published folder per epoch checkpoint."""
+    return f"epoch_{int(epoch)}"
+
+
+def lock_path(uri: str) -> Path:
+    """The local file a driver holds for a store that has no local disk to lock on."""
+    import hashlib
+    import tempfile
+
+    root = Path(os.environ.get("INTACT_CACHE") or Path(tempfile.gettempdir()) / "intact-cache")
+    key = hashlib.sha256(display(uri).encode()).hexdigest()[:24]
+    path = root / "locks" / f"{key}.lock"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path

@@ -1,0 +1,231 @@
+"""A matrix whose store is a bucket (moto's S3 server on 127.0.0.1): no file of the run is
+read from or written to a shared disk, and the records are those of the same matrix on a
+local store (same rows, successes and checkpoint hashes); a resume after an epoch's object
+is deleted trains that epoch only; a wrong endpoint or bucket is one line and exit 2."""
+
+from __future__ import annotations
+
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+import pyarrow.fs as pafs
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+from intact.presets import PRESETS
+from orchestrator.graph import expand_matrix
+from orchestrator.local import run_matrix
+from orchestrator.spec import LoadedMatrix, load_matrix
+from orchestrator.staging import ATTEMPTS_DIR, COMMIT_FILE, read_commit
+from orchestrator.store import DAMAGED_DIR, Store
+
+MATRIX = """\
+name: toy-s3
+tasks: [tworoom]
+train:
+  preset: toy
+  axes: {seed: [0], objective: [goal_intact]}
+  resources: {cpus: 1}
+eval:
+  epochs: all
+  eval_seed: [0]
+  episodes: 3
+  planners: {direct: {}, random: {}}
+  resources: {cpus: 1}
+"""
+RAN = {"dataset": 1, "train": 1, "evaluate": 4}  # 2 epochs x 2 planners
+TIMING = ("planning_ms",)  # the one column a rerun may change
+runner = CliRunner()
+
+
+def _matrix(folder: Path, store: str | None = None) -> LoadedMatrix:
+    path = folder / "toy-s3.yaml"
+    path.write_text(MATRIX + (f"store: {store}\n" if store else ""))
+    return load_matrix(path)
+
+
+def _rows(store: Store) -> list[dict[str, Any]]:
+    rows = [
+        {k: v for k, v in r.items() if k not in TIMING} for r in store.read_records().to_pylist()
+    ]
+    return sorted(rows, key=lambda r: (r["job_id"], r["episode"]))
+
+
+def _hashes(store: Store, loaded: LoadedMatrix) -> dict[tuple[str, int], str | None]:
+    graph = expand_matrix(loaded, "c0")
+    out = {}
+    for t in graph.trains:
+        for e in graph.epochs_of(t.id):
+            ck = store.checkpoint(t.id, e)
+            out[(t.id, e)] = ck[1] if ck else None
+    return out
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, toy_preset):
+    """The matrix on a local store: what the bucket's run must equal."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setitem(PRESETS, "toy", toy_preset)
+        root = tmp_path_factory.mktemp("local")
+        loaded = _matrix(root)
+        store = Store(root / "store")
+        rep = run_matrix(loaded, store, code="c0")
+        assert not rep.failed and rep.ran == RAN
+        return _rows(store), _hashes(store, loaded)
+
+
+@pytest.fixture
+def aws(s3_endpoint, monkeypatch, tmp_path, toy_preset):
+    """The standard AWS environment pointing at the moto server, a fresh bucket, and a
+    node-local cache under the test's folder; returns (filesystem, bucket)."""
+    monkeypatch.setitem(PRESETS, "toy", toy_preset)
+    monkeypatch.setenv("AWS_ACCESS_KEY_ID", "test")
+    monkeypatch.setenv("AWS_SECRET_ACCESS_KEY", "test")
+    monkeypatch.setenv("AWS_DEFAULT_REGION", "us-east-1")
+    monkeypatch.setenv("AWS_ENDPOINT_URL", s3_endpoint)
+    monkeypatch.setenv("INTACT_CACHE", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)  # a store path mangled into a local folder would land here
+    fs = pafs.S3FileSystem(endpoint_override=s3_endpoint, allow_bucket_creation=True)
+    bucket = f"b-{uuid.uuid4().hex[:12]}"
+    fs.create_dir(bucket)
+    return fs, bucket
+
+
+def _keys(fs: pafs.FileSystem, prefix: str) -> set[str]:
+    sel = pafs.FileSelector(prefix, recursive=True, allow_not_found=True)
+    return {
+        i.path[len(prefix) + 1 :] for i in fs.get_file_info(sel) if i.type == pafs.FileType.File
+    }
+
+
+def test_the_serial_executor_on_a_bucket_writes_what_a_local_store_holds(aws, reference, tmp_path):
+    fs, bucket = aws
+    uri = f"s3://{bucket}/stores/toy"
+    loaded = _matrix(tmp_path, uri)
+    store = Store(loaded.spec.store_path)
+    assert not store.local
+    rep = run_matrix(loaded, store, code="c0")
+    assert not rep.failed, [store.failure(f) for f in rep.failed]
+    assert rep.ran == RAN
+    ref_rows, ref_hashes = reference
+    assert _hashes(store, loaded) == ref_hashes and None not in ref_hashes.values()
+    assert _rows(store) == ref_rows and len(ref_rows) == 4 * 3
+    assert {r["checkpoint_sha256"] for r in ref_rows} == set(ref_hashes.values())
+
+    # every artefact is a commit in the bucket; nothing of the store is on a local disk
+    keys = _keys(fs, f"{bucket}/stores/toy")
+    (train,) = expand_matrix(loaded, "c0").trains
+    for folder in (f"checkpoints/{train.id}/epoch_1", f"checkpoints/{train.id}/epoch_2"):
+        commit = read_commit(fs, f"{bucket}/stores/toy/{folder}")
+        assert commit is not None and set(commit.files) == {
+            f"{folder[-7:]}.pt",
+            f"{folder[-7:]}.pt.sha256",
+            f"{folder[-7:]}.state.pt",
+            "metrics.jsonl",
+        }
+        assert f"{folder}/{COMMIT_FILE}" in keys
+    assert sum(k.startswith("records/") and k.endswith(".parquet") for k in keys) == 4
+    assert any(k.startswith("datasets/") and k.endswith("/manifest.json") for k in keys)
+    assert not any(p.name.startswith("s3") for p in tmp_path.iterdir())
+    nodes = sorted(p.name for p in (tmp_path / "cache").iterdir())
+    assert nodes == ["locks", "node-local"]  # the driver's lock; the serial "node"
+    assert not any((tmp_path / "cache" / "node-local" / "work").iterdir())  # cleaned up
+
+    again = run_matrix(loaded, Store(uri), code="c0")
+    assert sum(again.ran.values()) == 0 and again.skipped == RAN
+
+
+@pytest.fixture
+def finished(aws, tmp_path):
+    """A bucket holding the finished matrix, run under this code's identity (as the
+    console script runs and reads it)."""
+    from intact.provenance import code_identity
+
+    fs, bucket = aws
+    uri = f"s3://{bucket}/stores/toy"
+    loaded = _matrix(tmp_path, uri)
+    rep = run_matrix(loaded, Store(uri), code=code_identity())
+    assert rep.ran == RAN and not rep.failed
+    return fs, bucket, uri, loaded
+
+
+def test_a_deleted_epoch_object_retrains_that_epoch_only(finished, monkeypatch):
+    import intact.train
+    from intact.provenance import code_identity
+
+    fs, bucket, uri, loaded = finished
+    (train,) = expand_matrix(loaded, code_identity()).trains
+    base = f"{bucket}/stores/toy/checkpoints/{train.id}"
+    first = read_commit(fs, f"{base}/epoch_1")
+    second = read_commit(fs, f"{base}/epoch_2")
+    fs.delete_file(f"{base}/epoch_2/{ATTEMPTS_DIR}/{second.attempt}/epoch_2.pt")
+
+    # a read-only look sees the damage without repairing it
+    looking = Store(uri, create=False)
+    assert looking.checkpoint(train.id, 2) is None and looking.damaged
+    assert read_commit(fs, f"{base}/epoch_2") == second
+
+    saved: list[int] = []
+    real = intact.train.save_train_state
+
+    def spy(path: Path, **kw: Any) -> None:
+        saved.append(kw["epoch"])
+        real(path, **kw)
+
+    monkeypatch.setattr(intact.train, "save_train_state", spy)
+    store = Store(uri)
+    rep = run_matrix(loaded, store, code=code_identity())
+    assert not rep.failed and rep.ran == {"train": 1}
+    assert rep.skipped == {"dataset": 1, "evaluate": 4}  # the same bytes: the same evaluations
+    assert saved == [2]  # resumed from epoch 1's state, fetched from the bucket
+    assert read_commit(fs, f"{base}/epoch_1") == first  # not published again
+    again = read_commit(fs, f"{base}/epoch_2")
+    assert again.attempt != second.attempt
+    assert again.files["epoch_2.pt"] == second.files["epoch_2.pt"]
+    assert any(k.startswith(f"{DAMAGED_DIR}/") for k in _keys(fs, f"{bucket}/stores/toy"))
+
+
+def test_plan_and_status_read_the_bucket(finished, tmp_path):
+    fs, bucket, uri, loaded = finished
+    path = str(loaded.path)
+    res = runner.invoke(app, ["status", path])
+    assert res.exit_code == 0, res.output
+    assert f"store {uri}" in res.stdout
+    assert "goal_intact" in res.stdout and "2/2" in res.stdout and "6/6" in res.stdout
+    assert "not started" not in res.stdout
+    res = runner.invoke(app, ["plan", path])
+    assert res.exit_code == 0, res.output
+    assert "│ evaluate │    4 │    4 │      0 │      0 │" in res.stdout
+    # the same matrix pointed at an empty prefix of the bucket by --store: all to run
+    res = runner.invoke(app, ["plan", path, "--store", f"s3://{bucket}/elsewhere"])
+    assert res.exit_code == 0, res.output
+    assert "│ evaluate │    4 │    0 │      0 │      4 │" in res.stdout
+    assert f"store s3://{bucket}/elsewhere" in res.stdout
+    assert not any(p.name.startswith("s3") for p in tmp_path.iterdir())
+
+
+def test_an_unreachable_endpoint_or_a_missing_bucket_is_one_line_exit_2(aws, tmp_path):
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        closed = s.getsockname()[1]
+    loaded = _matrix(tmp_path)
+    cases = [
+        (f"s3://{aws[1]}-missing/p", "bucket", "does not exist"),
+        (f"s3://x/p?endpoint_override=127.0.0.1:{closed}&scheme=http", "cannot reach", "x/p"),
+        ("s3://x/p?nope=1", "unknown option 'nope'", "endpoint_override"),
+    ]
+    for command in ("plan", "status", "run"):
+        for uri, *said in cases:
+            t0 = time.monotonic()
+            local = ["--local"] if command == "run" else []
+            res = runner.invoke(app, [command, str(loaded.path), "--store", uri, *local])
+            assert time.monotonic() - t0 < 20, (command, uri)
+            assert res.exit_code == 2, (command, uri, res.output)
+            assert res.stdout == "" and len(res.stderr.strip().splitlines()) == 1, res.stderr
+            assert all(s in res.stderr for s in said), res.stderr
+    assert not any(p.name.startswith("s3") for p in tmp_path.iterdir())
