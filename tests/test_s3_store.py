@@ -140,15 +140,15 @@ def test_the_serial_executor_on_a_bucket_writes_what_a_local_store_holds(aws, re
 
 @pytest.fixture
 def finished(aws, tmp_path):
-    """A bucket holding the finished matrix, run under this code's identity (as the
-    console script runs and reads it)."""
-    from intact.provenance import code_identity
-
+    """A bucket holding the finished matrix, run by the console script (`store:` in the
+    matrix), which ends with the matrix's table read from the bucket."""
     fs, bucket = aws
     uri = f"s3://{bucket}/stores/toy"
     loaded = _matrix(tmp_path, uri)
-    rep = run_matrix(loaded, Store(uri), code=code_identity())
-    assert rep.ran == RAN and not rep.failed
+    res = runner.invoke(app, ["run", str(loaded.path), "--local", "--no-progress"])
+    assert res.exit_code == 0, res.output
+    assert f"ran {RAN}, already done {{}}, failed 0" in res.stdout
+    assert "direct" in res.stdout and "random" in res.stdout  # the table's planners
     return fs, bucket, uri, loaded
 
 
@@ -229,3 +229,85 @@ def test_an_unreachable_endpoint_or_a_missing_bucket_is_one_line_exit_2(aws, tmp
             assert res.stdout == "" and len(res.stderr.strip().splitlines()) == 1, res.stderr
             assert all(s in res.stderr for s in said), res.stderr
     assert not any(p.name.startswith("s3") for p in tmp_path.iterdir())
+
+
+def test_a_crashed_training_job_resumes_from_the_bucket_alone(
+    aws, reference, tmp_path, monkeypatch
+):
+    """A training job that dies after epoch 1 was published, then runs again on another
+    machine (a fresh node cache, no work folder): it fetches epoch 1 from the bucket and
+    trains epoch 2 only, and the matrix ends with the local store's records."""
+    import intact.train
+
+    fs, bucket = aws
+    uri = f"s3://{bucket}/stores/toy"
+    loaded = _matrix(tmp_path, uri)
+    real = intact.train.save_train_state
+    saved: list[int] = []
+
+    def dies_in_epoch_2(path: Path, **kw: Any) -> None:
+        if kw["epoch"] == 2:
+            raise RuntimeError("the worker died")
+        real(path, **kw)
+
+    monkeypatch.setattr(intact.train, "save_train_state", dies_in_epoch_2)
+    first = run_matrix(loaded, Store(uri), code="c0")
+    (train,) = expand_matrix(loaded, "c0").trains
+    assert first.failed == [train.id] and first.ran == {"dataset": 1, "evaluate": 2}
+    assert read_commit(fs, f"{bucket}/stores/toy/checkpoints/{train.id}/epoch_2") is None
+
+    def spy(path: Path, **kw: Any) -> None:
+        saved.append(kw["epoch"])
+        real(path, **kw)
+
+    monkeypatch.setattr(intact.train, "save_train_state", spy)
+    monkeypatch.setenv("INTACT_CACHE", str(tmp_path / "another-machine"))
+    second = run_matrix(loaded, Store(uri), code="c0")
+    assert not second.failed and second.ran == {"train": 1, "evaluate": 2}
+    assert saved == [2]
+    ref_rows, ref_hashes = reference
+    store = Store(uri)
+    assert _hashes(store, loaded) == ref_hashes and _rows(store) == ref_rows
+
+
+def test_a_two_node_ray_cluster_on_a_bucket_writes_what_a_local_store_holds(
+    aws, reference, tmp_path, monkeypatch, s3_endpoint
+):
+    """Two Ray nodes on 127.0.0.1 sharing nothing but the bucket, whose endpoint this time
+    travels in the store URI (the workers read the credentials from their environment)."""
+    import os
+
+    ray = pytest.importorskip("ray")
+    from ray.cluster_utils import Cluster
+
+    from orchestrator.ray_exec import run_matrix_ray
+
+    fs, bucket = aws
+    monkeypatch.delenv("AWS_ENDPOINT_URL")
+    host = s3_endpoint.split("://", 1)[1]
+    uri = f"s3://{bucket}/stores/toy?endpoint_override={host}&scheme=http"
+    loaded = _matrix(tmp_path, uri)
+    assert loaded.spec.store_path == uri
+    cluster = Cluster(
+        initialize_head=True,
+        head_node_args={"num_cpus": 1, "node_ip_address": "127.0.0.1", "include_dashboard": False},
+    )
+    cluster.add_node(num_cpus=1, node_ip_address="127.0.0.1")
+    try:
+        ray.init(address=cluster.address, log_to_driver=False)
+        nodes = {n["NodeID"] for n in ray.nodes() if n["Alive"]}
+        assert len(nodes) == 2
+        store = Store(uri)
+        rep = run_matrix_ray(loaded, store, code="c0")
+        assert not rep.failed, [store.failure(f) for f in rep.failed]
+        assert rep.ran == RAN
+        ref_rows, ref_hashes = reference
+        assert _hashes(store, loaded) == ref_hashes and _rows(store) == ref_rows
+        used = {p.name[len("node-") :] for p in (tmp_path / "cache").glob("node-*")}
+        assert used and used <= nodes  # each worker's cache is its own node's
+        again = run_matrix_ray(loaded, Store(uri), code="c0")
+        assert sum(again.ran.values()) == 0 and again.skipped == RAN
+    finally:
+        ray.shutdown()
+        cluster.shutdown()
+        os.environ.pop("RAY_ADDRESS", None)
