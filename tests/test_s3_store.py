@@ -311,3 +311,18 @@ def test_a_two_node_ray_cluster_on_a_bucket_writes_what_a_local_store_holds(
         ray.shutdown()
         cluster.shutdown()
         os.environ.pop("RAY_ADDRESS", None)
+
+
+def test_a_second_driver_on_the_same_bucket_prefix_is_refused(aws):
+    """The lock of a remote store: a local file keyed by its URI (one machine's drivers)."""
+    from orchestrator.store import StoreError
+
+    _, bucket = aws
+    uri = f"s3://{bucket}/stores/toy"
+    with Store(uri).lock():
+        with pytest.raises(StoreError, match="in use by another run"), Store(uri).lock():
+            pass
+        with Store(f"s3://{bucket}/stores/other").lock():
+            pass  # another prefix is another store
+    with Store(uri).lock():
+        pass  # released with its holder
