@@ -266,8 +266,14 @@ def conform(table: pa.Table, job_id: str | None = None) -> pa.Table:
 
 def matrix_hash(loaded: LoadedMatrix) -> str:
     """A short hash of a matrix's loaded spec (every block, after includes and defaults),
-    so records tell which version of a matrix file wrote them."""
-    specs = [b.spec.model_dump(mode="json") for b in loaded.blocks]
+    so records tell which version of a matrix file wrote them. Where it ran (`store`,
+    `executor`, `tracking`) is left out: the same matrix on a laptop and on a cluster, on a
+    local store or a bucket, is one matrix."""
+    where = {"store", "executor", "tracking"}
+    specs = [
+        {k: v for k, v in b.spec.model_dump(mode="json").items() if k not in where}
+        for b in loaded.blocks
+    ]
     text = json.dumps(specs, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 

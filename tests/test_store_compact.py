@@ -516,3 +516,7 @@ def test_the_executors_record_the_matrix_name_and_a_hash_of_its_spec(tmp_path):
     other = open_matrix(matrix_file(tmp_path, "a", 1, tmp_path / "s"), None)
     assert matrix_identity(again.loaded) == matrix_identity(a.loaded)
     assert matrix_identity(other.loaded)["matrix_hash"] != meta["matrix_hash"]
+    # where it runs is not what it is: the same matrix on another store has the same hash
+    (tmp_path / "elsewhere").mkdir()
+    moved = open_matrix(matrix_file(tmp_path / "elsewhere", "a", 0, tmp_path / "s2"), None)
+    assert matrix_identity(moved.loaded) == matrix_identity(a.loaded)
