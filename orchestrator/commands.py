@@ -75,11 +75,11 @@ def open_matrix(matrix: Path, store: str | Path | None) -> Opened:
 class StoreMatrices:
     """The results room's `MatrixSource`: a matrix's records and cells, read from its store."""
 
-    def records(self, matrix: Path, store: str | Path | None) -> MatrixRecords:
+    def records(self, matrix: Path, store: str | None) -> MatrixRecords:
         o = open_matrix(matrix, store)
         return matrix_records(o)
 
-    def cells(self, matrix: Path, store: str | Path | None) -> list[tuple[str, int, Path]]:
+    def cells(self, matrix: Path, store: str | None) -> list[tuple[str, int, Path]]:
         from orchestrator.remote import metrics_file
 
         o = open_matrix(matrix, store)
@@ -97,7 +97,8 @@ def matrix_records(o: Opened) -> MatrixRecords:
 
     st = o.store
     about = [f"matrix `{o.loaded.spec.name}` ({o.loaded.path})", f"store `{st.root}`"]
-    report_dir = Path(st.root) / REPORT_DIR
+    # a report is files to open: beside a local store, in ./report/<matrix> for a bucket
+    report_dir = Path(st.root) / REPORT_DIR if st.local else Path(REPORT_DIR) / o.loaded.spec.name
     done = st.done_evals()
     ids = matrix_eval_ids(o.graph, st, o.code) & done
     if not ids:

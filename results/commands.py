@@ -40,14 +40,18 @@ class MatrixRecords(Protocol):
 class MatrixSource(Protocol):
     """What the analysis needs of a matrix; the orchestrator provides it."""
 
-    def records(self, matrix: Path, store: Path | None) -> MatrixRecords: ...
+    def records(self, matrix: Path, store: str | None) -> MatrixRecords: ...
 
-    def cells(self, matrix: Path, store: Path | None) -> list[tuple[str, int, Path]]:
+    def cells(self, matrix: Path, store: str | None) -> list[tuple[str, int, Path]]:
         """(objective, training seed, metrics file) of every training cell."""
         ...
 
 
-StoreOpt = Annotated[Path | None, typer.Option(help="Store directory (default: the matrix's).")]
+# a string, not a Path: a store may be a URI (s3://bucket/prefix), which Path would mangle
+StoreOpt = Annotated[
+    str | None,
+    typer.Option(help="Store directory or s3:// URI (default: the matrix's)."),
+]
 SourceArg = Annotated[
     Path,
     typer.Argument(
@@ -78,7 +82,7 @@ class Loaded:
     empty_reason: str = ""
 
 
-def load_source(source: Path, store: Path | None, matrices: MatrixSource) -> Loaded:
+def load_source(source: Path, store: str | None, matrices: MatrixSource) -> Loaded:
     """A matrix's records from its store, or any records file or directory, checked
     (`Results.check`: every problem at once)."""
     if is_matrix(source):
@@ -169,7 +173,7 @@ def print_tables(
         emit(render(t, fmt), t.warnings, fmt)
 
 
-def matrix_table(matrices: MatrixSource, matrix: Path, store: Path | None) -> None:
+def matrix_table(matrices: MatrixSource, matrix: Path, store: str | None) -> None:
     """The success table a matrix run ends with (the one `intact results table` prints)."""
     got = load_source(matrix, store, matrices)
     if got.results is None:
@@ -185,7 +189,7 @@ def build(matrices: MatrixSource) -> typer.Typer:
         help="Tables, paired tests, correlations, plots and reports from per-episode records.",
     )
 
-    def records_or_exit(source: Path, store: Path | None, *, empty_code: int) -> Loaded:
+    def records_or_exit(source: Path, store: str | None, *, empty_code: int) -> Loaded:
         got = load_source(source, store, matrices)
         if got.results is None:
             typer.echo(got.empty_reason)
@@ -347,7 +351,10 @@ def build(matrices: MatrixSource) -> typer.Typer:
         source: SourceArg,
         store: StoreOpt = None,
         out: Annotated[
-            Path | None, typer.Option(help="Output folder (default: <store>/report).")
+            Path | None,
+            typer.Option(
+                help="Output folder (default: <store>/report; ./report/<matrix> for a bucket)."
+            ),
         ] = None,
         title: Annotated[str | None, typer.Option(help="The report's title.")] = None,
         filter: FilterOpt = None,

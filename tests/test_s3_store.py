@@ -204,6 +204,11 @@ def test_plan_and_status_read_the_bucket(finished, tmp_path):
     assert res.exit_code == 0, res.output
     assert "│ evaluate │    4 │    0 │      0 │      4 │" in res.stdout
     assert f"store s3://{bucket}/elsewhere" in res.stdout
+    # the results room reads the bucket through the matrix, --store a URI too
+    for extra in ([], ["--store", uri]):
+        res = runner.invoke(app, ["results", "table", path, "--format", "csv", *extra])
+        assert res.exit_code == 0, res.output
+        assert "goal_intact,direct" in res.stdout.replace(" ", ""), res.stdout
     assert not any(p.name.startswith("s3") for p in tmp_path.iterdir())
 
 
