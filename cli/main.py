@@ -3,7 +3,7 @@ the one error path; it holds no logic of its own.
 
 - `data` (science only) comes from `intact.commands`;
 - `run`, `plan`, `status` come from `orchestrator.commands`, `store compact` and `store gc`
-  from `orchestrator.store_commands`;
+  from `orchestrator.store_commands`, `submit` from `orchestrator.submit`;
 - `results ...` comes from `results.commands`, reading matrices through the orchestrator's
   store (the analysis room never imports the orchestrator).
 
@@ -23,7 +23,7 @@ from rich.console import Console
 
 from intact import commands as science
 from orchestrator import commands as matrices
-from orchestrator import store_commands
+from orchestrator import store_commands, submit
 from orchestrator.spec import MatrixError
 from orchestrator.store import StoreError
 from results import ResultsError
@@ -124,6 +124,7 @@ matrices.register(
 )
 app.add_typer(analysis.build(_matrix_source), name="results")
 app.add_typer(store_commands.build(console), name="store")
+submit.register(app, console)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
