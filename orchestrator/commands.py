@@ -18,7 +18,7 @@ from rich.console import Console
 from rich.table import Table
 
 from intact.contract import REPORT_DIR
-from orchestrator.graph import JobGraph, dataset_inputs, expand_matrix
+from orchestrator.graph import JobGraph, expand_matrix, steps_per_epoch
 from orchestrator.resolve import ResolvedMatrix
 from orchestrator.spec import LoadedMatrix, load_matrix
 from orchestrator.status import MatrixState, matrix_state
@@ -159,12 +159,7 @@ def estimates(o: Opened, state: MatrixState) -> dict[str, float | None]:
     done_cells = {c.train_id: c for c in state.cells}
     for tr in o.graph.trains:
         m = o.loaded.blocks[tr.block]
-        tasks = list(dataset_inputs(tr))
-        task_rows = [costs.rows(t, m.data[t].episodes, m.data[t].max_steps) for t in tasks]
-        per_epoch = costs.steps_per_epoch(
-            task_rows, [m.data[t].episodes for t in tasks], m.train.frames, m.train.batch_size,
-            m.train.max_steps_per_epoch,
-        )  # fmt: skip
+        per_epoch = steps_per_epoch(m, tr)
         cell = done_cells.get(tr.id)
         left = m.train.epochs - (cell.epochs_done if cell else 0)
         if not (cell and cell.done) and left > 0:

@@ -311,3 +311,28 @@ def _eval_slots(
             EvalSlot(tr.id, c["epoch"], e_cfg, spec.eval.resources, combo, cost=cost, block=block)
         )
     return evals
+
+
+def steps_per_epoch(m: ResolvedMatrix, train: Job) -> int:
+    """The optimiser steps of one epoch of a training job, from its data sizes
+    (`intact.costs`): what its cost estimate and its place in the queue rest on."""
+    from intact import costs
+
+    tasks = list(dataset_inputs(train))
+    task_rows = [costs.rows(t, m.data[t].episodes, m.data[t].max_steps) for t in tasks]
+    return costs.steps_per_epoch(
+        task_rows, [m.data[t].episodes for t in tasks], m.train.frames, m.train.batch_size,
+        m.train.max_steps_per_epoch,
+    )  # fmt: skip
+
+
+def longest_first(graph: JobGraph, blocks: tuple[ResolvedMatrix, ...]) -> list[Job]:
+    """The training jobs, the most optimiser steps first (stable otherwise): started in
+    this order, the longest cells do not run alone at the end while the cores idle (the
+    longest-processing-time rule; the evaluations are queued the same way)."""
+
+    def steps(t: Job) -> int:
+        m = blocks[t.block]
+        return steps_per_epoch(m, t) * m.train.epochs
+
+    return sorted(graph.trains, key=steps, reverse=True)

@@ -35,6 +35,7 @@ from orchestrator.graph import (  # noqa: E402
     JobGraph,
     dataset_inputs,
     expand_matrix,
+    longest_first,
     torch_threads,
 )
 from orchestrator.local import (  # noqa: E402
@@ -302,7 +303,7 @@ def _run_once(
 
     # 2. training cells as actors; an epoch's evaluations go out as soon as its checkpoint lands
     tails: dict[str, tuple[Job, remote.MetricsTail | remote.CommittedMetrics]] = {}
-    for tr in graph.trains:
+    for tr in longest_first(graph, loaded.blocks):
         if any(i in report.failed for i in dataset_inputs(tr).values()):
             continue
         if train_done(graph, tr, store):

@@ -80,3 +80,20 @@ def test_only_rules_and_epoch_lists(tmp_path):
     assert {e.epoch for e in g.evals} == {2, 3}
     # goal_intact: 2 seeds x 2 epochs x 2 planners x 3; lewm has neither (except rules)
     assert len(g.evals) == 2 * 2 * 2 * 3
+
+
+def test_training_cells_start_longest_first():
+    """The four-task laptop matrix: PushT's 5,400-step cells first, Cube's 954-step last,
+    each task's cells in the matrix's order (the sort is stable)."""
+    from pathlib import Path
+
+    from orchestrator.graph import expand_matrix, longest_first
+    from orchestrator.spec import load_matrix
+
+    loaded = load_matrix(Path(__file__).parent.parent / "matrices" / "laptop-4task.yaml")
+    graph = expand_matrix(loaded, "c0")
+    order = [t.axes["task"] for t in longest_first(graph, loaded.blocks)]
+    assert order[:4] == ["pusht"] * 4 and order[-4:] == ["cube"] * 4
+    assert sorted(order) == sorted(t.axes["task"] for t in graph.trains)
+    pusht = [t for t in longest_first(graph, loaded.blocks) if t.axes["task"] == "pusht"]
+    assert pusht == [t for t in graph.trains if t.axes["task"] == "pusht"]
