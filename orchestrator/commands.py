@@ -203,6 +203,10 @@ def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
         ] = None,
         local: Annotated[bool, typer.Option(help="Serial in-process executor, no Ray.")] = False,
         progress: Annotated[bool, typer.Option(help="Progress bars per stage with an ETA.")] = True,
+        wait_for_store: Annotated[
+            float,
+            typer.Option(help="Seconds to wait for another run to release the store."),
+        ] = 0.0,
     ) -> None:
         """Run what the store does not hold yet: on Ray (a local one on 127.0.0.1 unless an
         address is given), or serially in-process with --local. Interrupt at any time: what
@@ -233,7 +237,9 @@ def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
         st.clean_folded()  # what a compaction stopped before its deletions left
         try:
             with prog.running():
-                rep = run_matrix(loaded, st, _code(), progress=prog, tracker=tracker)
+                rep = run_matrix(
+                    loaded, st, _code(), progress=prog, tracker=tracker, lock_wait_s=wait_for_store
+                )
         except KeyboardInterrupt:
             console.print(
                 "[yellow]interrupted[/]: finished jobs are in the store; run the same command "

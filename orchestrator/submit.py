@@ -16,6 +16,8 @@ from __future__ import annotations
 import hashlib
 import re
 import shlex
+import shutil
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -81,7 +83,9 @@ def prepare(matrix: Path, store: str | None, cwd: Path) -> Submission:
             str(matrix), None, "<file>", f"must lie under the working directory {cwd} (it is "
             "what the job uploads)"
         ) from None  # fmt: skip
-    args = ["intact", "run", rel.as_posix(), "--no-progress"]
+    # a retry may start while a stopped attempt's driver is still exiting: it waits for the
+    # store instead of failing on its lock
+    args = ["intact", "run", rel.as_posix(), "--no-progress", "--wait-for-store", "300"]
     if store:
         args += ["--store", store]
     base = submission_id(loaded.spec.name, matrix_hash(loaded), where)
@@ -97,17 +101,32 @@ def submit(client: Any, job: Submission, extra_env: dict[str, str]) -> Submitted
             return Submitted(sid, status, new=False)
         attempt += 1
         sid = f"{job.base_id}-{attempt}"
-    client.submit_job(
-        entrypoint=job.entrypoint,
-        submission_id=sid,
-        runtime_env={
-            "working_dir": str(job.cwd),
-            "excludes": EXCLUDES,
-            "env_vars": {**ENV_VARS, **extra_env},
-        },
-        metadata={"intact.matrix": job.matrix, "intact.store": job.store},
-    )
+    with tempfile.TemporaryDirectory(prefix="intact-submit-") as tmp:
+        client.submit_job(
+            entrypoint=job.entrypoint,
+            submission_id=sid,
+            runtime_env={
+                "working_dir": str(_package(job.cwd, Path(tmp), sid)),
+                "env_vars": {**ENV_VARS, **extra_env},
+            },
+            metadata={"intact.matrix": job.matrix, "intact.store": job.store},
+        )  # uploads the package before it returns
     return Submitted(sid, "PENDING", new=True)
+
+
+def _package(cwd: Path, tmp: Path, sid: str) -> Path:
+    """A copy of the working directory (without `EXCLUDES`) marked with the submission id.
+
+    Ray names an uploaded working directory by its content and drops the package when the
+    last job using it ends; a retry with the same content right after a stopped attempt
+    would find the name, skip the upload and then lose the package under it (its tasks
+    fail to set up their runtime environment). The marker makes each attempt's package its
+    own."""
+    dest = tmp / "job"
+    patterns = [e.removeprefix("**/") for e in EXCLUDES]
+    shutil.copytree(cwd, dest, ignore=shutil.ignore_patterns(*patterns), symlinks=True)
+    (dest / ".intact-submission").write_text(sid + "\n", encoding="utf-8")
+    return dest
 
 
 def register(app: typer.Typer, console: Console) -> None:

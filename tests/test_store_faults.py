@@ -224,3 +224,34 @@ def test_a_recent_file_is_not_trusted_to_the_index(tmp_path):
     assert store.done_evals() == {"evaluate-a"}
     index = tmp_path / "records" / ".verified"
     assert not index.exists() or index.read_text() == ""
+
+
+def test_a_second_driver_may_wait_for_the_store(tmp_path):
+    """`wait_s`: a run that starts while another is ending (a stopped job's driver still
+    exiting) takes the store once it is free; without waiting it is refused at once."""
+    import subprocess
+    import sys
+    import time
+
+    from orchestrator.store import StoreError
+
+    code = (
+        "import sys, time; sys.path.insert(0, sys.argv[2]); from orchestrator.store import "
+        "Store; s = Store(sys.argv[1]); l = s.lock(); l.__enter__(); print('held', flush=True); "
+        "time.sleep(1.5)"
+    )
+    root = str(Path(__file__).resolve().parent.parent)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code, str(tmp_path), root], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "held"
+        with pytest.raises(StoreError, match="in use"), Store(tmp_path).lock():
+            pass
+        t0 = time.monotonic()
+        with Store(tmp_path).lock(wait_s=60):
+            assert proc.poll() is not None  # taken only once the holder was gone
+        assert time.monotonic() - t0 < 60
+    finally:
+        proc.kill()
+        proc.wait(timeout=10)

@@ -1,6 +1,6 @@
 """`intact submit` against a real Ray Jobs API (a local Ray with its dashboard on
 127.0.0.1): the matrix runs as a job and lands in its store, a second submit starts nothing,
-a stopped job's resubmission is a new attempt that resumes, and bad input exits 2."""
+a retry after a failed or stopped attempt is the next attempt id, and bad input exits 2."""
 
 from __future__ import annotations
 
@@ -73,10 +73,10 @@ def _wait(client, sid: str, timeout: float = 300.0) -> str:
         if status.is_terminal():
             return str(status.value)
         time.sleep(0.5)
-    raise AssertionError(f"{sid} still {status} after {timeout} s")
+    raise AssertionError(f"{sid} still {status} after {timeout} s:\n{client.get_job_logs(sid)}")
 
 
-def test_a_matrix_is_submitted_once_and_a_stopped_job_resumes_as_a_new_attempt(
+def test_a_matrix_runs_as_one_job_and_a_second_submit_starts_nothing(
     jobs_api, tmp_path, monkeypatch
 ):
     url, client = jobs_api
@@ -89,25 +89,56 @@ def test_a_matrix_is_submitted_once_and_a_stopped_job_resumes_as_a_new_attempt(
     res = runner.invoke(app, ["submit", "m.yaml", "--address", url])
     assert res.exit_code == 0, res.output
     assert res.stdout.startswith("submitted: intact-submitted-")
-    first = res.stdout.split()[1]
-    client.stop_job(first)
-    assert _wait(client, first) == "STOPPED"
-
+    sid = res.stdout.split()[1]
+    res = runner.invoke(app, ["submit", "m.yaml", "--address", url])  # while it runs, or after
+    assert res.exit_code == 0 and f": {sid}" in res.stdout and "already submitted" in res.stdout
+    assert _wait(client, sid) == "SUCCEEDED", client.get_job_logs(sid)[-3000:]
+    assert "ran {" in client.get_job_logs(sid)
     res = runner.invoke(app, ["submit", "m.yaml", "--address", url])
-    assert res.exit_code == 0, res.output
-    second = res.stdout.split()[1]
-    assert second == f"{first}-2", res.stdout
-    assert _wait(client, second) == "SUCCEEDED", client.get_job_logs(second)[-3000:]
-    assert "ran {" in client.get_job_logs(second)
-
-    # the same matrix again: nothing new is started, the finished job is reported
-    res = runner.invoke(app, ["submit", "m.yaml", "--address", url])
-    assert res.exit_code == 0 and f"already submitted (succeeded): {second}" in res.stdout
+    assert res.exit_code == 0 and f"already submitted (succeeded): {sid}" in res.stdout
     submitted = {j.submission_id for j in client.list_jobs()} - {None}  # None: this driver
-    assert submitted == {first, second}
+    assert submitted == {sid}
     assert len(Store(store, create=False).done_evals()) == 2
     res = runner.invoke(app, ["status", "m.yaml"])
     assert res.exit_code == 0 and "│ evaluate │    2 │    2 │" in res.stdout, res.stdout
+
+
+class _Jobs:
+    """A Jobs API that knows some submission ids with their statuses."""
+
+    def __init__(self, statuses: dict[str, str]) -> None:
+        self.statuses = dict(statuses)
+        self.submitted: list[dict] = []
+
+    def get_job_status(self, sid: str):
+        from ray.job_submission import JobStatus
+
+        if sid not in self.statuses:
+            raise RuntimeError(f"Request failed with status code 404: Job {sid} does not exist.")
+        return JobStatus(self.statuses[sid])
+
+    def submit_job(self, **kw):
+        self.submitted.append(kw)
+        self.statuses[kw["submission_id"]] = "PENDING"
+        return kw["submission_id"]
+
+
+def test_after_a_failed_or_stopped_attempt_the_next_one_is_submitted(tmp_path):
+    """A retry after attempts that ended without success is `<id>-<n>` and waits for the
+    store (the last attempt's driver may still be exiting); a running one is left alone."""
+    from orchestrator.submit import prepare, submit
+
+    (tmp_path / "m.yaml").write_text(MATRIX.format(store=tmp_path / "store"))
+    job = prepare(tmp_path / "m.yaml", None, tmp_path)
+    assert "--wait-for-store" in job.entrypoint
+    jobs = _Jobs({job.base_id: "FAILED", f"{job.base_id}-2": "STOPPED"})
+    got = submit(jobs, job, {"A": "1"})
+    assert got.new and got.submission_id == f"{job.base_id}-3"
+    (call,) = jobs.submitted
+    assert call["runtime_env"]["env_vars"]["A"] == "1"
+    again = submit(jobs, job, {})
+    assert not again.new and again.submission_id == f"{job.base_id}-3"
+    assert len(jobs.submitted) == 1
 
 
 def test_bad_submissions_exit_2_and_submit_nothing(tmp_path, monkeypatch):
