@@ -70,9 +70,14 @@ class MetricsTail:
 
     @property
     def fraction(self) -> float:
-        if not self.last or not self.last.get("total_steps"):
-            return 0.0
-        return min(1.0, float(self.last["step"]) / float(self.last["total_steps"]))
+        return step_fraction(self.last)
+
+
+def step_fraction(last: dict[str, Any] | None) -> float:
+    """A cell's progress from its latest metrics row: step over total steps, at most 1."""
+    if not last or not last.get("total_steps"):
+        return 0.0
+    return min(1.0, float(last["step"]) / float(last["total_steps"]))
 
 
 class RunProgress:

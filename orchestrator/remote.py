@@ -45,7 +45,7 @@ from intact.contract import (
     state_name,
 )
 from intact.data.manifest import sha256_file
-from orchestrator.monitor import MetricsTail
+from orchestrator.monitor import MetricsTail, step_fraction
 from orchestrator.objstore import Destination, Published, epoch_dir, open_filesystem
 from orchestrator.staging import ATTEMPTS_DIR, Cache, Commit, StagingError, publish, read_commit
 
@@ -364,9 +364,7 @@ class CommittedMetrics:
 
     @property
     def fraction(self) -> float:
-        if not self.last or not self.last.get("total_steps"):
-            return 0.0
-        return min(1.0, float(self.last["step"]) / float(self.last["total_steps"]))
+        return step_fraction(self.last)
 
 
 def metrics_tail(store: Store, train_id: str) -> MetricsTail | CommittedMetrics:
