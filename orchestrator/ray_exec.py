@@ -190,31 +190,30 @@ def run_matrix_ray(
         for attempt in range(node_restarts + 1):
             start_ray(spec.executor.ray.address, spec.executor.ray.num_cpus)
             report = RunReport()
+            lost: NodeLost | None = None
             try:
                 _run_once(loaded, graph, store, code, say, prog, trk, report)
-            except NodeLost as lost:
+            except NodeLost as exc:
+                lost = exc
                 _shutdown()
-                total.ran.update(report.ran)
-                if attempt == 0:
-                    total.skipped = report.skipped
-                remote = bool(spec.executor.ray.address or os.environ.get("RAY_ADDRESS"))
-                where = "Ray cluster" if remote else "local Ray node"
-                if attempt == node_restarts:
-                    raise NodeLost(
-                        f"the {where} was lost {attempt + 1} times ({lost}); finished jobs "
-                        "are in the store, run the same command again to resume"
-                    ) from None
-                say(
-                    f"[yellow]the {where} was lost[/] ({lost}); "
-                    f"{'reconnecting' if remote else 'restarting it'} "
-                    f"({attempt + 1} of {node_restarts}) and going on"
-                )
-                continue
             total.ran.update(report.ran)
             if attempt == 0:
-                total.skipped = report.skipped
-            total.failed, total.blocked = report.failed, report.blocked
-            return total
+                total.skipped = report.skipped  # what was done before the run began
+            if lost is None:
+                total.failed, total.blocked = report.failed, report.blocked
+                return total
+            remote = bool(spec.executor.ray.address or os.environ.get("RAY_ADDRESS"))
+            where = "Ray cluster" if remote else "local Ray node"
+            if attempt == node_restarts:
+                raise NodeLost(
+                    f"the {where} was lost {attempt + 1} times ({lost}); finished jobs "
+                    "are in the store, run the same command again to resume"
+                ) from None
+            say(
+                f"[yellow]the {where} was lost[/] ({lost}); "
+                f"{'reconnecting' if remote else 'restarting it'} "
+                f"({attempt + 1} of {node_restarts}) and going on"
+            )
     finally:
         trk.close()
     raise AssertionError("unreachable")

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import pyarrow.fs as pafs
 
+from intact.data.manifest import sha256_file
+
 COMMIT_FILE = "COMMIT.json"
 ATTEMPTS_DIR = "attempts"
 CHUNK = 1 << 20
@@ -64,13 +66,7 @@ def _join(*parts: str) -> str:
 
 
 def _hash_file(path: Path) -> Entry:
-    h = hashlib.sha256()
-    size = 0
-    with path.open("rb") as f:
-        while block := f.read(CHUNK):
-            h.update(block)
-            size += len(block)
-    return Entry(h.hexdigest(), size)
+    return Entry(sha256_file(path), path.stat().st_size)
 
 
 def publish(fs: pafs.FileSystem, remote_dir: str, files: dict[str, Path]) -> Commit:

@@ -170,21 +170,28 @@ def test_a_second_driver_is_refused_while_the_first_holds_the_store(tmp_path):
         pass
 
 
-def test_a_killed_driver_leaves_no_stale_lock(tmp_path):
+def _hold_lock(store: Path, seconds: float):
+    """Another process holding the store's lock for `seconds` (then exiting); returns once
+    it holds it."""
     import subprocess
     import sys
 
     code = (
         "import sys, time; sys.path.insert(0, sys.argv[2]); from orchestrator.store import "
         "Store; s = Store(sys.argv[1]); l = s.lock(); l.__enter__(); print('held', flush=True); "
-        "time.sleep(60)"
+        f"time.sleep({seconds})"
     )
     root = str(Path(__file__).resolve().parent.parent)
     proc = subprocess.Popen(
-        [sys.executable, "-c", code, str(tmp_path), root], stdout=subprocess.PIPE, text=True
+        [sys.executable, "-c", code, str(store), root], stdout=subprocess.PIPE, text=True
     )
+    assert proc.stdout is not None and proc.stdout.readline().strip() == "held"
+    return proc
+
+
+def test_a_killed_driver_leaves_no_stale_lock(tmp_path):
+    proc = _hold_lock(tmp_path, 60)
     try:
-        assert proc.stdout is not None and proc.stdout.readline().strip() == "held"
         from orchestrator.store import StoreError
 
         with pytest.raises(StoreError, match="in use"), Store(tmp_path).lock():
@@ -229,23 +236,12 @@ def test_a_recent_file_is_not_trusted_to_the_index(tmp_path):
 def test_a_second_driver_may_wait_for_the_store(tmp_path):
     """`wait_s`: a run that starts while another is ending (a stopped job's driver still
     exiting) takes the store once it is free; without waiting it is refused at once."""
-    import subprocess
-    import sys
     import time
 
     from orchestrator.store import StoreError
 
-    code = (
-        "import sys, time; sys.path.insert(0, sys.argv[2]); from orchestrator.store import "
-        "Store; s = Store(sys.argv[1]); l = s.lock(); l.__enter__(); print('held', flush=True); "
-        "time.sleep(1.5)"
-    )
-    root = str(Path(__file__).resolve().parent.parent)
-    proc = subprocess.Popen(
-        [sys.executable, "-c", code, str(tmp_path), root], stdout=subprocess.PIPE, text=True
-    )
+    proc = _hold_lock(tmp_path, 1.5)
     try:
-        assert proc.stdout is not None and proc.stdout.readline().strip() == "held"
         with pytest.raises(StoreError, match="in use"), Store(tmp_path).lock():
             pass
         t0 = time.monotonic()
