@@ -133,8 +133,9 @@ def evaluate(
     steps = np.zeros(n, dtype=np.int64)
     # First hit at any step, the start included: the official protocol keeps pairs that are
     # solved before acting (a known defect the corrected protocols remove). A protocol with
-    # a hold asks for that many consecutive successful steps.
-    streak = np.array([int(bool(i["success"])) for i in start_info], dtype=np.int64)
+    # a hold asks for that many consecutive successful steps: the env counts them
+    # (`info["hold"]`, `intact.tasks.base.TaskEnv`), the evaluator reads its count.
+    streak = np.array([int(i["hold"]) for i in start_info], dtype=np.int64)
     success = streak >= hold
     distance = np.array([float(i["distance"]) for i in start_info])
     active = ~success
@@ -185,7 +186,7 @@ def evaluate(
                 obs[i] = o["pixels"]
                 steps[i] += 1
                 distance[i] = info["distance"]
-                streak[i] = streak[i] + 1 if info["success"] else 0
+                streak[i] = int(info["hold"])
                 if streak[i] >= hold:
                     success[i] = True
                     break

@@ -17,26 +17,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from intact.data.manifest import SPLIT_FRACTIONS
+from intact.data.config import DataConfig
 from intact.models.world import ModelConfig
 from intact.train import TrainConfig
-
-
-@dataclass(frozen=True)
-class DataConfig:
-    episodes: int = 10_000
-    resolution: int = 224
-    max_steps: int = 100
-    noise_std: float | None = None  # None: the expert's default
-    pairs_per_seed: int = 100
-    source: dict[str, Any] = field(default_factory=dict)  # the task's data-source options
-    split: tuple[float, float, float] = SPLIT_FRACTIONS
-
-    def source_kwargs(self) -> dict[str, Any]:
-        kw = dict(self.source)
-        if self.noise_std is not None:
-            kw.setdefault("noise_std", self.noise_std)
-        return kw
 
 
 @dataclass(frozen=True)

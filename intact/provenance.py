@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import functools
 import hashlib
 import subprocess
@@ -38,32 +39,41 @@ def code_version() -> str:
     return head
 
 
-# What each job kind's outputs can depend on, as paths under intact/ (a directory stands for
-# every module in it). A dataset rests on the tasks (each task's folder holds its simulator,
-# env, expert and data source) and the data code; a checkpoint
-# also on the models, objectives and training loop; an episode record on all of that plus the
-# planners and the evaluator. Interface modules (the `data` command, this file)
-# change no artifact and are left out, so editing them re-runs nothing.
-KIND_SOURCES: dict[str, tuple[str, ...]] = {
-    "dataset": (
-        "__init__.py",
-        "configs.py",
-        "presets.py",
-        "tasks",
-        "data",
-    ),
-    "train": ("models", "objectives.py", "diagnostics.py", "train.py", "jobs.py"),
-    "evaluate": ("planners", "evaluation.py"),
+# What a job kind's outputs rest on: the modules its run function imports, followed through
+# every import of an `intact` module (at module level or inside a function, parent packages
+# included; `if TYPE_CHECKING:` imports are left out, they run nothing). Nobody keeps a file
+# list: a new module joins the kinds that import it. A task is imported by name through
+# `intact.tasks.REGISTRY`, which no import statement shows, so a dataset also rests on its
+# task's data source and an evaluation on its task's env: an edit of Cube's simulator re-runs
+# Cube's datasets (and so its cells) and nothing of TwoRoom.
+KIND_ENTRIES: dict[str, tuple[str, ...]] = {
+    "dataset": ("intact.jobs.dataset",),
+    "train": ("intact.jobs.train",),
+    "evaluate": ("intact.jobs.evaluate",),
 }
-KIND_ORDER: tuple[str, ...] = ("dataset", "train", "evaluate")
-# The store contract (file names, record columns) names where artifacts go, not what is in
-# them: renaming a file re-finds nothing, it changes no checkpoint or episode.
-INTERFACE_MODULES: tuple[str, ...] = ("commands.py", "contract.py", "costs.py", "provenance.py")
+TASK_ENTRIES: dict[str, str] = {"dataset": "source", "evaluate": "env"}
+KIND_ORDER: tuple[str, ...] = tuple(KIND_ENTRIES)
+# Modules that change no artefact, left out of every identity and not followed: the `data`
+# command, the store contract (file names and columns name where artefacts go, not what is in
+# them), cost estimates, this file, the library's preset-taking job functions and TwoRoom
+# generator, and the presets: a preset's values reach each job resolved, in its config, so
+# widening the laptop model re-ids the cells that train it (by value) and nothing else.
+# Editing one of these modules re-runs nothing.
+INTERFACE_MODULES: tuple[str, ...] = (
+    "commands.py",
+    "contract.py",
+    "costs.py",
+    "provenance.py",
+    "presets.py",
+    "jobs/__init__.py",
+    "data/generate.py",
+)
 
 
 class CodeIdentity(str):
     """The identity of the whole science code, carrying one identity per job kind in
-    `kinds`; `orchestrator.graph` hashes a job with its own kind's (see `KIND_SOURCES`)."""
+    `kinds` (`"train"`, and per task `"dataset/<task>"`, `"evaluate/<task>"`);
+    `orchestrator.graph` hashes a job with its own (see `kind_identity`)."""
 
     kinds: dict[str, str]
 
@@ -81,36 +91,115 @@ def _hash_files(paths: list[Path]) -> str:
     return "src-" + h.hexdigest()[:16]
 
 
-def science_files(kind: str | None = None) -> list[Path]:
-    """The modules a job kind rests on (its own sources and those of the kinds before it);
-    every module under intact/ when `kind` is None."""
+def _module_file(name: str) -> Path | None:
+    """The source file of an `intact` module or package, None for anything else (a name
+    imported from a module rather than a submodule, a third-party module)."""
+    parts = name.split(".")
+    if parts[0] != "intact":
+        return None
+    base = _ROOT.joinpath(*parts)
+    if (base / "__init__.py").is_file():
+        return base / "__init__.py"
+    if base.with_suffix(".py").is_file():
+        return base.with_suffix(".py")
+    return None
+
+
+def _is_type_checking(test: ast.expr) -> bool:
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
+
+
+def _imported(path: Path, module: str) -> set[str]:
+    """Every module name `path` (the module `module`) may import at run time."""
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found: set[str] = set()
+
+    def visit(node: ast.AST) -> None:
+        if isinstance(node, ast.If) and _is_type_checking(node.test):
+            for child in node.orelse:
+                visit(child)
+            return
+        if isinstance(node, ast.Import):
+            found.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(anchor + ([node.module] if node.module else []))
+            else:
+                base = node.module or ""
+            found.add(base)
+            found.update(f"{base}.{a.name}" for a in node.names)
+        for child in ast.iter_child_nodes(node):
+            visit(child)
+
+    visit(ast.parse(path.read_text(encoding="utf-8"), str(path)))
+    return found
+
+
+def import_closure(entries: tuple[str, ...] | list[str]) -> list[Path]:
+    """The source files of `entries` and of every `intact` module they import, transitively,
+    with the packages above each (their `__init__` runs first); interface modules are left
+    out and not followed. Sorted by path."""
+    interface = {_ROOT / "intact" / m for m in INTERFACE_MODULES}
+    seen: set[Path] = set()
+    todo = list(entries)
+    while todo:
+        name = todo.pop()
+        parts = name.split(".")
+        for i in range(1, len(parts) + 1):
+            mod = ".".join(parts[:i])
+            path = _module_file(mod)
+            if path is None or path in seen or path in interface:
+                continue
+            seen.add(path)
+            todo.extend(_imported(path, mod))
+    return sorted(seen)
+
+
+def science_files() -> list[Path]:
+    """Every module under intact/."""
     pkg = _ROOT / "intact"
-    every = sorted(p for p in pkg.rglob("*.py") if "__pycache__" not in p.parts)
-    if kind is None:
-        return every
-    upto = KIND_ORDER[: KIND_ORDER.index(kind) + 1]
-    roots = [pkg / s for k in upto for s in KIND_SOURCES[k]]
-    return [p for p in every if any(p == r or r in p.parents for r in roots)]
+    return sorted(p for p in pkg.rglob("*.py") if "__pycache__" not in p.parts)
+
+
+def kind_files(kind: str, task: str | None = None) -> list[Path]:
+    """The modules a job of `kind` (for `task`, where the kind has task code) rests on."""
+    entries = list(KIND_ENTRIES[kind])
+    if task is not None and kind in TASK_ENTRIES:
+        from intact.tasks import REGISTRY
+
+        entries.append(f"{REGISTRY[task].package}.{TASK_ENTRIES[kind]}")
+    return import_closure(entries)
 
 
 @functools.cache
 def code_identity() -> CodeIdentity:
     """What job ids rest on: hashes of the science code (`.py` files under `intact/`, by path
-    and bytes), one for the whole package and one per job kind.
+    and bytes), one for the whole package and one per job kind (and task).
 
     Unlike `code_version` it ignores commits that touch only docs, tests, the orchestrator or
     the analysis, which cannot change a checkpoint or an episode, so such a commit neither
     re-runs a matrix nor hides its results. Per kind, an edit of the planners re-runs
-    evaluations but keeps datasets and checkpoints; an edit of the models keeps datasets."""
-    kinds = {k: _hash_files(science_files(k)) for k in KIND_ORDER}
+    evaluations but keeps datasets and checkpoints; an edit of the models keeps datasets; an
+    edit of one task's simulator keeps every other task's jobs."""
+    from intact.tasks import REGISTRY
+
+    kinds: dict[str, str] = {"train": _hash_files(kind_files("train"))}
+    for kind in TASK_ENTRIES:
+        for task in REGISTRY:
+            kinds[f"{kind}/{task}"] = _hash_files(kind_files(kind, task))
     return CodeIdentity(_hash_files(science_files()), kinds)
 
 
-def kind_identity(code: str, kind: str) -> str:
-    """The identity a job of `kind` hashes: its kind's when `code` carries them, else `code`
-    itself (tests and callers that pass a plain string)."""
+def kind_identity(code: str, kind: str, task: str | None = None) -> str:
+    """The identity a job of `kind` (for `task`) hashes: its own when `code` carries it, else
+    `code` itself (tests and callers that pass a plain string)."""
     kinds = getattr(code, "kinds", None)
-    return kinds.get(kind, str(code)) if kinds else str(code)
+    if not kinds:
+        return str(code)
+    return kinds.get(f"{kind}/{task}", kinds.get(kind, str(code)))
 
 
 def sha256_bytes(data: bytes) -> str:

@@ -1,24 +1,28 @@
 # The laptop preset on all four tasks: single-task cells, LeWM and goal-INTACT x two training
 # seeds; goal-INTACT evaluated with Direct, LeWM with pure CEM 300x30, and the random floor
 # (on the goal-INTACT checkpoints; the random planner ignores the model), official protocol.
-# 2,700 steps per cell (954 on Cube's 100 episodes), PushT 5,400: its Direct success was
-# still rising at 2,700 (6.7 / 10.0 / 10.6 / 12.8% at epochs 3 / 5 / 7 / 9, training seeds 0
-# and 42) while LeWM's CEM was not (5.0% at epoch 5, 3.3% at 9). Timed from a fresh store in
-# the README, "All four tasks on a laptop".
+# Steps per cell, tuned per task within the 90-minute budget: Cube and Reacher 9 epochs
+# (954 steps on Cube's 100 episodes, 2,700 on Reacher); TwoRoom 7 epochs (2,100 steps: the
+# demo's budget, 87% Direct there); PushT 24 epochs (7,200 steps): its Direct success was
+# still rising at 5,400 (14.4% at 18 epochs, training seeds 0 and 42) and reached 15.6 / 16.7%
+# at 7,200 (`benchmarks.preset_probe --train epochs=24 max_steps_per_epoch=300`). Timed from
+# a fresh store in the README, "All four tasks on a laptop".
 name: laptop-4task
 store: runs/laptop-4task
 executor:
   ray: {address: null}
 blocks:
-  - tasks: [cube, reacher, tworoom]
+  - tasks: [cube, reacher]
+  - tasks: [tworoom]
+    train: {overrides: {epochs: 7}}
   - tasks: [pusht]
-    train: {overrides: {epochs: 18}}
+    train: {overrides: {epochs: 24}}
 data:
   seed: 0
   resources: {cpus: 2}          # rendering workers per dataset
 train:
   preset: laptop
-  overrides: {epochs: 9, max_steps_per_epoch: 300}   # 2,700 steps per cell (PushT's block: 18 epochs)
+  overrides: {epochs: 9, max_steps_per_epoch: 300}   # 2,700 steps per cell (blocks above: their own epochs)
   axes:
     seed: [0, 42]
     objective: [lewm, goal_intact]

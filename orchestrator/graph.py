@@ -17,7 +17,7 @@ from itertools import product
 from typing import Any
 
 from orchestrator.devices import held_device
-from orchestrator.resolve import ResolvedMatrix, resolve
+from orchestrator.resolve import ResolvedMatrix, non_default, resolve
 from orchestrator.spec import LoadedMatrix, MatrixSpec, Resources, keep
 
 
@@ -25,12 +25,15 @@ def canonical_json(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
-def job_id(kind: str, config: dict[str, Any], inputs: dict[str, str], code: str) -> str:
-    """`code` is the science code's identity; a job hashes its own kind's part of it (see
-    `intact.provenance.KIND_SOURCES`), so a planner edit re-runs evaluations only."""
+def job_id(
+    kind: str, config: dict[str, Any], inputs: dict[str, str], code: str, task: str | None = None
+) -> str:
+    """`code` is the science code's identity; a job hashes its own kind's part of it, for its
+    task where the kind runs task code (`intact.provenance.kind_identity`): a planner edit
+    re-runs evaluations only, an edit of Cube's simulator Cube's jobs only."""
     from intact.provenance import kind_identity
 
-    ident = kind_identity(code, kind)
+    ident = kind_identity(code, kind, task)
     blob = canonical_json({"kind": kind, "config": config, "inputs": inputs, "code": ident})
     return f"{kind}-{hashlib.sha256(blob.encode()).hexdigest()[:20]}"
 
@@ -94,7 +97,7 @@ class EvalSlot:
         inputs = {"checkpoint_sha256": checkpoint_sha256, "train": self.train_id}
         return Job(
             "evaluate",
-            job_id("evaluate", self.config, inputs, code),
+            job_id("evaluate", self.config, inputs, code, self.axes["task"]),
             self.config,
             inputs,
             self.resources,
@@ -137,23 +140,43 @@ class JobGraph:
         return [final] if final is not None else []
 
 
+def resolved_values(value: Any) -> dict[str, Any]:
+    """A resolved config dataclass as the values that differ from the class's own defaults:
+    what an id hashes, so a field added with a default that keeps today's behaviour keeps
+    every id, and two presets that resolve alike share their jobs."""
+    default = type(value)()
+    return non_default(value.to_dict(), default.to_dict())
+
+
 def _train_config(m: ResolvedMatrix, objective: str, seed: int) -> dict[str, Any]:
-    """A training job's canonical config: the preset, the objective's cell (and its variant
-    name), the options that differ from the cell's defaults, the seed, non-default
-    training overrides, and torch's thread count unless it is the default one."""
+    """A training job's canonical config, from resolved values: the model and the schedule
+    (as they differ from the config classes' defaults), the objective's cell, name and
+    options, the seed, and torch's thread count unless it is the default one. The preset's
+    name stays because the checkpoint records it (it is part of its bytes)."""
     o = m.objectives[objective]
-    t_cfg: dict[str, Any] = {"preset": m.preset.name, "objective": objective, "seed": seed}
+    t_cfg: dict[str, Any] = {
+        "preset": m.preset.name,
+        "model": resolved_values(m.preset.model),
+        "train": resolved_values(m.train),
+        "objective": objective,
+        "seed": seed,
+    }
     if o.base != objective:
         t_cfg["objective_base"] = o.base
     if o.options:
         t_cfg["objective_overrides"] = o.options
-    if m.train_overrides:
-        t_cfg["train_overrides"] = m.train_overrides
     if (threads := torch_threads(m.spec.train.resources)) != DEFAULT_THREADS:
         t_cfg["threads"] = threads
     if m.spec.train.resources.gpus > 0:  # a GPU's checkpoint has other bytes than a CPU's
         t_cfg["device"] = held_device(m.spec.train.resources.gpus)
     return t_cfg
+
+
+def _dataset_config(m: ResolvedMatrix, task: str) -> dict[str, Any]:
+    """A dataset job's canonical config: the task, the seed and its resolved `DataConfig`
+    values (as they differ from the class's defaults), never the preset's name: widening a
+    preset's model keeps every dataset."""
+    return {"task": task, "seed": m.spec.data.seed, "data": resolved_values(m.data[task])}
 
 
 def expand_matrix(loaded: LoadedMatrix, code: str) -> JobGraph:
@@ -190,13 +213,11 @@ def expand(matrix: ResolvedMatrix | MatrixSpec, code: str, block: int = 0) -> Jo
     spec = m.spec
     datasets: list[Job] = []
     for task in spec.tasks:
-        d_cfg = {"task": task, "preset": m.preset.name, "seed": spec.data.seed}
-        if spec.data.episodes is not None:
-            d_cfg["episodes"] = spec.data.episodes
+        d_cfg = _dataset_config(m, task)
         datasets.append(
             Job(
                 "dataset",
-                job_id("dataset", d_cfg, {}, code),
+                job_id("dataset", d_cfg, {}, code, task),
                 d_cfg,
                 {},
                 spec.data.resources,
@@ -208,7 +229,7 @@ def expand(matrix: ResolvedMatrix | MatrixSpec, code: str, block: int = 0) -> Jo
     evals: list[EvalSlot] = []
 
     def add_train(t_cfg: dict[str, Any], inputs: dict[str, str], axes: dict[str, Any]) -> Job:
-        t_id = job_id("train", t_cfg, inputs, code)
+        t_id = job_id("train", t_cfg, inputs, code)  # no task code: its data is an input
         tr = Job("train", t_id, t_cfg, inputs, spec.train.resources, axes, block)
         trains.append(tr)
         return tr

@@ -80,14 +80,13 @@ def train_done(
 
 
 def dataset_kwargs(m: ResolvedMatrix, ds: Job) -> dict[str, Any]:
-    """`intact.jobs.dataset_job` arguments from the resolved matrix (workers look up
-    nothing)."""
-    cfg = ds.config
+    """`intact.jobs.dataset.run` arguments: the resolved values its id hashes (workers look
+    up nothing)."""
+    task = ds.config["task"]
     return {
-        "task": cfg["task"],
-        "preset": m.preset,
-        "seed": cfg["seed"],
-        "episodes": cfg.get("episodes"),
+        "task": task,
+        "data": m.data[task],
+        "seed": ds.config["seed"],
         "workers": max(1, int(ds.resources.cpus)),
     }
 
@@ -95,8 +94,8 @@ def dataset_kwargs(m: ResolvedMatrix, ds: Job) -> dict[str, Any]:
 def train_kwargs(
     m: ResolvedMatrix, train: Job, ds_dir: DatasetDirs, store: Store
 ) -> dict[str, Any]:
-    """`intact.jobs.train_job` arguments with the preset and objective from the resolved
-    matrix; `ds_dir` maps dataset job ids to their directories (on a remote store: their
+    """`intact.jobs.train.run` arguments: the resolved model, schedule and objective its id
+    hashes; `ds_dir` maps dataset job ids to their directories (on a remote store: their
     references, and `out_dir` is a `Destination`; `orchestrator.remote.train_job` makes
     them local). The torch thread count comes from the job's config (its id), never from
     the process or executor it runs in: it changes the bytes."""
@@ -104,10 +103,11 @@ def train_kwargs(
     dirs = {task: _input(ds_dir[i]) for task, i in dataset_inputs(train).items()}
     kw: dict[str, Any] = {
         "out_dir": store.out_dir(CHECKPOINTS_DIR, train.id),
-        "preset": m.preset,
+        "model": m.preset.model,
+        "train_cfg": m.train,
         "objective": m.objectives[cfg["objective"]].objective,
+        "preset": m.preset.name,
         "seed": cfg["seed"],
-        "train_overrides": cfg.get("train_overrides"),
         "threads": cfg.get("threads", DEFAULT_THREADS),
     }
     if cfg.get("multitask"):

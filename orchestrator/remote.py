@@ -120,14 +120,14 @@ def _folder_files(folder: Path) -> dict[str, Path]:
 
 # -- the job functions ---------------------------------------------------------------------
 def dataset_job(out_dir: str | Destination, **kwargs: Any) -> Any:
-    """`intact.jobs.dataset_job`, publishing its folder when the store is remote."""
-    from intact import jobs
+    """`intact.jobs.dataset.run`, publishing its folder when the store is remote."""
+    from intact.jobs import dataset
 
     if not isinstance(out_dir, Destination):
-        return jobs.dataset_job(out_dir, **kwargs)
+        return dataset.run(out_dir, **kwargs)
     work = _work_dir("dataset-")
     try:
-        result = jobs.dataset_job(work, **kwargs)
+        result = dataset.run(work, **kwargs)
         fs, _ = open_filesystem(out_dir.store)
         publish(fs, out_dir.remote_dir(), _folder_files(work))
         return result
@@ -136,22 +136,22 @@ def dataset_job(out_dir: str | Destination, **kwargs: Any) -> Any:
 
 
 def evaluate_job(*, checkpoint: Any, dataset_dir: Any, **kwargs: Any) -> list[dict[str, Any]]:
-    """`intact.jobs.evaluate_job` on local copies of a remote checkpoint and dataset."""
-    from intact import jobs
+    """`intact.jobs.evaluate.run` on local copies of a remote checkpoint and dataset."""
+    from intact.jobs import evaluate
 
     if isinstance(checkpoint, Published):
         checkpoint = str(fetch_file(checkpoint))
-    return jobs.evaluate_job(checkpoint=checkpoint, dataset_dir=_as_local(dataset_dir), **kwargs)
+    return evaluate.run(checkpoint=checkpoint, dataset_dir=_as_local(dataset_dir), **kwargs)
 
 
 def train_job(**kwargs: Any) -> Any:
-    """`intact.jobs.train_job`; on a remote store: resumed from the bucket, trained in a
+    """`intact.jobs.train.run`; on a remote store: resumed from the bucket, trained in a
     node-local folder, every epoch published as soon as its checkpoint exists."""
-    from intact import jobs
+    from intact.jobs import train
 
     dest = kwargs.get("out_dir")
     if not isinstance(dest, Destination):
-        return jobs.train_job(**kwargs)
+        return train.run(**kwargs)
     fs, _ = open_filesystem(dest.store)
     work = _work_dir("train-")
     try:
@@ -169,7 +169,7 @@ def train_job(**kwargs: Any) -> Any:
                 user_cb(step, epoch, metrics)
 
         with publisher.watching():
-            result = jobs.train_job(**{**kwargs, "out_dir": str(work)}, on_metrics=on_metrics)
+            result = train.run(**{**kwargs, "out_dir": str(work)}, on_metrics=on_metrics)
         publisher.poll()
         missing = [c.epoch for c in result.checkpoints if c.epoch not in publisher.done]
         if missing:

@@ -312,7 +312,7 @@ def _planners(spec: MatrixSpec, ck: _Problems) -> dict[str, PlannerSetting]:
 
 def _evaluation(spec: MatrixSpec, preset: Preset, ck: _Problems) -> None:
     """Evaluation seeds, episodes, history and protocols against the preset and tasks."""
-    from intact.data.generate import OFFICIAL_EVAL_SEEDS
+    from intact.data.collect import OFFICIAL_EVAL_SEEDS
     from intact.evaluation import EVALUATOR_VERSIONS
     from intact.tasks import TASKS
 

@@ -1,3 +1,5 @@
+from pathlib import Path
+
 from typer.testing import CliRunner
 
 from cli.main import app
@@ -154,10 +156,20 @@ def test_plan_explain_names_the_block_that_declared_a_job(tmp_path):
     res = runner.invoke(app, [*args, "kind=train,task=pusht,objective=lewm,seed=42"])
     assert res.exit_code == 0, res.output
     lines = res.stdout.splitlines()
-    assert "  task = pusht  (matrices/laptop-4task.yaml:14: blocks[1].tasks[0])" in lines
-    assert "  seed = 42  (matrices/laptop-4task.yaml:23: train.axes.seed[1])" in lines
-    assert '"epochs": 18' in res.stdout  # the block's own training override
+    text = Path("matrices/laptop-4task.yaml").read_text().splitlines()
+
+    def line(prefix: str) -> int:
+        return next(i for i, t in enumerate(text, 1) if t.startswith(prefix))
+
+    pusht = line("  - tasks: [pusht")
+    block = sum(t.startswith("  - tasks:") for t in text[: pusht - 1])
+    where = f"matrices/laptop-4task.yaml:{pusht}: blocks[{block}].tasks[0]"
+    assert f"  task = pusht  ({where})" in lines
+    seed = line("    seed: [0, 42]")
+    assert f"  seed = 42  (matrices/laptop-4task.yaml:{seed}: train.axes.seed[1])" in lines
+    assert '"epochs": 24' in res.stdout  # the block's own training override
     res = runner.invoke(app, [*args, "kind=train,task=cube,objective=lewm,seed=0"])
-    assert "  task = cube  (matrices/laptop-4task.yaml:13: blocks[0].tasks[0])" in res.stdout
+    cube = line("  - tasks: [cube")
+    assert f"  task = cube  (matrices/laptop-4task.yaml:{cube}: blocks[0].tasks[0])" in res.stdout
     assert '"epochs": 9' in res.stdout
     assert not (tmp_path / "s").exists()

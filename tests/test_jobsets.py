@@ -28,13 +28,20 @@ def _digest(items: list[Any]) -> str:
 
 
 def jobset(path: Path) -> dict[str, Any]:
-    """Counts, and digests of the axes and configs of each kind, under a fixed code string."""
+    """Counts, a digest of every job's axes, and digests of the ids, configs and inputs of
+    each kind, under a fixed code string."""
     from orchestrator.graph import expand_matrix
     from orchestrator.spec import load_matrix
 
     g = expand_matrix(load_matrix(path), "c0")  # every block's jobs
     return {
         "counts": g.counts(),
+        # the axes alone: what a change of what ids hash must keep (issue 13's refactor did)
+        "axes": _digest(
+            [["dataset", j.axes] for j in g.datasets]
+            + [["train", j.axes] for j in g.trains]
+            + [["evaluate", s.epoch, s.axes] for s in g.evals]
+        ),
         "dataset": _digest([[j.id, j.config, j.axes] for j in g.datasets]),
         "train": _digest([[j.id, j.config, j.inputs, j.axes] for j in g.trains]),
         "evaluate": _digest([[s.train_id, s.epoch, s.config, s.axes] for s in g.evals]),

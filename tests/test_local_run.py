@@ -58,23 +58,23 @@ def test_run_then_resume_with_zero_jobs(toy_matrix):
 
 
 def test_a_failing_job_is_recorded_and_the_rest_goes_on(toy_matrix, monkeypatch):
-    import intact.jobs
+    import intact.jobs.evaluate
 
     loaded, store = toy_matrix
-    real = intact.jobs.evaluate_job
+    real = intact.jobs.evaluate.run
 
     def flaky(**kw):
         if kw["planner"] == "random" and kw["eval_seed"] == 1:
             raise RuntimeError("simulated evaluator bug")
         return real(**kw)
 
-    monkeypatch.setattr(intact.jobs, "evaluate_job", flaky)
+    monkeypatch.setattr(intact.jobs.evaluate, "run", flaky)
     rep = run_matrix(loaded, store, code="c0")
     assert len(rep.failed) == 4 and rep.ran["evaluate"] == 8  # 2 epochs x 2 cells
     f = store.failure(rep.failed[0])
     assert f.attempts == 1 and "simulated evaluator bug" in f.error and "Traceback" in f.traceback
 
-    monkeypatch.setattr(intact.jobs, "evaluate_job", real)
+    monkeypatch.setattr(intact.jobs.evaluate, "run", real)
     fixed = run_matrix(loaded, store, code="c0")
     assert fixed.ran == {"evaluate": 4} and not fixed.failed
     assert store.failure(rep.failed[0]) is None

@@ -16,7 +16,7 @@ import pytest
 import torch  # before any MuJoCo GL context (the reverse order crashed)
 
 from intact.data.collect import generate_dataset
-from intact.jobs import _task_data
+from intact.jobs.train import task_data
 from intact.models.multitask import MultiTaskWorldModel, head_config
 from intact.objectives import CELLS
 from intact.presets import SMOKE
@@ -45,7 +45,7 @@ def trained(tmp_path_factory):
             source_factory(task), d, episodes=12, resolution=32, seed=0, max_steps=40,
             pairs_per_seed=2,
         )  # fmt: skip
-        datas[task] = _task_data(d, SMOKE)[0]
+        datas[task] = task_data(d, SMOKE.model, SMOKE.name)
     # one thread: on shared cores two contending threads made these runs 5x slower
     common = dict(
         model_cfg=SMOKE.model, train_cfg=TRAIN, objective=CELLS["goal_intact"], seed=0, threads=1

@@ -13,7 +13,7 @@ protocol asks for three):
 * `reset(options={"state": s, "goal_state": g})`, which restores a dataset pair exactly;
 * one hold counter: the number of consecutive rows, the reset row included, on which the
   protocol's predicate held, counted in `_score` for reset and step alike (the evaluator
-  counts its streak the same way);
+  reads it from `info["hold"]`);
 * termination once the hold reaches `HOLDS[protocol]`, truncation after `max_episode_steps`;
 * the info dict: `success`, `distance`, `hold`, `state`, `goal_state` and the task's extras.
 
@@ -23,6 +23,7 @@ Observations always carry pixels, whatever the render mode: the planners read fr
 
 from __future__ import annotations
 
+from types import ModuleType
 from typing import Any, ClassVar
 
 import gymnasium
@@ -40,15 +41,18 @@ FLOAT32_MAX = float(np.finfo(np.float32).max)
 class TaskEnv(gymnasium.Env[Obs, np.ndarray]):
     """The shared environment; a task subclass sets the class attributes and the hooks.
 
-    Class attributes: `NAME` (for messages), `PROTOCOLS`, `HOLDS` (the task module's own dict,
-    so that patching it reaches the env), `ACTION_DIM`, `STATE_LOW` / `STATE_HIGH` (finite)
-    and `metadata`. Hooks: `_check_resolution`, `_validate`, `_sample`, `_advance`,
-    `render_state`, `_succeeds`, `_distance`; optionally `_extras`, `_extra_spaces`,
+    Class attributes: `NAME` (for messages), `SIM` (the simulator module, whose
+    `render_state(state, resolution)`, `success(state, goal, protocol)` and
+    `distance(state, goal, protocol)` answer for the env), `PROTOCOLS`, `HOLDS` (the task
+    module's own dict, so that patching it reaches the env), `ACTION_DIM`, `STATE_LOW` /
+    `STATE_HIGH` (finite) and `metadata`. Hooks: `_check_resolution`, `_validate`,
+    `_sample`, `_advance`; optionally `_extras`, `_extra_spaces`,
     `_extra_obs`, and `_current` / `_load_state` / `_load_goal` / `_frame` for a task whose
     state lives in its simulator rather than in `self._state`."""
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
     NAME: ClassVar[str] = "task"
+    SIM: ClassVar[ModuleType]
     PROTOCOLS: ClassVar[tuple[str, ...]] = ()
     HOLDS: ClassVar[dict[str, int]] = {}
     ACTION_DIM: ClassVar[int] = 2
@@ -112,17 +116,18 @@ class TaskEnv(gymnasium.Env[Obs, np.ndarray]):
         """Apply one action to the live state (the simulator step)."""
         raise NotImplementedError
 
+    # --- what the task's simulator module (`SIM`) answers, for every task alike ------------
     def render_state(self, state: Any) -> np.ndarray:
         """Render any state at this env's resolution without touching the env (goal images)."""
-        raise NotImplementedError
+        return self.SIM.render_state(state, self.resolution)
 
     def _succeeds(self, state: Any, goal: Any) -> bool:
         """The protocol's per-step predicate."""
-        raise NotImplementedError
+        return bool(self.SIM.success(state, goal, self.protocol))
 
     def _distance(self, state: Any, goal: Any) -> float:
         """The protocol's progress measure (`info["distance"]`, the negated reward)."""
-        raise NotImplementedError
+        return float(self.SIM.distance(state, goal, self.protocol))
 
     # --- optional hooks ---------------------------------------------------------------------
     def _extras(self, state: np.ndarray, goal: np.ndarray) -> Info:

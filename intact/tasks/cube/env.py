@@ -25,6 +25,7 @@ class CubeEnv(TaskEnv):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1.0 / sim.CONTROL_DT))}
     NAME = "Cube"
+    SIM = sim
     HOLDS = sim.HOLD_STEPS
     PROTOCOLS = sim.PROTOCOLS
     ACTION_DIM = sim.ACTION_DIM
@@ -85,16 +86,6 @@ class CubeEnv(TaskEnv):
 
     def _frame(self) -> np.ndarray:
         return sim.engine().render(self._data, self.resolution)
-
-    def render_state(self, state: Any) -> np.ndarray:
-        """Render any state at this env's resolution without touching the env."""
-        return sim.render_state(state, self.resolution)
-
-    def _succeeds(self, state: Any, goal: Any) -> bool:
-        return sim.success(state, goal, self.protocol)
-
-    def _distance(self, state: Any, goal: Any) -> float:
-        return sim.distance(state, goal)
 
     def _extras(self, state: np.ndarray, goal: np.ndarray) -> dict[str, Any]:
         pose, target = sim.cube_pose(state), sim.cube_pose(goal)

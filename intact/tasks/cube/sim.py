@@ -224,8 +224,9 @@ def orientation_error(quat: Any, goal_quat: Any) -> float:
 
 
 # --- Success ----------------------------------------------------------------------------------
-def distance(state: Any, goal_state: Any) -> float:
-    """Distance (m) between the cube centres of a state and a goal (states or 7-D poses)."""
+def distance(state: Any, goal_state: Any, protocol: str = "official") -> float:
+    """Distance (m) between the cube centres of a state and a goal (states or 7-D poses),
+    the same under every protocol."""
     return float(np.linalg.norm(cube_pose(state)[:3] - cube_pose(goal_state)[:3]))
 
 

@@ -30,6 +30,7 @@ class PushTEnv(TaskEnv):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
     NAME = "PushT"
+    SIM = sim
     HOLDS = sim.HOLDS  # consecutive successful steps per protocol (read by the evaluator)
     PROTOCOLS = sim.PROTOCOLS
     STATE_LOW = np.array([lo for lo, _ in _STATE_BOUNDS], np.float32)
@@ -72,16 +73,6 @@ class PushTEnv(TaskEnv):
 
     def _advance(self, action: Any) -> None:
         self._state = sim.move(self._state, action)
-
-    def render_state(self, state: Any) -> np.ndarray:
-        """Render any state at this env's resolution without touching the env."""
-        return sim.render_state(state, self.resolution)
-
-    def _succeeds(self, state: Any, goal: Any) -> bool:
-        return sim.success(state, goal, self.protocol)
-
-    def _distance(self, state: Any, goal: Any) -> float:
-        return sim.distance(state, goal, self.protocol)
 
     def _extras(self, state: np.ndarray, goal: np.ndarray) -> dict[str, Any]:
         return {

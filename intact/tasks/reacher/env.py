@@ -29,6 +29,7 @@ class ReacherEnv(TaskEnv):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
     NAME = "Reacher"
+    SIM = sim
     HOLDS = sim.HOLDS
     PROTOCOLS = sim.PROTOCOLS
     STATE_LOW = -np.array(_STATE_HIGH, np.float32)
@@ -67,16 +68,6 @@ class ReacherEnv(TaskEnv):
 
     def _advance(self, action: Any) -> None:
         self._state = sim.advance(self._data, self._state, action)
-
-    def render_state(self, state: Any) -> np.ndarray:
-        """Render any state at this env's resolution (used for goal images)."""
-        return sim.render_state(state, self.resolution)
-
-    def _succeeds(self, state: Any, goal: Any) -> bool:
-        return sim.success(state, goal, self.protocol)
-
-    def _distance(self, state: Any, goal: Any) -> float:
-        return sim.distance(state, goal, self.protocol)
 
     def _extras(self, state: np.ndarray, goal: np.ndarray) -> dict[str, Any]:
         return {"fingertip_distance": sim.fingertip_distance(state, goal)}

@@ -19,6 +19,7 @@ class TwoRoomEnv(TaskEnv):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
     NAME = "TwoRoom"
+    SIM = sim
     HOLDS = sim.HOLDS
     PROTOCOLS = sim.PROTOCOLS
     # The centre stays within the room (up to the float32 penetration tolerance).
@@ -56,13 +57,3 @@ class TwoRoomEnv(TaskEnv):
 
     def _advance(self, action: Any) -> None:
         self._state = sim.move(self._state, action)
-
-    def render_state(self, state: Any) -> np.ndarray:
-        """Render any state at this env's resolution (used for goal images)."""
-        return sim.render_state(state, self.resolution)
-
-    def _succeeds(self, state: Any, goal: Any) -> bool:
-        return sim.success(state, goal, self.protocol)
-
-    def _distance(self, state: Any, goal: Any) -> float:
-        return sim.distance(state, goal)

@@ -208,8 +208,8 @@ def pair_ok(start: Any, goal: Any, protocol: str) -> bool:
     return room_of(s[0]) != room_of(g[0]) and not success(s, g, protocol)
 
 
-def distance(state: Any, goal_state: Any) -> float:
-    """Euclidean distance between agent centres (px)."""
+def distance(state: Any, goal_state: Any, protocol: str = "official") -> float:
+    """Euclidean distance between agent centres (px), the same under every protocol."""
     s = np.asarray(state, dtype=np.float64).reshape(2)
     g = np.asarray(goal_state, dtype=np.float64).reshape(2)
     return float(math.hypot(s[0] - g[0], s[1] - g[1]))
