@@ -10,6 +10,7 @@ from __future__ import annotations
 DATASETS_DIR = "datasets"  # datasets/<dataset-id>/: HDF5 + manifest + sums
 CHECKPOINTS_DIR = "checkpoints"  # checkpoints/<train-id>/: epoch checkpoints + metrics
 RECORDS_DIR = "records"  # records/<eval-id>.parquet: one file per evaluation job
+ROWS_DIR = "rows"  # rows/<kind>/<job-id>.parquet: one file per job of a registered kind
 LEDGER_DIR = "ledger"  # ledger/<job-id>.json: failures and attempt counts
 REPORT_DIR = "report"  # report/: what `intact results report` writes by default
 STORE_DIRS: tuple[str, ...] = (RECORDS_DIR, LEDGER_DIR, DATASETS_DIR, CHECKPOINTS_DIR)

@@ -67,6 +67,7 @@ INTERFACE_MODULES: tuple[str, ...] = (
     "presets.py",
     "jobs/__init__.py",
     "data/generate.py",
+    "kinds.py",
 )
 
 
@@ -191,6 +192,18 @@ def code_identity() -> CodeIdentity:
         for task in REGISTRY:
             kinds[f"{kind}/{task}"] = _hash_files(kind_files(kind, task))
     return CodeIdentity(_hash_files(science_files()), kinds)
+
+
+@functools.cache
+def modules_identity(modules: tuple[str, ...], task: str | None = None) -> str:
+    """The identity of a registered kind (`intact.kinds`): the import closure of its `code`
+    modules, with `task`'s env package when it runs task code."""
+    entries = list(modules)
+    if task is not None:
+        from intact.tasks import REGISTRY
+
+        entries.append(f"{REGISTRY[task].package}.env")
+    return _hash_files(import_closure(entries))
 
 
 def kind_identity(code: str, kind: str, task: str | None = None) -> str:

@@ -28,3 +28,13 @@ eval:
   except:
     - {objective: lewm, planner: direct}      # LeWM has no actor
   resources: {cpus: 2, gpus: 0.25}
+# The mechanism analyses of every checkpoint E1-E5 (section "Multi-Task Protocol", appendix
+# "Exploratory Diagnostic Definitions and Correlations"): latent geometry, frozen probes, the
+# actor diagnostics and the predicted-expert action-family relations on 64 fixed test
+# sequences per task (`intact/analysis/kind.py`); LeWM and inverse-only cells get geometry
+# and probes only where they have no INTACT Predictor.
+analyze:
+  epochs: all
+  families: [geometry, probes, actor, family]
+  windows: 64
+  resources: {cpus: 2, gpus: 0.25}

@@ -177,6 +177,11 @@ def estimates(o: Opened, state: MatrixState) -> dict[str, float | None]:
                 m.preset.name, m.spec.eval.episodes, solves, setting.model_calls
             )
         add("evaluate", per_setting[key])
+    from intact.kinds import CHECKPOINT_KINDS
+
+    for ks in state.open_slots:  # a registered kind estimates its own jobs
+        hours.setdefault(ks.kind, 0.0)
+        add(ks.kind, costs.Cost(CHECKPOINT_KINDS[ks.kind].core_s(ks.config)))
     return hours
 
 

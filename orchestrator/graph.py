@@ -106,6 +106,46 @@ class EvalSlot:
         )
 
 
+@dataclass(frozen=True)
+class KindSlot:
+    """A job of a registered checkpoint kind (`intact.kinds`) waiting for the checkpoint of
+    `train_id` at `epoch`; like `EvalSlot`, its id exists once the checkpoint does."""
+
+    kind: str
+    train_id: str
+    epoch: int
+    config: dict[str, Any]
+    resources: Resources
+    axes: dict[str, Any]
+    cost: int = 1
+    block: int = 0
+
+    def job(self, checkpoint_sha256: str, code: str) -> Job:
+        from intact.kinds import CHECKPOINT_KINDS
+
+        k = CHECKPOINT_KINDS[self.kind]
+        inputs = {"checkpoint_sha256": checkpoint_sha256, "train": self.train_id}
+        task = self.axes["task"] if k.task_code else None
+        ident = _modules_identity(code, k.code, task)
+        return Job(
+            self.kind,
+            job_id(self.kind, self.config, inputs, ident),
+            self.config,
+            inputs,
+            self.resources,
+            self.axes,
+            self.block,
+        )
+
+
+def _modules_identity(code: str, modules: tuple[str, ...], task: str | None) -> str:
+    """A registered kind's code identity under the science identity `code` (a plain string,
+    as tests pass, stands for itself)."""
+    from intact.provenance import CodeIdentity, modules_identity
+
+    return modules_identity(tuple(modules), task) if isinstance(code, CodeIdentity) else code
+
+
 @dataclass
 class JobGraph:
     datasets: list[Job]
@@ -114,18 +154,23 @@ class JobGraph:
     # train id -> its last epoch: what a cell no evaluation reads is trained to (the matrix
     # declares it, so it runs once and is then done, like any other job)
     final_epochs: dict[str, int] = field(default_factory=dict)
+    # the jobs of registered checkpoint kinds, beside the evaluations
+    slots: list[KindSlot] = field(default_factory=list)
 
     def counts(self) -> dict[str, int]:
-        return {
+        out = {
             "dataset": len(self.datasets),
             "train": len(self.trains),
             "evaluate": len(self.evals),
         }
+        for s in self.slots:
+            out[s.kind] = out.get(s.kind, 0) + 1
+        return out
 
     @cached_property
     def _epochs(self) -> dict[str, list[int]]:
         found: dict[str, set[int]] = {}
-        for slot in self.evals:
+        for slot in [*self.evals, *self.slots]:
             found.setdefault(slot.train_id, set()).add(slot.epoch)
         return {t: sorted(e) for t, e in found.items()}
 
@@ -187,6 +232,7 @@ def expand_matrix(loaded: LoadedMatrix, code: str) -> JobGraph:
     datasets: dict[str, Job] = {}
     trains: dict[str, Job] = {}
     evals: dict[tuple[str, int, str], EvalSlot] = {}
+    slots: dict[tuple[str, str, int, str], KindSlot] = {}
     final: dict[str, int] = {}
     for i, m in enumerate(loaded.blocks):
         g = expand(m, code, block=i)
@@ -198,7 +244,15 @@ def expand_matrix(loaded: LoadedMatrix, code: str) -> JobGraph:
             trains.setdefault(j.id, j)
         for s in g.evals:
             evals.setdefault((s.train_id, s.epoch, canonical_json(s.config)), s)
-    return JobGraph(list(datasets.values()), list(trains.values()), list(evals.values()), final)
+        for k in g.slots:
+            slots.setdefault((k.kind, k.train_id, k.epoch, canonical_json(k.config)), k)
+    return JobGraph(
+        list(datasets.values()),
+        list(trains.values()),
+        list(evals.values()),
+        final,
+        list(slots.values()),
+    )
 
 
 def expand(matrix: ResolvedMatrix | MatrixSpec, code: str, block: int = 0) -> JobGraph:
@@ -234,6 +288,7 @@ def expand(matrix: ResolvedMatrix | MatrixSpec, code: str, block: int = 0) -> Jo
         trains.append(tr)
         return tr
 
+    slots: list[KindSlot] = []
     if m.multitask:
         inputs = {f"dataset:{ds.axes['task']}": ds.id for ds in datasets}
         group = "+".join(spec.tasks)
@@ -243,6 +298,7 @@ def expand(matrix: ResolvedMatrix | MatrixSpec, code: str, block: int = 0) -> Jo
             for task in spec.tasks:
                 axes = {"task": task, "objective": objective, "seed": seed}
                 evals += _eval_slots(m, tr, axes, {"task": task}, block)
+                slots += _kind_slots(m, tr, axes, {"task": task}, block)
     else:
         for ds in datasets:
             task = ds.axes["task"]
@@ -250,7 +306,36 @@ def expand(matrix: ResolvedMatrix | MatrixSpec, code: str, block: int = 0) -> Jo
                 axes = {"task": task, "objective": objective, "seed": seed}
                 tr = add_train(_train_config(m, objective, seed), {"dataset": ds.id}, axes)
                 evals += _eval_slots(m, tr, axes, {}, block)
-    return JobGraph(datasets, trains, evals, {t.id: m.train.epochs for t in trains})
+                slots += _kind_slots(m, tr, axes, {}, block)
+    final = {t.id: m.train.epochs for t in trains}
+    return JobGraph(datasets, trains, evals, final, slots)
+
+
+def _kind_slots(
+    m: ResolvedMatrix, tr: Job, axes: dict[str, Any], extra: dict[str, Any], block: int
+) -> list[KindSlot]:
+    """The jobs of every registered checkpoint kind the block declares, for one trained
+    cell (one task of a multitask cell: the config then names its task)."""
+    out: list[KindSlot] = []
+    for name, rk in m.kinds.items():
+        for kj in rk.kind.jobs(rk.block, rk.context, axes["task"]):
+            for epoch in rk.epochs:
+                config = {**extra, **kj.config}
+                if rk.resources.gpus > 0:
+                    config["device"] = held_device(rk.resources.gpus)
+                out.append(
+                    KindSlot(
+                        name,
+                        tr.id,
+                        epoch,
+                        config,
+                        rk.resources,
+                        {**axes, **kj.axes, "epoch": epoch},
+                        kj.cost,
+                        block,
+                    )  # fmt: skip
+                )
+    return out
 
 
 def combinations(

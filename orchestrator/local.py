@@ -23,6 +23,7 @@ from orchestrator.graph import (
     EvalSlot,
     Job,
     JobGraph,
+    KindSlot,
     dataset_inputs,
     expand_matrix,
     torch_threads,
@@ -123,7 +124,9 @@ def _input(value: Path | Published | None) -> str | Published:
     return remote.job_arg(value)
 
 
-def eval_dataset_dir(slot: EvalSlot, train: Job, ds_dir: DatasetDirs) -> Path | Published:
+def eval_dataset_dir(
+    slot: EvalSlot | KindSlot, train: Job, ds_dir: DatasetDirs
+) -> Path | Published:
     """The dataset an evaluation slot draws its pairs from: its task's."""
     found = ds_dir[dataset_inputs(train)[slot.axes["task"]]]
     if found is None:
@@ -147,7 +150,32 @@ def ready_evaluation(
     return job, ck[0]
 
 
-def records_meta(slot: EvalSlot, job: Job, matrix: dict[str, str]) -> dict[str, Any]:
+def ready_slot(
+    slot: KindSlot, store: Store, code: str, done: dict[str, set[str]], report: RunReport
+) -> tuple[Job, Path | Published] | None:
+    """The job of a registered kind's slot and its checkpoint, if it is still to run (as
+    `ready_evaluation`; `done` holds each kind's completed ids, read once)."""
+    ck = store.checkpoint(slot.train_id, slot.epoch)
+    if ck is None:
+        report.blocked += 1
+        return None
+    job = slot.job(ck[1], code)
+    if slot.kind not in done:
+        done[slot.kind] = store.done_rows(slot.kind)
+    if job.id in done[slot.kind]:
+        report.skipped[slot.kind] += 1
+        return None
+    return job, ck[0]
+
+
+def slot_name(slot: KindSlot) -> str:
+    """A readable MLflow run name for a job of a registered kind."""
+    extra = "/".join(f"{k}={v}" for k, v in sorted(slot.axes.items())
+                     if k not in ("task", "objective", "seed", "epoch"))  # fmt: skip
+    return f"{slot.kind}/epoch{slot.epoch}" + (f"/{extra}" if extra else "")
+
+
+def records_meta(slot: EvalSlot | KindSlot, job: Job, matrix: dict[str, str]) -> dict[str, Any]:
     """What an evaluation's Parquet file records about the job that wrote it; `matrix` is
     `orchestrator.records.matrix_identity` of the matrix run (its name and spec hash)."""
     return {"train_job": slot.train_id, "config": slot.config, **job.inputs, **matrix}
@@ -335,5 +363,45 @@ def run_matrix(
         if attempt(job.id, "evaluate", evaluate):
             trk.log_eval(slot.train_id, job.id, eval_name(slot), eval_params(slot, job), summary)
         prog.advance("evaluate")
+    _run_kind_slots(graph, store, code, ds_dir, identity, trk, report, attempt)
     trk.close()
     return report
+
+
+def _run_kind_slots(
+    graph: JobGraph,
+    store: Store,
+    code: str,
+    ds_dir: DatasetDirs,
+    identity: dict[str, str],
+    trk: Tracker,
+    report: RunReport,
+    attempt: Callable[[str, str, Callable[[], Any]], bool],
+) -> None:
+    """Every job of a registered checkpoint kind whose checkpoint exists and whose rows are
+    not in the store, one after another."""
+    from intact.kinds import CHECKPOINT_KINDS
+
+    done: dict[str, set[str]] = {}
+    train_by_id = {t.id: t for t in graph.trains}
+    for slot in graph.slots:
+        ready = ready_slot(slot, store, code, done, report)
+        if ready is None:
+            continue
+        job, checkpoint = ready
+        kind = CHECKPOINT_KINDS[slot.kind]
+        ds = eval_dataset_dir(slot, train_by_id[slot.train_id], ds_dir)
+        summary: dict[str, float] = {}
+
+        def run(slot: KindSlot = slot, job: Job = job, ck: Any = checkpoint, ds: Any = ds,
+                kind: Any = kind, summary: dict[str, float] = summary) -> None:  # fmt: skip
+            rows = remote.kind_job(
+                kind, slot.config, checkpoint=ck, dataset_dir=ds,
+                threads=torch_threads(slot.resources), device=usable_device(slot.resources.gpus),
+            )  # fmt: skip
+            store.write_rows(slot.kind, job.id, rows, records_meta(slot, job, identity))
+            summary.update(kind.summarize(rows))
+
+        if attempt(job.id, slot.kind, run):
+            params = {"job_id": job.id, **slot.axes, "config": slot.config, "inputs": job.inputs}
+            trk.log_eval(slot.train_id, job.id, slot_name(slot), params, summary, kind=slot.kind)

@@ -33,6 +33,7 @@ from orchestrator.graph import (  # noqa: E402
     EvalSlot,
     Job,
     JobGraph,
+    KindSlot,
     dataset_inputs,
     expand_matrix,
     longest_first,
@@ -46,7 +47,9 @@ from orchestrator.local import (  # noqa: E402
     eval_params,
     observers,
     ready_evaluation,
+    ready_slot,
     records_meta,
+    slot_name,
     train_done,
     train_kwargs,
     train_name,
@@ -165,6 +168,24 @@ def _eval_task(
     return summarize(recs)
 
 
+@ray.remote(max_retries=EVAL_RETRIES)
+def _kind_task(
+    threads: int, gpus: float, store_root: str, kind: Any, name: str, job_id: str, meta: dict,
+    config: dict, checkpoint: Any, dataset_dir: Any,
+) -> dict[str, float]:  # fmt: skip
+    """A job of a registered checkpoint kind; the kind object travels with it (a worker has
+    no registry of its own: a kind may be registered by the driver's code only)."""
+    import torch
+
+    torch.set_num_threads(threads)
+    rows = remote.kind_job(
+        kind, config, checkpoint=checkpoint, dataset_dir=dataset_dir, threads=threads,
+        device=usable_device(gpus),
+    )  # fmt: skip
+    Store(store_root).write_rows(name, job_id, rows, meta)
+    return kind.summarize(rows)
+
+
 TICK_S = 1.0  # how often the driver looks at metrics files and new checkpoints
 
 
@@ -267,13 +288,36 @@ def _run_once(
     ds_dir = {ds.id: store.dataset_input(ds.id) for ds in graph.datasets}
 
     done_evals = store.done_evals()
+    done_rows: dict[str, set[str]] = {}
     slots_of: dict[tuple[str, int], list[EvalSlot]] = {}
     for s in graph.evals:
         slots_of.setdefault((s.train_id, s.epoch), []).append(s)
+    kind_slots_of: dict[tuple[str, int], list[KindSlot]] = {}
+    for k in graph.slots:
+        kind_slots_of.setdefault((k.train_id, k.epoch), []).append(k)
     submitted: set[tuple[str, int]] = set()
+
+    def submit_kind_slots(train: Job, epoch: int) -> None:
+        from intact.kinds import CHECKPOINT_KINDS
+
+        for slot in sorted(kind_slots_of.get((train.id, epoch), []), key=lambda s: -s.cost):
+            ready = ready_slot(slot, store, code, done_rows, report)
+            if ready is None:
+                continue
+            job, checkpoint = ready
+            ref = _kind_task.options(
+                num_cpus=slot.resources.cpus, num_gpus=slot.resources.gpus
+            ).remote(
+                torch_threads(slot.resources), slot.resources.gpus, store.root,
+                CHECKPOINT_KINDS[slot.kind], slot.kind, job.id,
+                records_meta(slot, job, identity), slot.config,
+                remote.job_arg(checkpoint), remote.job_arg(eval_dataset_dir(slot, train, ds_dir)),
+            )  # fmt: skip
+            pending[ref] = (slot.kind, job.id, (slot, job))
 
     def submit_evals(train: Job, epoch: int) -> None:
         submitted.add((train.id, epoch))
+        submit_kind_slots(train, epoch)
         # Longest first, so the cheap jobs fill the cores at the end instead of one long CEM
         # job running alone (the classic longest-processing-time rule).
         slots = slots_of.get((train.id, epoch), [])
@@ -352,10 +396,13 @@ def _run_once(
                 if kind == "train":
                     trk.finish_train(job_id, "FAILED")
                     blocked = [e for e in graph.epochs_of(job_id) if (job_id, e) not in submitted]
-                    report.blocked += sum(len(slots_of.get((job_id, e), [])) for e in blocked)
+                    report.blocked += sum(
+                        len(slots_of.get((job_id, e), [])) + len(kind_slots_of.get((job_id, e), []))
+                        for e in blocked
+                    )
                     tails.pop(job_id, None)
                     ray.kill(actors.pop(job_id))
-                else:
+                elif kind == "evaluate":
                     prog.advance("evaluate")
                 continue
             store.clear_failure(job_id)
@@ -370,10 +417,15 @@ def _run_once(
                     if (job_id, epoch) not in submitted:
                         submit_evals(extra, epoch)
                 trk.finish_train(job_id, "FINISHED")
-            else:
+            elif kind == "evaluate":
                 slot, job = extra
                 prog.advance("evaluate")
                 trk.log_eval(slot.train_id, job_id, eval_name(slot), eval_params(slot, job), result)
+            else:  # a registered checkpoint kind's job
+                slot, job = extra
+                params = {"job_id": job_id, **slot.axes, "config": slot.config,
+                          "inputs": job.inputs}  # fmt: skip
+                trk.log_eval(slot.train_id, job_id, slot_name(slot), params, result, kind=kind)
     except BaseException:  # Ctrl-C, a driver crash or a lost node: stop the workers
         # Shutting Ray down ends every worker; what they had finished is already in the store
         # (atomic renames), what they had not is simply absent and runs again next time.

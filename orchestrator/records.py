@@ -271,7 +271,11 @@ def matrix_hash(loaded: LoadedMatrix) -> str:
     local store or a bucket, is one matrix."""
     where = {"store", "executor", "tracking"}
     specs = [
-        {k: v for k, v in b.spec.model_dump(mode="json").items() if k not in where}
+        {
+            k: v
+            for k, v in b.spec.model_dump(mode="json").items()
+            if k not in where and not (k == "checkpoint_kinds" and not v)  # none: as before
+        }
         for b in loaded.blocks
     ]
     text = json.dumps(specs, sort_keys=True, default=str)

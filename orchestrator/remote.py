@@ -144,6 +144,25 @@ def evaluate_job(*, checkpoint: Any, dataset_dir: Any, **kwargs: Any) -> list[di
     return evaluate.run(checkpoint=checkpoint, dataset_dir=_as_local(dataset_dir), **kwargs)
 
 
+def kind_job(
+    kind: Any,
+    config: dict[str, Any],
+    *,
+    checkpoint: Any,
+    dataset_dir: Any,
+    threads: int,
+    device: str,
+) -> list[dict[str, Any]]:
+    """A registered checkpoint kind's `run` (`intact.kinds`) on local copies of a remote
+    checkpoint and dataset."""
+    if isinstance(checkpoint, Published):
+        checkpoint = str(fetch_file(checkpoint))
+    return kind.run(
+        config, checkpoint=str(checkpoint), dataset_dir=str(_as_local(dataset_dir)),
+        threads=threads, device=device,
+    )  # fmt: skip
+
+
 def train_job(**kwargs: Any) -> Any:
     """`intact.jobs.train.run`; on a remote store: resumed from the bucket, trained in a
     node-local folder, every epoch published as soon as its checkpoint exists."""

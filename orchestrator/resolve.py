@@ -10,7 +10,7 @@ them looks a preset, an objective or a planner up again."""
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 from orchestrator.spec import (
@@ -19,6 +19,7 @@ from orchestrator.spec import (
     MatrixError,
     MatrixSpec,
     Origins,
+    Resources,
     problem_at,
     raise_all,
 )
@@ -65,6 +66,18 @@ class ObjectiveSetting:
 
 
 @dataclass(frozen=True)
+class ResolvedKind:
+    """A registered checkpoint kind's block, checked: the kind, the epochs it runs on, the
+    resources of each job and the block's own keys (what `kind.jobs` resolves)."""
+
+    kind: Any  # intact.kinds.CheckpointKind
+    epochs: list[int]
+    resources: Resources
+    block: dict[str, Any]
+    context: Any  # intact.kinds.KindContext
+
+
+@dataclass(frozen=True)
 class ResolvedMatrix:
     spec: MatrixSpec
     preset: Preset
@@ -75,6 +88,7 @@ class ResolvedMatrix:
     planners: dict[str, PlannerSetting]  # every planner setting, in matrix order
     epochs: list[int]  # the epochs evaluated
     multitask: bool
+    kinds: dict[str, ResolvedKind] = field(default_factory=dict)  # by kind name
 
 
 Fail = Callable[..., None]  # fail(path, problem, allowed="")
@@ -194,11 +208,12 @@ def resolve(
     _evaluation(spec, preset, ck)
     _zips(spec, epochs, ck)
     _rules(spec, ck)
+    multitask = spec.train.multitask if spec.train.multitask is not None else preset.multitask
+    kinds = _kinds(spec, preset.name, train.epochs, bool(multitask), ck)
     raise_all(ck.found)
     data = {t: preset.data_for(t) for t in spec.tasks}
     if spec.data.episodes is not None:
         data = {t: replace(d, episodes=spec.data.episodes) for t, d in data.items()}
-    multitask = spec.train.multitask if spec.train.multitask is not None else preset.multitask
     return ResolvedMatrix(
         spec=spec,
         preset=preset,
@@ -209,7 +224,49 @@ def resolve(
         planners=planners,
         epochs=epochs,
         multitask=bool(multitask),
+        kinds=kinds,
     )
+
+
+def _kinds(
+    spec: MatrixSpec, preset: str, trained: int, multitask: bool, ck: _Problems
+) -> dict[str, ResolvedKind]:
+    """Every registered checkpoint kind's block: its epochs and resources checked here, the
+    rest by the kind (`intact.kinds`), each problem at its own key."""
+    from intact.kinds import COMMON_KEYS, KindContext, by_key
+
+    registered = by_key()
+    ctx = KindContext(
+        preset=preset,
+        tasks=tuple(spec.tasks),
+        epochs=trained,
+        objectives=tuple(spec.train.axes.objective),
+        multitask=multitask,
+    )
+    out: dict[str, ResolvedKind] = {}
+    for key, block in spec.checkpoint_kinds.items():
+        kind = registered.get(key)
+        if kind is None:
+            ck.fail((key,), "unknown key", ", ".join(sorted(registered)))
+            continue
+        found = len(ck.found)
+        epochs = named_epochs((key, "epochs"), block.get("epochs", "last"), trained, ck)
+        try:
+            resources = Resources.model_validate(block.get("resources", {}))
+        except ValueError as exc:
+            ck.fail((key, "resources"), str(exc).splitlines()[0], "cpus > 0, gpus >= 0")
+            resources = Resources()
+        own = {k: v for k, v in block.items() if k not in COMMON_KEYS}
+
+        def fail(
+            path: tuple[str | int, ...], problem: str, allowed: str = "", key: str = key
+        ) -> None:
+            ck.fail((key, *path), problem, allowed)
+
+        kind.validate(own, ctx, fail)
+        if len(ck.found) == found:
+            out[kind.name] = ResolvedKind(kind, epochs, resources, own, ctx)
+    return out
 
 
 def _objectives(spec: MatrixSpec, preset: Preset, ck: _Problems) -> dict[str, ObjectiveSetting]:
@@ -275,15 +332,30 @@ def _objectives(spec: MatrixSpec, preset: Preset, ck: _Problems) -> dict[str, Ob
 
 def _epochs(spec: MatrixSpec, train: TrainConfig, ck: _Problems) -> list[int]:
     """The epochs evaluated: the last, all, or a list of trained ones."""
-    if spec.eval.epochs == "last":
-        return [train.epochs]
-    if spec.eval.epochs == "all":
-        return list(range(1, train.epochs + 1))
-    ck.names(("eval", "epochs"), spec.eval.epochs, None)
-    for i, e in enumerate(spec.eval.epochs):
-        if e > train.epochs:
-            ck.fail(("eval", "epochs", i), f"epoch {e} is never trained", f"1 to {train.epochs}")
-    return sorted(spec.eval.epochs)
+    return named_epochs(("eval", "epochs"), spec.eval.epochs, train.epochs, ck)
+
+
+def named_epochs(path: tuple[str | int, ...], value: Any, trained: int, ck: _Problems) -> list[int]:
+    """The epochs a block names (`eval.epochs`, a checkpoint kind's `epochs`): `last`, `all`,
+    or a list of trained epochs, each once; sorted."""
+    if value == "last":
+        return [trained]
+    if value == "all":
+        return list(range(1, trained + 1))
+    if not isinstance(value, list) or not value:
+        ck.fail(path, f"expected last, all or a list of epochs, got {value!r}", "last, all, [1, 2]")
+        return []
+    good: list[int] = []
+    for i, e in enumerate(value):
+        if isinstance(e, bool) or not isinstance(e, int):
+            ck.fail((*path, i), f"expected an epoch number, got {e!r}", f"1 to {trained}")
+        elif e in good:
+            ck.fail((*path, i), f"duplicate value {e!r}")
+        elif not 1 <= e <= trained:
+            ck.fail((*path, i), f"epoch {e} is never trained", f"1 to {trained}")
+        else:
+            good.append(e)
+    return sorted(good)
 
 
 def _planners(spec: MatrixSpec, ck: _Problems) -> dict[str, PlannerSetting]:

@@ -166,6 +166,9 @@ class MatrixSpec(_Model):
     data: DataSpec = DataSpec()
     train: TrainSpec
     eval: EvalSpec
+    # the blocks of registered checkpoint kinds (`intact.kinds`), by matrix key: each is
+    # written at the top level under its kind's key and checked by the kind itself
+    checkpoint_kinds: dict[str, dict[str, Any]] = {}
 
     @property
     def store_path(self) -> str:
@@ -361,7 +364,25 @@ def _document(p: Path, stack: tuple[Path, ...]) -> tuple[dict[str, Any], Lines, 
 
 
 def _allowed_keys(model: type[BaseModel]) -> str:
-    return ", ".join(sorted(f.alias or name for name, f in model.model_fields.items()))
+    names = {f.alias or name for name, f in model.model_fields.items()}
+    if model is MatrixSpec:  # the registered kinds' keys stand in for their field
+        from intact.kinds import by_key
+
+        names = (names - {"checkpoint_kinds"}) | set(by_key())
+    return ", ".join(sorted(names))
+
+
+def _kind_blocks(data: dict[str, Any]) -> dict[str, Any]:
+    """The block with the registered checkpoint kinds' keys moved under `checkpoint_kinds`
+    (their line numbers stay at their own keys)."""
+    from intact.kinds import by_key
+
+    keys = [k for k in data if k in by_key()]
+    if not keys:
+        return data
+    out = {k: v for k, v in data.items() if k not in keys}
+    out["checkpoint_kinds"] = {k: data[k] for k in keys}
+    return out
 
 
 def _model_at(path: tuple[str | int, ...]) -> type[BaseModel] | None:
@@ -498,6 +519,8 @@ def _schema_problems(
         loc = tuple(err["loc"])
         cut = next((i for i, p in enumerate(loc) if isinstance(p, str) and "[" in p), None)
         loc = loc if cut is None else loc[:cut]
+        if loc[:1] == ("checkpoint_kinds",):  # a kind's block sits at its own key
+            loc = loc[1:]
         if err["type"] == "extra_forbidden":
             owner = _model_at(loc[:-1])
             allowed = _allowed_keys(owner) if owner else ""
@@ -556,7 +579,7 @@ def load_matrix(path: str | Path) -> LoadedMatrix:
     parts = _blocks(data, lines, origins, file)
     for sub, sub_lines, sub_origins in parts:
         try:
-            spec = MatrixSpec.model_validate(sub)
+            spec = MatrixSpec.model_validate(_kind_blocks(sub))
             resolved.append(resolve(spec, file, sub_lines, sub_origins))
         except ValidationError as exc:
             problems += _schema_problems(exc, file, sub_lines, sub_origins)

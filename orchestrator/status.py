@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from intact.contract import CHECKPOINTS_DIR, METRICS_FILE
-from orchestrator.graph import EvalSlot, Job, JobGraph
+from orchestrator.graph import EvalSlot, Job, JobGraph, KindSlot
 from orchestrator.local import CheckpointLookup, train_done, train_name
 from orchestrator.remote import last_metrics
 from orchestrator.store import Failure, Store
@@ -42,10 +42,11 @@ class MatrixState:
     kinds: dict[str, KindState]
     cells: list[CellState] = field(default_factory=list)
     failures: list[Failure] = field(default_factory=list)
-    waiting: int = 0  # evaluations whose checkpoint does not exist yet
+    waiting: int = 0  # evaluations (and registered kinds' jobs) whose checkpoint does not exist yet
     # what a re-run would do: the datasets and evaluation slots not in the store yet
     open_datasets: list[Job] = field(default_factory=list)
     open_evals: list[EvalSlot] = field(default_factory=list)
+    open_slots: list[KindSlot] = field(default_factory=list)  # registered kinds' jobs
 
 
 def _last_metrics(path: Path) -> dict | None:
@@ -123,4 +124,17 @@ def matrix_state(
         else:
             state.open_evals.append(slot)
             failed(job.id, "evaluate")
+    done_rows = {kind: store.done_rows(kind) for kind in {s.kind for s in graph.slots}}
+    for ks in graph.slots:
+        ck = checkpoint(ks.train_id, ks.epoch)
+        if ck is None:
+            state.waiting += 1
+            state.open_slots.append(ks)
+            continue
+        job = ks.job(ck[1], code)
+        if job.id in done_rows[ks.kind]:
+            kinds[ks.kind].done += 1
+        else:
+            state.open_slots.append(ks)
+            failed(job.id, ks.kind)
     return state

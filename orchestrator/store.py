@@ -58,6 +58,7 @@ from intact.contract import (
     LEDGER_DIR,
     MANIFEST_FILE,
     RECORDS_DIR,
+    ROWS_DIR,
     SHA256_SUFFIX,
     STORE_DIRS,
     SUMS_FILE,
@@ -580,6 +581,82 @@ class Store:
                 self.fs.delete_file(tmp)
             raise
         return final
+
+    # -- rows of registered checkpoint kinds (intact.kinds) ---------------------------------
+    def rows_path(self, kind: str, job_id: str) -> str:
+        return self._p(ROWS_DIR, kind, f"{job_id}.parquet")
+
+    def write_rows(
+        self, kind: str, job_id: str, rows: list[dict[str, Any]], meta: dict[str, Any]
+    ) -> str:
+        """All rows of one job of a registered kind, atomically: the sidecar with the file's
+        SHA-256 first, the file's rename last (its commit). The job id and `meta` (matrix
+        identity, inputs) travel in every row, as in evaluation records."""
+        if not rows:
+            raise ValueError(f"{kind} {job_id}: no rows to write")
+        table = pa.Table.from_pylist(
+            [{**r, "job_id": job_id, "job_meta": json.dumps(meta, sort_keys=True)} for r in rows]
+        )
+        buf = pa.BufferOutputStream()
+        pq.write_table(table, buf)
+        data = buf.getvalue().to_pybytes()
+        final = self.rows_path(kind, job_id)
+        folder = final.rsplit("/", 1)[0]
+        self.fs.create_dir(folder, recursive=True)
+        tmp = f"{folder}/.{job_id}.{uuid.uuid4().hex}.tmp"
+        try:
+            with self.fs.open_output_stream(tmp + SHA256_SUFFIX) as out:
+                out.write((hashlib.sha256(data).hexdigest() + "\n").encode())
+            self.fs.move(tmp + SHA256_SUFFIX, final + SHA256_SUFFIX)
+            with self.fs.open_output_stream(tmp) as out:
+                out.write(data)
+            self.fs.move(tmp, final)
+        except BaseException:
+            for leftover in (tmp, tmp + SHA256_SUFFIX):
+                if self.fs.get_file_info(leftover).type != pafs.FileType.NotFound:
+                    self.fs.delete_file(leftover)
+            raise
+        return final
+
+    def done_rows(self, kind: str) -> set[str]:
+        """The ids of the completed jobs of `kind`: a rows file whose bytes hash to its
+        sidecar. A damaged one is never counted; in a writable store it is moved aside with
+        its sidecar (deleted on object storage), so its job runs again."""
+        sel = pafs.FileSelector(self._p(ROWS_DIR, kind), allow_not_found=True)
+        names = {
+            info.base_name for info in self.fs.get_file_info(sel)
+            if info.type == pafs.FileType.File
+        }  # fmt: skip
+        done = set()
+        for name in sorted(n for n in names if n.endswith(".parquet") and n[0] != "."):
+            job_id = name[: -len(".parquet")]
+            path = self.rows_path(kind, job_id)
+            try:
+                with self.fs.open_input_stream(path + SHA256_SUFFIX) as f:
+                    want = f.read().decode().strip()
+                with self.fs.open_input_stream(path) as f:
+                    got = hashlib.sha256(f.read()).hexdigest()
+            except (OSError, UnicodeDecodeError):
+                want, got = "", "unreadable"
+            if got == want:
+                done.add(job_id)
+                continue
+            why = f"{kind} rows do not match their SHA-256"
+            if self.local:
+                self._damage([Path(path), Path(path + SHA256_SUFFIX)], why)
+                continue
+            self.damaged[path] = why
+            if self.writable:  # no rename on object storage: the damaged copy goes
+                for leftover in (path, path + SHA256_SUFFIX):
+                    with contextlib.suppress(OSError):
+                        self.fs.delete_file(leftover)
+        return done
+
+    def read_rows(self, kind: str, job_ids: set[str] | None = None) -> pa.Table:
+        """The rows of `job_ids` (default: every done job) of `kind`, each file once."""
+        ids = self.done_rows(kind) if job_ids is None else set(job_ids)
+        tables = [pq.read_table(self.rows_path(kind, i), filesystem=self.fs) for i in sorted(ids)]
+        return pa.concat_tables(tables, promote_options="permissive") if tables else pa.table({})
 
     def record_files(self, eval_ids: set[str] | None = None) -> tuple[list[str], bool]:
         """The files holding the records of `eval_ids` (default: every done evaluation):

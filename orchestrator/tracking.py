@@ -254,8 +254,10 @@ class Tracker:
         name: str,
         params: dict[str, Any],
         summary: dict[str, Any],
+        kind: str = "evaluate",
     ) -> None:
-        """One FINISHED child run under the training cell's run, found-or-created by id.
+        """One FINISHED child run under the training cell's run, found-or-created by id (an
+        evaluation, or a job of a registered checkpoint kind: `kind` tags it).
 
         The parent is created (and ended FINISHED) if absent, e.g. when only evaluations
         were left to run. A child already FINISHED is left alone; otherwise only the params
@@ -268,7 +270,7 @@ class Tracker:
             parent = self._run(train_job_id, kind="train")
             client.set_terminated(parent, "FINISHED")
         tags = {PARENT_TAG: parent, TRAIN_TAG: train_job_id}
-        child = self._run(eval_job_id, name=name, kind="evaluate", tags=tags)
+        child = self._run(eval_job_id, name=name, kind=kind, tags=tags)
         run = client.get_run(child)
         if run.info.status == "FINISHED":
             return

@@ -110,6 +110,7 @@ def test_type_checking_imports_and_interface_modules_are_not_followed(tree):
 
 def test_every_science_module_belongs_to_a_job_kind():
     """A module in no kind's closure is dead code or an unclassified interface module."""
+    from intact.kinds import CHECKPOINT_KINDS
     from intact.tasks import REGISTRY
 
     every = {p.relative_to(P._ROOT / "intact").as_posix() for p in P.science_files()}
@@ -118,6 +119,10 @@ def test_every_science_module_belongs_to_a_job_kind():
         for kind in P.KIND_ENTRIES
         for task in REGISTRY
         for p in P.kind_files(kind, task)
+    } | {  # and the registered checkpoint kinds' (analyze)
+        p.relative_to(P._ROOT / "intact").as_posix()
+        for k in CHECKPOINT_KINDS.values()
+        for p in P.import_closure(list(k.code))
     }
     assert every - covered == set(P.INTERFACE_MODULES)
 

@@ -1,0 +1,215 @@
+"""`analyze`: the paper's mechanism measurements of a checkpoint, as a checkpoint kind
+(`intact.kinds`): one job per checkpoint x task, one row per metric.
+
+A matrix declares it next to `eval`:
+
+    analyze:
+      epochs: all                    # E1..E5 in the factorial
+      families: [geometry, probes, actor, family]
+      windows: 64                    # the fixed sequences per task of the actor families
+
+Families (definitions in `intact.analysis.metrics`):
+
+- geometry: effective rank, per-dimension std, collapsed fraction, mean pairwise cosine,
+  S_rank, S_shell, SRS on the latents of `rows` frames of the test episodes;
+- probes: frozen linear probes fitted on train-episode rows and scored on test-episode rows
+  (episode-disjoint): physical state from z_t (`state_r2`), the action block from
+  (z_t, z_t+block) (`action_r2`);
+- actor: on `windows` fixed test windows, forward MSE of the predictor, deployment NLL and
+  RMSE of the goal call (z-scored actions), the shuffled-goal delta-NLL, G_sep between the
+  deployed and a shuffled goal condition, and the symmetric KL between the local and goal
+  calls' conditionals;
+- family: predicted-expert relations of the same transitions in the task's native action
+  coordinates: linear CKA, kNN overlap and pointwise R^2 of the deployed mean action
+  against the expert's.
+
+The actor and family families need an INTACT Predictor: a checkpoint without one (LeWM)
+gets no rows for them, as the paper excludes such cells. Every choice is seeded by the
+job's `seed`, so a job id means one set of numbers.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from intact.analysis import metrics
+from intact.contract import MANIFEST_FILE
+from intact.data.hdf5 import EpisodeDataset
+from intact.data.manifest import load_manifest
+from intact.data.windows import build_windows, gather_window
+from intact.kinds import CheckpointKind, KindContext, KindJob
+from intact.objectives import goal_intent, intent_inputs, local_intent
+from intact.train import load_checkpoint
+
+FAMILIES: tuple[str, ...] = ("geometry", "probes", "actor", "family")
+DEFAULTS: dict[str, Any] = {
+    "families": list(FAMILIES),
+    "windows": 64,  # the paper's 64 sequences per task
+    "rows": 512,  # frames the geometry is measured on
+    "probe_rows": 2000,  # training rows of a probe (its test rows: a quarter of that)
+    "knn": 10,
+    "seed": 0,
+}
+_INTS = ("windows", "rows", "probe_rows", "knn", "seed")
+
+
+class AnalyzeKind(CheckpointKind):
+    name = "analyze"
+    key = "analyze"
+    code = ("intact.analysis.kind",)
+
+    def validate(self, block: dict[str, Any], ctx: KindContext, fail: Any) -> None:
+        allowed = ", ".join(["epochs", "resources", *DEFAULTS])
+        for key, value in block.items():
+            if key not in DEFAULTS:
+                fail((key,), "unknown key", allowed)
+            elif key == "families":
+                if not isinstance(value, list) or not value:
+                    fail((key,), f"expected a list of families, got {value!r}", ", ".join(FAMILIES))
+                    continue
+                for i, f in enumerate(value):
+                    if f not in FAMILIES:
+                        fail((key, i), f"unknown family {f!r}", ", ".join(FAMILIES))
+                    elif value.index(f) != i:
+                        fail((key, i), f"duplicate value {f!r}")
+            elif isinstance(value, bool) or not isinstance(value, int):
+                fail((key,), f"expected an integer, got {value!r}", "an integer")
+            elif key == "seed" and value < 0:
+                fail((key,), f"must be >= 0, got {value}", ">= 0")
+            elif key != "seed" and value < (2 if key != "knn" else 1):
+                fail((key,), f"too small: {value}", ">= 2" if key != "knn" else ">= 1")
+
+    def jobs(self, block: dict[str, Any], ctx: KindContext, task: str) -> list[KindJob]:
+        config = {**DEFAULTS, **block}
+        config["families"] = [f for f in FAMILIES if f in config["families"]]  # canonical order
+        return [KindJob(config, {}, cost=len(config["families"]))]
+
+    def run(self, config, *, checkpoint, dataset_dir, threads, device) -> list[dict[str, Any]]:
+        torch.set_num_threads(max(1, int(threads)))
+        return analyze(config, Path(checkpoint), Path(dataset_dir), device)
+
+    def summarize(self, rows: list[dict[str, Any]]) -> dict[str, float]:
+        return {f"{r['family']}.{r['metric']}": float(r["value"]) for r in rows}
+
+
+def _encode(model: Any, pixels: np.ndarray, device: str, batch: int = 256) -> np.ndarray:
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(pixels), batch):
+            chunk = torch.from_numpy(np.ascontiguousarray(pixels[i : i + batch])).to(device)
+            out.append(model.encode(chunk).double().cpu().numpy())
+    return np.concatenate(out)
+
+
+def _rows_of(ds: EpisodeDataset, episodes: np.ndarray, last: bool) -> np.ndarray:
+    """Every row of the given episodes (without each episode's last row unless `last`)."""
+    parts = [
+        np.arange(ds.ep_offset[e], ds.ep_offset[e] + ds.ep_len[e] - (0 if last else 1))
+        for e in episodes
+    ]
+    return np.concatenate(parts) if parts else np.zeros(0, np.int64)
+
+
+def analyze(
+    config: dict[str, Any], checkpoint: Path, dataset_dir: Path, device: str
+) -> list[dict[str, Any]]:
+    manifest = load_manifest(dataset_dir / MANIFEST_FILE)
+    ds = EpisodeDataset(manifest.dataset_path)
+    model, meta = load_checkpoint(checkpoint, device=device, task=manifest.task)
+    rng = np.random.default_rng(int(config["seed"]))
+    train_eps = np.asarray(manifest.split["train"], np.int64)
+    test_eps = np.asarray(manifest.split["test"], np.int64) if manifest.split["test"] else train_eps
+    pixels, actions = ds["pixels"], ds["action"]
+    out: list[dict[str, Any]] = []
+
+    def put(family: str, metric: str, value: float) -> None:
+        out.append({"task": manifest.task, "epoch": int(meta["epoch"]), "family": family,
+                    "metric": metric, "value": float(value)})  # fmt: skip
+
+    families = config["families"]
+    if "geometry" in families:
+        rows = _rows_of(ds, test_eps, last=True)
+        pick = np.sort(rng.choice(rows, size=min(len(rows), config["rows"]), replace=False))
+        for k, v in metrics.geometry(_encode(model, pixels[pick], device)).items():
+            put("geometry", k, v)
+    if "probes" in families:
+        block = model.cfg.action_block
+        state = ds["state"]
+        tr = _probe_rows(ds, train_eps, block, config["probe_rows"], rng)
+        te = _probe_rows(ds, test_eps, block, max(2, config["probe_rows"] // 4), rng)
+        z_tr, z_tr_next = (
+            _encode(model, pixels[tr], device),
+            _encode(model, pixels[tr + block], device),
+        )
+        z_te, z_te_next = (
+            _encode(model, pixels[te], device),
+            _encode(model, pixels[te + block], device),
+        )
+        put("probes", "state_r2", metrics.ridge_probe(z_tr, state[tr], z_te, state[te]))
+        a_tr = np.stack([actions[tr + j] for j in range(block)], axis=1)
+        a_te = np.stack([actions[te + j] for j in range(block)], axis=1)
+        put("probes", "action_r2", metrics.ridge_probe(
+            np.hstack([z_tr, z_tr_next]), a_tr, np.hstack([z_te, z_te_next]), a_te))  # fmt: skip
+    if model.actor is not None and {"actor", "family"} & set(families):
+        _actor_rows(config, model, meta, ds, test_eps, rng, device, put)
+    return out
+
+
+def _probe_rows(
+    ds: EpisodeDataset, episodes: np.ndarray, block: int, size: int, rng: Any
+) -> np.ndarray:
+    """Rows t of the episodes whose frame t + block and action block t..t+block-1 exist."""
+    parts = [np.arange(ds.ep_offset[e], ds.ep_offset[e] + ds.ep_len[e] - block) for e in episodes
+             if ds.ep_len[e] > block]  # fmt: skip
+    rows = np.concatenate(parts) if parts else np.zeros(0, np.int64)
+    if len(rows) < 2:
+        raise ValueError("too few rows for a probe: the episodes are shorter than an action block")
+    return np.sort(rng.choice(rows, size=min(len(rows), size), replace=False))
+
+
+def _actor_rows(config, model, meta, ds, episodes, rng, device, put) -> None:
+    """The actor and family families on `windows` fixed test windows (training's own window
+    shape: `frames` latents, H = frames - 1 steps)."""
+    frames = int(meta["train"]["frames"])
+    block = model.cfg.action_block
+    index = build_windows(ds.ep_len, ds.ep_offset, episodes, frames, block)
+    n = len(index.starts)
+    which = np.sort(rng.choice(n, size=min(n, config["windows"]), replace=False))
+    px, acts, prev = gather_window(ds["pixels"], ds["action"], index, which, frames, block)
+    with torch.no_grad():
+        z = torch.from_numpy(_encode(model, px.reshape(-1, *px.shape[2:]), device)).float()
+        z = z.reshape(len(which), frames, -1).to(device)
+        a = model.normalize_block(torch.from_numpy(acts).to(device))
+        a_prev = model.normalize_block(torch.from_numpy(prev).to(device))
+        z_k, z_next, prev_k, target = intent_inputs(z, a, a_prev)
+        kind = meta["objective"]["goal_intent"]
+        m_goal = goal_intent(z_k, z[:, -1], kind)
+        m_shuf = goal_intent(z_k, z[:, -1].roll(1, dims=0), kind)  # a fixed derangement
+        m_local = local_intent(z_k, z_next)
+        flat = lambda t: t.flatten(0, 1)  # noqa: E731
+        mu, log_sd = model.act(flat(z_k), flat(m_goal), flat(prev_k), "goal")
+        mu_s, log_sd_s = model.act(flat(z_k), flat(m_shuf), flat(prev_k), "goal")
+        mu_l, log_sd_l = model.act(flat(z_k), flat(m_local), flat(prev_k), "local")
+        pred = model.predict(z_k[:, : model.cfg.history], target[:, : model.cfg.history])
+        fwd = float((pred - z_next[:, : model.cfg.history]).pow(2).mean())
+    np_ = lambda t: t.double().cpu().numpy()  # noqa: E731
+    tgt = np_(flat(target))
+    sd, sd_s, sd_l = np_(log_sd.exp()), np_(log_sd_s.exp()), np_(log_sd_l.exp())
+    nll = metrics.gaussian_nll(np_(mu), sd, tgt)
+    if "actor" in config["families"]:
+        put("actor", "forward_mse", fwd)
+        put("actor", "deployment_nll", nll)
+        put("actor", "deployment_rmse", float(np.sqrt(((np_(mu) - tgt) ** 2).mean())))
+        put("actor", "shuffled_goal_delta_nll", metrics.gaussian_nll(np_(mu_s), sd_s, tgt) - nll)
+        put("actor", "g_sep", metrics.g_sep(np_(mu), sd, np_(mu_s), sd_s))
+        put("actor", "symmetric_kl", metrics.symmetric_kl(np_(mu_l), sd_l, np_(mu), sd))
+    if "family" in config["families"]:
+        native = lambda t: np_(model.denormalize_block(t).flatten(1))  # noqa: E731
+        predicted, expert = native(mu), native(flat(target))
+        put("family", "cka", metrics.linear_cka(predicted, expert))
+        put("family", "knn_overlap", metrics.knn_overlap(predicted, expert, config["knn"]))
+        put("family", "action_r2", metrics.r2_score(predicted, expert))

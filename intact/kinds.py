@@ -1,0 +1,136 @@
+"""Job kinds that run on a training checkpoint, as the orchestrator sees them: one object per
+kind, registered here, and nothing else to edit to add one.
+
+Evaluation and training are the built-in kinds (`intact.jobs`); a kind registered here (a
+mechanism analysis, a probe, a test's toy) fans out from every checkpoint a matrix names
+beside the evaluations. A matrix declares its jobs under the kind's `key`:
+
+    analyze:
+      epochs: last            # last | all | [1, 3]: the checkpoints it runs on (default last)
+      resources: {cpus: 1}    # per job (default one CPU)
+      ...                     # the kind's own keys, checked by `validate`
+
+For each such block the kind:
+
+* `validate(block, ctx, fail)`: checks its own keys against the matrix's resolved values,
+  calling `fail(path, problem, allowed)` once per problem (paths inside the block);
+* `jobs(block, ctx, task)`: resolves the block to canonical configs, one `KindJob` per job
+  of one checkpoint of `task` (defaults filled: nothing is looked up later); a config is what
+  the job's id hashes with the checkpoint's SHA-256 and the kind's code identity;
+* `run(config, checkpoint=, dataset_dir=, threads=, device=)`: computes the job's rows from
+  the checkpoint and its task's dataset (one Parquet file per job in the store);
+* `summarize(rows)`: the numbers tracking records for a job;
+* `core_s(config)`: its estimated cost in core-seconds (None where not measured).
+
+A kind's code identity is the import closure of its `code` modules (`intact.provenance`),
+with its task's env package when `task_code` is set: an edit there re-runs its jobs and no
+other kind's.
+
+This module is an interface module: it changes no artefact (`INTERFACE_MODULES`)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+Path_ = tuple[str | int, ...]
+Fail = Callable[..., None]  # fail(path, problem, allowed="")
+
+
+@dataclass(frozen=True)
+class KindContext:
+    """The resolved values of a matrix block a kind may check and resolve against."""
+
+    preset: str
+    tasks: tuple[str, ...]
+    epochs: int  # epochs each cell trains
+    objectives: tuple[str, ...]
+    multitask: bool
+
+
+@dataclass(frozen=True)
+class KindJob:
+    """One job of a checkpoint kind on one checkpoint: its canonical config (hashed into the
+    id), the axes its rows and the status are labelled with, and a cost to order by."""
+
+    config: dict[str, Any]
+    axes: dict[str, Any] = field(default_factory=dict)
+    cost: int = 1
+
+
+class CheckpointKind:
+    """The base of a kind that runs on checkpoints; see the module docstring."""
+
+    name: ClassVar[str]  # the job kind: id prefix, store folder, status row
+    key: ClassVar[str]  # the matrix key declaring its jobs
+    code: ClassVar[tuple[str, ...]] = ()  # intact modules its results rest on
+    task_code: ClassVar[bool] = False  # whether it also runs its task's env
+
+    def validate(self, block: dict[str, Any], ctx: KindContext, fail: Fail) -> None:
+        """Unknown keys are refused unless a kind says otherwise."""
+        for key in block:
+            fail((key,), "unknown key", "epochs, resources")
+
+    def jobs(self, block: dict[str, Any], ctx: KindContext, task: str) -> list[KindJob]:
+        raise NotImplementedError
+
+    def run(
+        self,
+        config: dict[str, Any],
+        *,
+        checkpoint: str,
+        dataset_dir: str,
+        threads: int,
+        device: str,
+    ) -> list[dict[str, Any]]:
+        raise NotImplementedError
+
+    def summarize(self, rows: list[dict[str, Any]]) -> dict[str, float]:
+        return {"rows": float(len(rows))}
+
+    def core_s(self, config: dict[str, Any]) -> float | None:
+        return None
+
+
+# Keys every checkpoint kind's block has, read by the orchestrator (not passed to the kind).
+COMMON_KEYS: tuple[str, ...] = ("epochs", "resources")
+# Matrix keys no kind may take (the matrix's own).
+RESERVED_KEYS: tuple[str, ...] = (
+    "name", "store", "executor", "tracking", "tasks", "data", "train", "eval", "blocks",
+    "include",
+)  # fmt: skip
+
+CHECKPOINT_KINDS: dict[str, CheckpointKind] = {}
+
+
+def register(kind: CheckpointKind) -> CheckpointKind:
+    """Adds a kind (by its `name`); a clash of names or matrix keys is an error, so two kinds
+    never share a store folder or a matrix key."""
+    if kind.name in ("dataset", "train", "evaluate") or kind.name in CHECKPOINT_KINDS:
+        raise ValueError(f"a job kind named {kind.name!r} exists already")
+    if kind.key in RESERVED_KEYS or any(k.key == kind.key for k in CHECKPOINT_KINDS.values()):
+        raise ValueError(f"matrix key {kind.key!r} is taken")
+    CHECKPOINT_KINDS[kind.name] = kind
+    return kind
+
+
+def unregister(name: str) -> None:
+    """Removes a kind (tests register toys and take them away again)."""
+    CHECKPOINT_KINDS.pop(name, None)
+
+
+def by_key() -> dict[str, CheckpointKind]:
+    """Matrix key -> kind."""
+    return {k.key: k for k in CHECKPOINT_KINDS.values()}
+
+
+def _register_builtin() -> None:
+    """The kinds the science ships (after the base class exists: they import it)."""
+    from intact.analysis.kind import AnalyzeKind
+
+    if "analyze" not in CHECKPOINT_KINDS:
+        register(AnalyzeKind())
+
+
+_register_builtin()

@@ -1,0 +1,153 @@
+"""The mechanism metrics on inputs whose values are known by hand or by construction, and the
+`analyze` kind end to end on the smoke preset (issue 18)."""
+
+from __future__ import annotations
+
+import math
+import textwrap
+
+import numpy as np
+import pytest
+import torch
+
+from intact.analysis import metrics as M
+
+RNG = np.random.default_rng(0)
+
+
+def test_effective_rank_counts_the_dimensions_a_cloud_uses():
+    iso = RNG.standard_normal((20_000, 8))
+    assert M.effective_rank(iso) == pytest.approx(8, abs=0.05)
+    line = np.outer(RNG.standard_normal(500), RNG.standard_normal(8))
+    assert M.effective_rank(line) == pytest.approx(1, abs=1e-6)
+    two = np.zeros((4000, 5))
+    two[:, :2] = RNG.standard_normal((4000, 2))  # two equal variances: exp(log 2)
+    assert M.effective_rank(two) == pytest.approx(2, abs=0.05)
+
+
+def test_chi_cv_matches_sampled_chi_radii():
+    for k in (2, 5, 16.5):
+        r = np.sqrt(RNG.chisquare(k, 400_000))
+        assert M.chi_cv(k) == pytest.approx(r.std() / r.mean(), rel=0.01)
+
+
+def test_geometry_of_an_isotropic_gaussian_is_a_full_shell():
+    g = M.geometry(RNG.standard_normal((8000, 16)))
+    assert g["s_rank"] == pytest.approx(1, abs=0.01)
+    assert g["s_shell"] > 0.95 and g["srs"] > 97
+    assert abs(g["mean_cosine"]) < 0.01 and g["per_dim_std"] == pytest.approx(1, abs=0.02)
+    assert g["collapsed_fraction"] == 0
+    dead = RNG.standard_normal((2000, 16))
+    dead[:, 3] = 0.5  # a constant dimension
+    assert M.geometry(dead)["collapsed_fraction"] == pytest.approx(1 / 16)
+    shifted = M.geometry(RNG.standard_normal((2000, 16)) + 10)  # all samples point one way
+    assert shifted["mean_cosine"] > 0.9
+
+
+def test_r2_and_the_frozen_probe():
+    y = RNG.standard_normal((300, 2))
+    assert M.r2_score(y, y) == 1.0
+    assert M.r2_score(np.repeat(y.mean(0, keepdims=True), 300, 0), y) == pytest.approx(0)
+    x = RNG.standard_normal((600, 6))
+    w = RNG.standard_normal((6, 3))
+    target = x @ w + 0.01 * RNG.standard_normal((600, 3))
+    assert M.ridge_probe(x[:400], target[:400], x[400:], target[400:]) > 0.99
+    noise = RNG.standard_normal((600, 3))
+    assert M.ridge_probe(x[:400], noise[:400], x[400:], noise[400:]) < 0.05
+    with pytest.raises(ValueError, match="constant"):
+        M.r2_score(y, np.ones((300, 2)))
+
+
+def test_cka_and_knn_overlap_see_the_same_geometry_through_a_rotation():
+    x = RNG.standard_normal((200, 4))
+    q, _ = np.linalg.qr(RNG.standard_normal((4, 4)))
+    assert M.linear_cka(x, 3 * x @ q) == pytest.approx(1)
+    assert M.knn_overlap(x, 3 * x @ q, k=5) == pytest.approx(1)
+    other = RNG.standard_normal((200, 4))
+    assert M.linear_cka(x, other) < 0.1
+    assert M.knn_overlap(x, other, k=5) < 0.15  # chance: 5 / 199
+    with pytest.raises(ValueError, match="k must be"):
+        M.knn_overlap(x, x, k=200)
+
+
+def test_g_sep_kl_and_nll_by_hand():
+    one, zero = np.ones((3, 2)), np.zeros((3, 2))
+    assert M.g_sep(one, one, zero, one) == pytest.approx(1.0)  # shift 1, variance 1
+    assert M.g_sep(one, 2 * one, one, 2 * one) == 0
+    assert M.symmetric_kl(zero, one, zero, one) == 0
+    assert M.symmetric_kl(zero, one, one, one) == pytest.approx(2 * 0.5 * 2)  # 2 dims
+    from intact.models.actor import gaussian_nll
+
+    mu, sd, t = RNG.standard_normal((3, 10, 4))
+    sd = np.exp(sd / 3)
+    want = float(gaussian_nll(*(torch.from_numpy(a) for a in (mu, np.log(sd), t))))
+    assert M.gaussian_nll(mu, sd, t) == pytest.approx(want)
+    assert M.gaussian_nll(zero, one, zero) == pytest.approx(0.5 * math.log(2 * math.pi))
+
+
+MATRIX = """\
+name: analyze
+store: {store}
+tasks: [tworoom]
+train:
+  preset: smoke
+  axes: {{seed: [0], objective: [lewm, goal_intact]}}
+eval:
+  eval_seed: [0]
+  episodes: 2
+  planners: {{random: {{}}}}
+  only: [{{objective: goal_intact}}]
+analyze:
+  epochs: all
+  windows: 8
+  rows: 64
+  probe_rows: 80
+  knn: 3
+"""
+
+
+def test_the_analyze_kind_runs_every_family_on_every_checkpoint(tmp_path):
+    from orchestrator.local import run_matrix
+    from orchestrator.spec import load_matrix
+    from orchestrator.store import Store
+
+    path = tmp_path / "m.yaml"
+    path.write_text(MATRIX.format(store=tmp_path / "a"))
+    loaded = load_matrix(path)
+    rep = run_matrix(loaded, Store(tmp_path / "a"), code="c0")
+    assert rep.ran["analyze"] == 4 and not rep.failed  # 2 cells x 2 epochs
+    rows = Store(tmp_path / "a").read_rows("analyze").to_pylist()
+    got = {(r["epoch"], r["family"], r["metric"]) for r in rows}
+    per_checkpoint = {r["job_id"]: set() for r in rows}
+    for r in rows:
+        per_checkpoint[r["job_id"]].add(r["family"])
+        assert math.isfinite(r["value"]), r
+    families = sorted(sorted(f) for f in per_checkpoint.values())
+    # LeWM has no INTACT Predictor: geometry and probes only, as the paper excludes it
+    assert (
+        families == [["actor", "family", "geometry", "probes"]] * 2 + [["geometry", "probes"]] * 2
+    )
+    assert {(1, "geometry", "srs"), (2, "actor", "g_sep"), (2, "family", "cka")} <= got
+    # one job id, one set of numbers: a second store computes the same rows
+    run_matrix(loaded, Store(tmp_path / "b"), code="c0")
+    again = Store(tmp_path / "b").read_rows("analyze").to_pylist()
+    key = lambda r: (r["job_id"], r["family"], r["metric"])  # noqa: E731
+    assert sorted((key(r), r["value"]) for r in again) == sorted((key(r), r["value"]) for r in rows)
+
+
+def test_a_bad_analyze_block_is_refused_with_its_lines(tmp_path):
+    from orchestrator.spec import MatrixError, load_matrix
+
+    bad = MATRIX.split("analyze:")[0] + textwrap.dedent("""\
+        analyze:
+          families: [geometry, vibes]
+          windows: many
+        """)
+    path = tmp_path / "m.yaml"
+    path.write_text(bad.format(store=tmp_path / "a"))
+    with pytest.raises(MatrixError) as err:
+        load_matrix(path)
+    text = str(err.value)
+    assert "m.yaml:13: analyze.families[1]: unknown family 'vibes'" in text
+    assert "m.yaml:14: analyze.windows: expected an integer, got 'many'" in text
+    assert not (tmp_path / "a").exists()
