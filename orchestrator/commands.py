@@ -88,6 +88,24 @@ class StoreMatrices:
             for t in o.graph.trains
         ]
 
+    def rows(self, matrix: Path, store: str | None, kind: str) -> Any:
+        from intact.kinds import CHECKPOINT_KINDS
+        from orchestrator.local import CheckpointLookup
+
+        if kind not in CHECKPOINT_KINDS:
+            raise typer.BadParameter(
+                f"--metrics {kind}: no such file, and no checkpoint kind of that name "
+                f"(kinds: {', '.join(sorted(CHECKPOINT_KINDS))})"
+            )
+        o = open_matrix(matrix, store)
+        checkpoint = CheckpointLookup(o.store)
+        ids = {
+            s.job(ck[1], o.code).id
+            for s in o.graph.slots
+            if s.kind == kind and (ck := checkpoint(s.train_id, s.epoch)) is not None
+        }
+        return o.store.read_rows(kind, ids & o.store.done_rows(kind))
+
 
 def matrix_records(o: Opened) -> MatrixRecords:
     """This matrix's records only (a store may hold several matrices' and code versions')."""

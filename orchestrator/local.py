@@ -399,7 +399,7 @@ def _run_kind_slots(
                 kind, slot.config, checkpoint=ck, dataset_dir=ds,
                 threads=torch_threads(slot.resources), device=usable_device(slot.resources.gpus),
             )  # fmt: skip
-            store.write_rows(slot.kind, job.id, rows, records_meta(slot, job, identity))
+            store.write_rows(slot.kind, job.id, rows, records_meta(slot, job, identity), slot.axes)
             summary.update(kind.summarize(rows))
 
         if attempt(job.id, slot.kind, run):

@@ -171,7 +171,7 @@ def _eval_task(
 @ray.remote(max_retries=EVAL_RETRIES)
 def _kind_task(
     threads: int, gpus: float, store_root: str, kind: Any, name: str, job_id: str, meta: dict,
-    config: dict, checkpoint: Any, dataset_dir: Any,
+    axes: dict, config: dict, checkpoint: Any, dataset_dir: Any,
 ) -> dict[str, float]:  # fmt: skip
     """A job of a registered checkpoint kind; the kind object travels with it (a worker has
     no registry of its own: a kind may be registered by the driver's code only)."""
@@ -182,7 +182,7 @@ def _kind_task(
         kind, config, checkpoint=checkpoint, dataset_dir=dataset_dir, threads=threads,
         device=usable_device(gpus),
     )  # fmt: skip
-    Store(store_root).write_rows(name, job_id, rows, meta)
+    Store(store_root).write_rows(name, job_id, rows, meta, axes)
     return kind.summarize(rows)
 
 
@@ -310,7 +310,7 @@ def _run_once(
             ).remote(
                 torch_threads(slot.resources), slot.resources.gpus, store.root,
                 CHECKPOINT_KINDS[slot.kind], slot.kind, job.id,
-                records_meta(slot, job, identity), slot.config,
+                records_meta(slot, job, identity), slot.axes, slot.config,
                 remote.job_arg(checkpoint), remote.job_arg(eval_dataset_dir(slot, train, ds_dir)),
             )  # fmt: skip
             pending[ref] = (slot.kind, job.id, (slot, job))

@@ -587,15 +587,33 @@ class Store:
         return self._p(ROWS_DIR, kind, f"{job_id}.parquet")
 
     def write_rows(
-        self, kind: str, job_id: str, rows: list[dict[str, Any]], meta: dict[str, Any]
+        self,
+        kind: str,
+        job_id: str,
+        rows: list[dict[str, Any]],
+        meta: dict[str, Any],
+        axes: dict[str, Any] | None = None,
     ) -> str:
         """All rows of one job of a registered kind, atomically: the sidecar with the file's
-        SHA-256 first, the file's rename last (its commit). The job id and `meta` (matrix
-        identity, inputs) travel in every row, as in evaluation records."""
+        SHA-256 first, the file's rename last (its commit). Every row carries the identity
+        columns of evaluation records (`job_id`, `matrix`, `matrix_hash`, the checkpoint's
+        SHA-256, its cell's `task`, `objective`, `train_seed` and `epoch` from `axes` unless
+        the kind wrote them) and `meta` as JSON (`job_meta`)."""
         if not rows:
             raise ValueError(f"{kind} {job_id}: no rows to write")
+        a = axes or {}
+        ident = {
+            "task": a.get("task"),
+            "objective": a.get("objective"),
+            "train_seed": a.get("seed"),
+            "epoch": a.get("epoch"),
+            "checkpoint_sha256": meta.get("checkpoint_sha256"),
+            "matrix": meta.get("matrix"),
+            "matrix_hash": meta.get("matrix_hash"),
+        }
+        text = json.dumps(meta, sort_keys=True)
         table = pa.Table.from_pylist(
-            [{**r, "job_id": job_id, "job_meta": json.dumps(meta, sort_keys=True)} for r in rows]
+            [{**ident, **r, "job_id": job_id, "job_meta": text} for r in rows]
         )
         buf = pa.BufferOutputStream()
         pq.write_table(table, buf)

@@ -46,6 +46,10 @@ class MatrixSource(Protocol):
         """(objective, training seed, metrics file) of every training cell."""
         ...
 
+    def rows(self, matrix: Path, store: str | None, kind: str) -> Any:
+        """This matrix's rows of a registered checkpoint kind (`analyze`), an Arrow table."""
+        ...
+
 
 # a string, not a Path: a store may be a URI (s3://bucket/prefix), which Path would mangle
 StoreOpt = Annotated[
@@ -271,7 +275,12 @@ def build(matrices: MatrixSource) -> typer.Typer:
         target: Annotated[str, typer.Option(help="What it is correlated with.")] = "success",
         store: StoreOpt = None,
         metrics: Annotated[
-            Path | None, typer.Option(help="A per-checkpoint table (Parquet/CSV) holding METRIC.")
+            Path | None,
+            typer.Option(
+                help="A per-checkpoint table (Parquet/CSV) holding METRIC, or the name of a "
+                "checkpoint kind whose rows the matrix's store holds (analyze: METRIC is "
+                "family.metric, e.g. geometry.effective_rank)."
+            ),
         ] = None,
         center: Annotated[str, typer.Option(help="Centre within these groups.")] = "task",
         leave_out: Annotated[
@@ -294,9 +303,14 @@ def build(matrices: MatrixSource) -> typer.Typer:
         conds = assignments("--filter", filter)
         q = records_or_exit(source, store, empty_code=1).results
         assert q is not None
+        side: Any = metrics
+        if metrics is not None and not metrics.exists() and is_matrix(source):
+            from results.correlate import per_checkpoint
+
+            side = per_checkpoint(matrices.rows(source, store, str(metrics)), str(metrics))
         c = q.filter(conds).correlate(
             metric, target, center=axes(center), leave_out=leave_out,
-            metrics=metrics, boot=boot, seed=seed,
+            metrics=side, boot=boot, seed=seed,
         )  # fmt: skip
         emit(render(c, format), [], format)
         if plot is not None:

@@ -173,6 +173,28 @@ def correlate(
     )  # fmt: skip
 
 
+CHECKPOINT_KEY: tuple[str, ...] = ("task", "objective", "train_seed", "epoch")
+
+
+def per_checkpoint(rows: pa.Table, kind: str) -> Results:
+    """A checkpoint kind's long rows (one per checkpoint x task x metric: `family`, `metric`,
+    `value`) as one row per checkpoint with a column per `family.metric`, ready to join
+    with the records on task, objective, training seed and epoch."""
+    if rows.num_rows == 0:
+        raise ResultsError(f"no {kind} rows for this matrix yet: run it (`intact run`) first")
+    need = [*CHECKPOINT_KEY, "family", "metric", "value"]
+    missing = [c for c in need if c not in rows.column_names]
+    if missing:
+        raise ResultsError(f"{kind} rows lack the columns {', '.join(missing)}")
+    wide: dict[tuple[Any, ...], dict[str, Any]] = {}
+    for r in rows.select(need).to_pylist():
+        key = tuple(r[c] for c in CHECKPOINT_KEY)
+        wide.setdefault(key, dict(zip(CHECKPOINT_KEY, key, strict=True)))[
+            f"{r['family']}.{r['metric']}"
+        ] = r["value"]
+    return load(pa.Table.from_pylist(list(wide.values())), name=f"the {kind} rows")
+
+
 def _labels(points: pa.Table, center: tuple[str, ...]) -> np.ndarray:
     if not center:
         return np.zeros(points.num_rows, dtype=object).astype(str)

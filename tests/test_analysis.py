@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+import re
 import textwrap
 
 import numpy as np
@@ -93,10 +94,10 @@ train:
   preset: smoke
   axes: {{seed: [0], objective: [lewm, goal_intact]}}
 eval:
+  epochs: all
   eval_seed: [0]
   episodes: 2
-  planners: {{random: {{}}}}
-  only: [{{objective: goal_intact}}]
+  planners: {{pure_cem: {{samples: 8, iterations: 1, elites: 2}}}}
 analyze:
   epochs: all
   windows: 8
@@ -107,6 +108,7 @@ analyze:
 
 
 def test_the_analyze_kind_runs_every_family_on_every_checkpoint(tmp_path):
+    from intact.provenance import code_identity
     from orchestrator.local import run_matrix
     from orchestrator.spec import load_matrix
     from orchestrator.store import Store
@@ -114,7 +116,7 @@ def test_the_analyze_kind_runs_every_family_on_every_checkpoint(tmp_path):
     path = tmp_path / "m.yaml"
     path.write_text(MATRIX.format(store=tmp_path / "a"))
     loaded = load_matrix(path)
-    rep = run_matrix(loaded, Store(tmp_path / "a"), code="c0")
+    rep = run_matrix(loaded, Store(tmp_path / "a"), code=code_identity())
     assert rep.ran["analyze"] == 4 and not rep.failed  # 2 cells x 2 epochs
     rows = Store(tmp_path / "a").read_rows("analyze").to_pylist()
     got = {(r["epoch"], r["family"], r["metric"]) for r in rows}
@@ -128,8 +130,25 @@ def test_the_analyze_kind_runs_every_family_on_every_checkpoint(tmp_path):
         families == [["actor", "family", "geometry", "probes"]] * 2 + [["geometry", "probes"]] * 2
     )
     assert {(1, "geometry", "srs"), (2, "actor", "g_sep"), (2, "family", "cka")} <= got
+    # the rows carry their checkpoint's identity, and join the records per checkpoint
+    assert {r["objective"] for r in rows} == {"lewm", "goal_intact"}
+    assert {r["train_seed"] for r in rows} == {0} and all(r["checkpoint_sha256"] for r in rows)
+    from typer.testing import CliRunner
+
+    from cli.main import app
+
+    res = CliRunner().invoke(app, [
+        "results", "correlate", str(path), "--metrics", "analyze", "--metric",
+        "geometry.effective_rank", "--target", "final_distance", "--boot", "50",
+    ])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    # 4 checkpoints (2 cells x 2 epochs) in 1 task group
+    assert re.search(r"geometry\.effective_rank\s+final_distance\s+4\s+1\s", res.output), res.output
+    res = CliRunner().invoke(app, ["results", "correlate", str(path), "--metrics", "nope",
+                                   "--metric", "x"])  # fmt: skip
+    assert res.exit_code == 2 and "no checkpoint kind of that name" in res.output
     # one job id, one set of numbers: a second store computes the same rows
-    run_matrix(loaded, Store(tmp_path / "b"), code="c0")
+    run_matrix(loaded, Store(tmp_path / "b"), code=code_identity())
     again = Store(tmp_path / "b").read_rows("analyze").to_pylist()
     key = lambda r: (r["job_id"], r["family"], r["metric"])  # noqa: E731
     assert sorted((key(r), r["value"]) for r in again) == sorted((key(r), r["value"]) for r in rows)
