@@ -290,12 +290,20 @@ def build(matrices: MatrixSource) -> typer.Typer:
         format: FormatOpt = "text",
         boot: Annotated[int, typer.Option(help="Bootstrap resamples.")] = 2_000,
         seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
+        cluster: Annotated[
+            str,
+            typer.Option(
+                help="Resample whole runs named by these columns (objective,train_seed) "
+                "instead of points."
+            ),
+        ] = "",
         plot: Annotated[
             Path | None, typer.Option(help="Also write the scatter (PNG + PDF).")
         ] = None,
     ) -> None:
         """Task-centred Pearson and Spearman correlation of a per-checkpoint metric with
-        success, with stratified bootstrap CIs and an optional leave-one-group-out."""
+        success, with stratified (or run-cluster) bootstrap CIs, an optional
+        leave-one-group-out, and the partial correlation controlling epoch."""
         from results.plots import scatter
         from results.render import render
 
@@ -310,7 +318,7 @@ def build(matrices: MatrixSource) -> typer.Typer:
             side = per_checkpoint(matrices.rows(source, store, str(metrics)), str(metrics))
         c = q.filter(conds).correlate(
             metric, target, center=axes(center), leave_out=leave_out,
-            metrics=side, boot=boot, seed=seed,
+            metrics=side, boot=boot, seed=seed, cluster=axes(cluster),
         )  # fmt: skip
         emit(render(c, format), [], format)
         if plot is not None:

@@ -48,6 +48,10 @@ class Correlation:
     points: pa.Table  # key columns, x, y, x_centred, y_centred, group
     leave_out: str | None = None
     logo: list[dict[str, Any]] = field(default_factory=list)
+    cluster: tuple[str, ...] = ()  # what the bootstrap resamples: points, or these runs
+    # Pearson r centred within the groups and each epoch too: the association that remains
+    # once both variables' common drift over training is taken out (None without epochs)
+    partial_epoch: float | None = None
 
 
 def _centre(values: np.ndarray, groups: np.ndarray) -> np.ndarray:
@@ -118,10 +122,13 @@ def correlate(
     metrics: Any = None,
     boot: int = 2_000,
     seed: int = 0,
+    cluster: tuple[str, ...] = (),
 ) -> Correlation:
-    """Task-centred Pearson and Spearman of `metric` with `target` over checkpoints."""
+    """Task-centred Pearson and Spearman of `metric` with `target` over checkpoints; the
+    bootstrap resamples points within each group, or whole runs (`cluster`, e.g.
+    objective and training seed: every checkpoint of a drawn run comes along)."""
     points, design = _points(q, metric, target, metrics)
-    for col in [*center, *([leave_out] if leave_out else [])]:
+    for col in [*center, *([leave_out] if leave_out else []), *cluster]:
         if col not in points.column_names:
             raise ResultsError(
                 f"{q.source}: cannot group by {col!r}; checkpoint columns: "
@@ -150,8 +157,15 @@ def correlate(
             f"{'/'.join(center) or 'whole'} groups of the checkpoints; no correlation to report"
         )
     rng = np.random.default_rng(seed)
-    idx = _stratified(labels, boot, rng)
-    br, brho = _both(x[idx], y[idx], labels) if boot > 0 else (np.array([]), np.array([]))
+    if cluster:
+        br, brho = _cluster_boot(x, y, labels, _labels(points, cluster), boot, rng)
+    else:
+        idx = _stratified(labels, boot, rng)
+        br, brho = _both(x[idx], y[idx], labels) if boot > 0 else (np.array([]), np.array([]))
+    partial = None
+    if "epoch" in points.column_names and "epoch" not in center:
+        with_epoch = _labels(points, (*center, "epoch"))
+        partial = float(_both(x, y, with_epoch)[0][0])
     xc, yc = _centre(x, labels), _centre(y, labels)
     out = points.append_column("x_centred", pa.array(xc)).append_column("y_centred", pa.array(yc))
     out = out.append_column("group", pa.array(labels))
@@ -169,7 +183,7 @@ def correlate(
                          "spearman": float(lrho[0])})  # fmt: skip
     return Correlation(
         metric, target, center, points.num_rows, len(set(labels)), r, percentile_ci(br), rho,
-        percentile_ci(brho), boot, out, leave_out, logo,
+        percentile_ci(brho), boot, out, leave_out, logo, tuple(cluster), partial,
     )  # fmt: skip
 
 
@@ -200,6 +214,28 @@ def _labels(points: pa.Table, center: tuple[str, ...]) -> np.ndarray:
         return np.zeros(points.num_rows, dtype=object).astype(str)
     cols = [points[c].to_pylist() for c in center]
     return np.array(["/".join(map(str, vals)) for vals in zip(*cols, strict=True)])
+
+
+def _cluster_boot(
+    x: np.ndarray, y: np.ndarray, labels: np.ndarray, runs: np.ndarray, boot: int,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Pearson and Spearman of `boot` resamples that draw whole runs, with replacement,
+    within each group: a run's checkpoints are not independent points (one run's epochs
+    share its seed), so its points travel together and the CI counts runs, not points."""
+    members: dict[str, list[np.ndarray]] = {}
+    for g in np.unique(labels):
+        in_g = labels == g
+        members[g] = [np.flatnonzero(in_g & (runs == r)) for r in np.unique(runs[in_g])]
+    rs, rhos = np.full(max(boot, 0), np.nan), np.full(max(boot, 0), np.nan)
+    for b in range(max(boot, 0)):
+        idx = np.concatenate([
+            np.concatenate([clusters[i] for i in rng.integers(0, len(clusters), len(clusters))])
+            for clusters in members.values()
+        ])  # fmt: skip
+        r, rho = _both(x[idx][None, :], y[idx][None, :], labels[idx])
+        rs[b], rhos[b] = r[0], rho[0]
+    return rs, rhos
 
 
 def _stratified(labels: np.ndarray, boot: int, rng: np.random.Generator) -> np.ndarray:

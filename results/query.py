@@ -431,6 +431,7 @@ class Results:
         metrics: Any = None,
         boot: int = 2_000,
         seed: int = 0,
+        cluster: Iterable[str] = (),
     ) -> Correlation:
         """Task-centred correlation of a per-checkpoint metric with success: see
         `results.correlate.correlate`."""
@@ -438,7 +439,7 @@ class Results:
 
         return correlate(
             self, metric, target, center=tuple(center), leave_out=leave_out, metrics=metrics,
-            boot=boot, seed=seed,
+            boot=boot, seed=seed, cluster=tuple(cluster),
         )  # fmt: skip
 
 

@@ -26,6 +26,23 @@ def test_effective_rank_counts_the_dimensions_a_cloud_uses():
     assert M.effective_rank(two) == pytest.approx(2, abs=0.05)
 
 
+def test_a_k_dimensional_gaussian_has_rank_k_and_a_collapsed_cloud_a_low_srs():
+    for k in (1, 3, 7):
+        z = RNG.standard_normal((20_000, k)) @ np.linalg.qr(RNG.standard_normal((12, 12)))[0][:k]
+        assert M.effective_rank(z) == pytest.approx(k, abs=0.05)
+    shell = M.geometry(RNG.standard_normal((8000, 12)))["srs"]
+    collapsed = M.geometry(np.outer(RNG.standard_normal(8000), np.ones(12)))
+    assert shell > 95 and collapsed["srs"] < 35 and collapsed["s_rank"] < 0.1
+
+
+def test_knn_overlap_of_a_shuffled_set_is_chance_and_a_blind_actor_has_no_g_sep():
+    x = RNG.standard_normal((300, 3))
+    shuffled = x[RNG.permutation(300)]  # the same points, paired with other samples
+    assert M.knn_overlap(x, shuffled, k=6) < 3 * 6 / 299
+    mu, sd = RNG.standard_normal((50, 10)), np.exp(RNG.standard_normal((50, 10)))
+    assert M.g_sep(mu, sd, mu.copy(), sd.copy()) == 0  # its condition changes nothing
+
+
 def test_chi_cv_matches_sampled_chi_radii():
     for k in (2, 5, 16.5):
         r = np.sqrt(RNG.chisquare(k, 400_000))

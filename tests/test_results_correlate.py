@@ -58,3 +58,35 @@ def test_correlations_refuse_what_they_cannot_answer():
         q.filter(train_seed=0).correlate("planning_ms", target="steps", boot=0)
     with pytest.raises(ResultsError, match="cannot group by 'nope'"):
         q.correlate("planning_ms", target="steps", center=("nope",), boot=0)
+
+
+def _epoch_records(points):
+    """(task, train_seed, epoch, x, y) -> records with planning_ms = x and steps = y."""
+    return [dict(task=t, objective="g", planner="direct", protocol="official", epoch=e,
+                 train_seed=s, eval_seed=0, episode=0, success=True, planning_ms=float(x),
+                 steps=y)
+            for t, s, e, x, y in points]  # fmt: skip
+
+
+def test_the_partial_correlation_takes_out_the_drift_over_epochs():
+    # within each epoch x and y rise together; across epochs x rises while y falls
+    pts = [
+        ("a", 0, 1, 1, 1), ("a", 1, 1, 2, 2), ("a", 0, 2, 11, -9), ("a", 1, 2, 12, -8),
+        ("b", 0, 1, 5, 5), ("b", 1, 1, 7, 7), ("b", 0, 2, 15, -5), ("b", 1, 2, 17, -3),
+    ]  # fmt: skip
+    c = load(_epoch_records(pts)).correlate("planning_ms", target="steps", boot=0)
+    assert c.pearson < -0.8
+    assert c.partial_epoch == pytest.approx(1.0)
+
+
+def test_a_run_cluster_bootstrap_resamples_whole_runs():
+    # one run per task: every resample draws the same runs, so the CI is the point itself
+    pts = [("a", 0, 1, 1, 1), ("a", 0, 2, 2, 3), ("a", 0, 3, 3, 2),
+           ("b", 0, 1, 4, 4), ("b", 0, 2, 5, 7), ("b", 0, 3, 6, 5)]  # fmt: skip
+    q = load(_epoch_records(pts))
+    runs = q.correlate("planning_ms", target="steps", boot=200, cluster=("objective", "train_seed"))
+    assert runs.pearson_ci == pytest.approx((runs.pearson, runs.pearson))
+    points = q.correlate("planning_ms", target="steps", boot=200)
+    assert points.pearson_ci[0] < points.pearson < points.pearson_ci[1]
+    with pytest.raises(ResultsError, match="cannot group by 'nope'"):
+        q.correlate("planning_ms", target="steps", cluster=("nope",), boot=0)
