@@ -252,56 +252,93 @@ def _run_once(
 ) -> None:
     """One pass over the graph on the Ray session that is up; raises NodeLost (after
     shutting Ray down) when the node goes away under it."""
-    pending: dict[ray.ObjectRef, tuple[str, str, Any]] = {}  # ref -> (kind, job id, extra)
-    actors: dict[str, Any] = {}
-    identity = matrix_identity(loaded)
+    run = _Pass(loaded, graph, store, code, say, prog, trk, report)
+    run.datasets()  # every later job needs them
+    prog.stage("train", len(graph.trains))
+    prog.stage("evaluate", len(graph.evals))
+    run.start_training()
+    prog.advance("evaluate", report.skipped["evaluate"])
+    try:
+        run.drain()
+    except BaseException:  # Ctrl-C, a driver crash or a lost node: stop the workers
+        # Shutting Ray down ends every worker; what they had finished is already in the store
+        # (atomic renames), what they had not is simply absent and runs again next time.
+        # (Cancelling task by task races with tasks that are finishing and can abort Ray.)
+        for train_id in run.tails:
+            trk.finish_train(train_id, "KILLED")
+        _shutdown(run.actors.values())
+        raise
 
-    def fail(kind: str, job_id: str, exc: BaseException) -> None:
+
+class _Pass:
+    """The state of one pass: the jobs in flight, the training actors and their metrics
+    tails, and which checkpoints' jobs went out. Training cells run as actors; the jobs of
+    an epoch's checkpoint (evaluations, registered kinds) go out as soon as it lands."""
+
+    def __init__(
+        self, loaded: LoadedMatrix, graph: JobGraph, store: Store, code: str, say: Log,
+        prog: RunProgress, trk: Tracker, report: RunReport,
+    ) -> None:  # fmt: skip
+        self.loaded, self.graph, self.store, self.code = loaded, graph, store, code
+        self.say, self.prog, self.trk, self.report = say, prog, trk, report
+        self.pending: dict[ray.ObjectRef, tuple[str, str, Any]] = {}  # ref -> (kind, id, extra)
+        self.actors: dict[str, Any] = {}
+        self.tails: dict[str, tuple[Job, remote.MetricsTail | remote.CommittedMetrics]] = {}
+        self.identity = matrix_identity(loaded)
+        self.ds_dir: dict[str, Any] = {}
+        self.done_evals: set[str] = set()
+        self.done_rows: dict[str, set[str]] = {}
+        self.evals_of: dict[tuple[str, int], list[EvalSlot]] = {}
+        for s in graph.evals:
+            self.evals_of.setdefault((s.train_id, s.epoch), []).append(s)
+        self.kinds_of: dict[tuple[str, int], list[KindSlot]] = {}
+        for k in graph.slots:
+            self.kinds_of.setdefault((k.train_id, k.epoch), []).append(k)
+        self.submitted: set[tuple[str, int]] = set()
+
+    def fail(self, kind: str, job_id: str, exc: BaseException) -> None:
         if _node_lost(exc):
             raise NodeLost(f"{type(exc).__name__} in {kind} {job_id}")
         cause = getattr(exc, "cause", None) or exc
-        store.record_failure(job_id, f"{type(cause).__name__}: {cause}", str(exc))
-        report.failed.append(job_id)
-        say(f"[red]failed[/] {kind} {job_id}: {type(cause).__name__}: {cause}")
+        self.store.record_failure(job_id, f"{type(cause).__name__}: {cause}", str(exc))
+        self.report.failed.append(job_id)
+        self.say(f"[red]failed[/] {kind} {job_id}: {type(cause).__name__}: {cause}")
 
-    # 1. datasets (every later job needs them)
-    outs = {ds.id: store.out_dir(DATASETS_DIR, ds.id) for ds in graph.datasets}
-    todo_ds = [ds for ds in graph.datasets if not store.dataset_done(ds.id)]
-    report.skipped["dataset"] += len(graph.datasets) - len(todo_ds)
-    prog.stage("dataset", len(graph.datasets), len(graph.datasets) - len(todo_ds))
-    refs = {
-        _dataset_task.options(num_cpus=ds.resources.cpus).remote(
-            torch_threads(ds.resources),
-            outs[ds.id],
-            **dataset_kwargs(loaded.blocks[ds.block], ds),
-        ): ds
-        for ds in todo_ds
-    }
-    for ref, ds in refs.items():
-        try:
-            ray.get(ref)
-            store.clear_failure(ds.id)
-            report.ran["dataset"] += 1
-        except Exception as exc:
-            fail("dataset", ds.id, exc)
-        prog.advance("dataset")
-    ds_dir = {ds.id: store.dataset_input(ds.id) for ds in graph.datasets}
+    def datasets(self) -> None:
+        graph, store, report = self.graph, self.store, self.report
+        outs = {ds.id: store.out_dir(DATASETS_DIR, ds.id) for ds in graph.datasets}
+        todo = [ds for ds in graph.datasets if not store.dataset_done(ds.id)]
+        report.skipped["dataset"] += len(graph.datasets) - len(todo)
+        self.prog.stage("dataset", len(graph.datasets), len(graph.datasets) - len(todo))
+        refs = {
+            _dataset_task.options(num_cpus=ds.resources.cpus).remote(
+                torch_threads(ds.resources),
+                outs[ds.id],
+                **dataset_kwargs(self.loaded.blocks[ds.block], ds),
+            ): ds
+            for ds in todo
+        }
+        for ref, ds in refs.items():
+            try:
+                ray.get(ref)
+                store.clear_failure(ds.id)
+                report.ran["dataset"] += 1
+            except Exception as exc:
+                self.fail("dataset", ds.id, exc)
+            self.prog.advance("dataset")
+        self.ds_dir = {ds.id: store.dataset_input(ds.id) for ds in graph.datasets}
+        self.done_evals = store.done_evals()
 
-    done_evals = store.done_evals()
-    done_rows: dict[str, set[str]] = {}
-    slots_of: dict[tuple[str, int], list[EvalSlot]] = {}
-    for s in graph.evals:
-        slots_of.setdefault((s.train_id, s.epoch), []).append(s)
-    kind_slots_of: dict[tuple[str, int], list[KindSlot]] = {}
-    for k in graph.slots:
-        kind_slots_of.setdefault((k.train_id, k.epoch), []).append(k)
-    submitted: set[tuple[str, int]] = set()
-
-    def submit_kind_slots(train: Job, epoch: int) -> None:
+    def submit(self, train: Job, epoch: int) -> None:
+        """Every job of one checkpoint still to run: its registered kinds' and evaluations,
+        longest first, so the cheap jobs fill the cores at the end instead of one long CEM
+        job running alone (the classic longest-processing-time rule)."""
         from intact.kinds import CHECKPOINT_KINDS
 
-        for slot in sorted(kind_slots_of.get((train.id, epoch), []), key=lambda s: -s.cost):
-            ready = ready_slot(slot, store, code, done_rows, report)
+        store, code = self.store, self.code
+        self.submitted.add((train.id, epoch))
+        for slot in sorted(self.kinds_of.get((train.id, epoch), []), key=lambda s: -s.cost):
+            ready = ready_slot(slot, store, code, self.done_rows, self.report)
             if ready is None:
                 continue
             job, checkpoint = ready
@@ -310,22 +347,17 @@ def _run_once(
             ).remote(
                 torch_threads(slot.resources), slot.resources.gpus, store.root,
                 CHECKPOINT_KINDS[slot.kind], slot.kind, job.id,
-                records_meta(slot, job, identity), slot.axes, slot.config,
-                remote.job_arg(checkpoint), remote.job_arg(eval_dataset_dir(slot, train, ds_dir)),
+                records_meta(slot, job, self.identity), slot.axes, slot.config,
+                remote.job_arg(checkpoint),
+                remote.job_arg(eval_dataset_dir(slot, train, self.ds_dir)),
             )  # fmt: skip
-            pending[ref] = (slot.kind, job.id, (slot, job))
-
-    def submit_evals(train: Job, epoch: int) -> None:
-        submitted.add((train.id, epoch))
-        submit_kind_slots(train, epoch)
-        # Longest first, so the cheap jobs fill the cores at the end instead of one long CEM
-        # job running alone (the classic longest-processing-time rule).
-        slots = slots_of.get((train.id, epoch), [])
-        for slot in sorted(slots, key=lambda s: s.cost, reverse=True):
-            ready = ready_evaluation(slot, store, code, done_evals, report)
-            if ready is None:
+            self.pending[ref] = (slot.kind, job.id, (slot, job))
+        evals = sorted(self.evals_of.get((train.id, epoch), []), key=lambda s: -s.cost)
+        for slot in evals:
+            ready_e = ready_evaluation(slot, store, code, self.done_evals, self.report)
+            if ready_e is None:
                 continue
-            job, checkpoint = ready
+            job, checkpoint = ready_e
             ref = _eval_task.options(
                 num_cpus=slot.resources.cpus, num_gpus=slot.resources.gpus
             ).remote(
@@ -333,107 +365,101 @@ def _run_once(
                 slot.resources.gpus,
                 store.root,
                 job.id,
-                records_meta(slot, job, identity),
+                records_meta(slot, job, self.identity),
                 checkpoint=remote.job_arg(checkpoint),
-                dataset_dir=remote.job_arg(eval_dataset_dir(slot, train, ds_dir)),
+                dataset_dir=remote.job_arg(eval_dataset_dir(slot, train, self.ds_dir)),
                 **slot.evaluate_kwargs(),
             )
-            pending[ref] = ("evaluate", job.id, (slot, job))
+            self.pending[ref] = ("evaluate", job.id, (slot, job))
 
-    n_evals = len(graph.evals)
-    prog.stage("train", len(graph.trains))
-    prog.stage("evaluate", n_evals)
+    def start_training(self) -> None:
+        """An actor per cell still to train, longest first; a trained cell's checkpoints
+        release their jobs at once."""
+        graph, store, report = self.graph, self.store, self.report
+        for tr in longest_first(graph, self.loaded.blocks):
+            if any(i in report.failed for i in dataset_inputs(tr).values()):
+                continue
+            if train_done(graph, tr, store):
+                report.skipped["train"] += 1
+                self.prog.cell(tr.id, 1.0)
+                for epoch in graph.epochs_of(tr.id):
+                    self.submit(tr, epoch)
+                continue
+            kw = train_kwargs(self.loaded.blocks[tr.block], tr, self.ds_dir, store)
+            actor = TrainActor.options(
+                num_cpus=tr.resources.cpus, num_gpus=tr.resources.gpus
+            ).remote(kw["threads"], tr.resources.gpus)
+            self.trk.start_train(
+                tr.id, train_name(tr), train_params(self.loaded.blocks[tr.block], tr), train_tags()
+            )
+            self.pending[actor.train.remote(**kw)] = ("train", tr.id, tr)
+            self.actors[tr.id] = actor
+            self.tails[tr.id] = (tr, remote.metrics_tail(store, tr.id))
 
-    # 2. training cells as actors; an epoch's evaluations go out as soon as its checkpoint lands
-    tails: dict[str, tuple[Job, remote.MetricsTail | remote.CommittedMetrics]] = {}
-    for tr in longest_first(graph, loaded.blocks):
-        if any(i in report.failed for i in dataset_inputs(tr).values()):
-            continue
-        if train_done(graph, tr, store):
-            report.skipped["train"] += 1
-            prog.cell(tr.id, 1.0)
-            for epoch in graph.epochs_of(tr.id):
-                submit_evals(tr, epoch)
-            continue
-        kw = train_kwargs(loaded.blocks[tr.block], tr, ds_dir, store)
-        actor = TrainActor.options(num_cpus=tr.resources.cpus, num_gpus=tr.resources.gpus).remote(
-            kw["threads"], tr.resources.gpus
-        )
-        trk.start_train(
-            tr.id, train_name(tr), train_params(loaded.blocks[tr.block], tr), train_tags()
-        )
-        ref = actor.train.remote(**kw)
-        actors[tr.id] = actor
-        pending[ref] = ("train", tr.id, tr)
-        tails[tr.id] = (tr, remote.metrics_tail(store, tr.id))
-    prog.advance("evaluate", report.skipped["evaluate"])
-
-    def watch() -> None:
-        """Metrics to the bar and MLflow; evaluations of every epoch checkpoint that landed."""
-        for train_id, (tr, tail) in list(tails.items()):
+    def watch(self) -> None:
+        """Metrics to the bar and MLflow; the jobs of every epoch checkpoint that landed."""
+        for train_id, (tr, tail) in list(self.tails.items()):
             rows = tail.poll()
             if rows:
-                trk.log_metrics(train_id, rows)
-                prog.cell(train_id, tail.fraction)
-            for epoch in graph.epochs_of(train_id):
-                if (train_id, epoch) not in submitted and (ck := store.checkpoint(train_id, epoch)):
-                    trk.log_checkpoint(train_id, epoch, ck[1], str(ck[0]))
-                    submit_evals(tr, epoch)
+                self.trk.log_metrics(train_id, rows)
+                self.prog.cell(train_id, tail.fraction)
+            for epoch in self.graph.epochs_of(train_id):
+                if (train_id, epoch) in self.submitted:
+                    continue
+                if ck := self.store.checkpoint(train_id, epoch):
+                    self.trk.log_checkpoint(train_id, epoch, ck[1], str(ck[0]))
+                    self.submit(tr, epoch)
 
-    # 3. drain: as each job lands, count it and release what it unblocks
-    try:
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1, timeout=TICK_S)
-            watch()
+    def drain(self) -> None:
+        """As each job lands, count it and release what it unblocks."""
+        while self.pending:
+            ready, _ = ray.wait(list(self.pending), num_returns=1, timeout=TICK_S)
+            self.watch()
             if not ready:
                 continue
-            ref = ready[0]
-            kind, job_id, extra = pending.pop(ref)
+            kind, job_id, extra = self.pending.pop(ready[0])
             try:
-                result = ray.get(ref)
+                result = ray.get(ready[0])
             except Exception as exc:
-                fail(kind, job_id, exc)
-                if kind == "train":
-                    trk.finish_train(job_id, "FAILED")
-                    blocked = [e for e in graph.epochs_of(job_id) if (job_id, e) not in submitted]
-                    report.blocked += sum(
-                        len(slots_of.get((job_id, e), [])) + len(kind_slots_of.get((job_id, e), []))
-                        for e in blocked
-                    )
-                    tails.pop(job_id, None)
-                    ray.kill(actors.pop(job_id))
-                elif kind == "evaluate":
-                    prog.advance("evaluate")
+                self.fail(kind, job_id, exc)
+                self.failed(kind, job_id)
                 continue
-            store.clear_failure(job_id)
-            report.ran[kind] += 1
-            if kind == "train":
-                # an actor holds its CPUs until it is gone: free them now
-                ray.kill(actors.pop(job_id))
-                watch()  # the last rows and checkpoints before the cell leaves the watch list
-                tails.pop(job_id, None)
-                prog.cell(job_id, 1.0)
-                for epoch in graph.epochs_of(job_id):
-                    if (job_id, epoch) not in submitted:
-                        submit_evals(extra, epoch)
-                trk.finish_train(job_id, "FINISHED")
-            elif kind == "evaluate":
-                slot, job = extra
-                prog.advance("evaluate")
-                trk.log_eval(slot.train_id, job_id, eval_name(slot), eval_params(slot, job), result)
-            else:  # a registered checkpoint kind's job
-                slot, job = extra
-                params = {"job_id": job_id, **slot.axes, "config": slot.config,
-                          "inputs": job.inputs}  # fmt: skip
-                trk.log_eval(slot.train_id, job_id, slot_name(slot), params, result, kind=kind)
-    except BaseException:  # Ctrl-C, a driver crash or a lost node: stop the workers
-        # Shutting Ray down ends every worker; what they had finished is already in the store
-        # (atomic renames), what they had not is simply absent and runs again next time.
-        # (Cancelling task by task races with tasks that are finishing and can abort Ray.)
-        for train_id in tails:
-            trk.finish_train(train_id, "KILLED")
-        _shutdown(actors.values())
-        raise
+            self.store.clear_failure(job_id)
+            self.report.ran[kind] += 1
+            self.landed(kind, job_id, extra, result)
+
+    def failed(self, kind: str, job_id: str) -> None:
+        if kind == "train":
+            self.trk.finish_train(job_id, "FAILED")
+            left = [e for e in self.graph.epochs_of(job_id) if (job_id, e) not in self.submitted]
+            self.report.blocked += sum(
+                len(self.evals_of.get((job_id, e), [])) + len(self.kinds_of.get((job_id, e), []))
+                for e in left
+            )
+            self.tails.pop(job_id, None)
+            ray.kill(self.actors.pop(job_id))
+        elif kind == "evaluate":
+            self.prog.advance("evaluate")
+
+    def landed(self, kind: str, job_id: str, extra: Any, result: Any) -> None:
+        trk = self.trk
+        if kind == "train":
+            ray.kill(self.actors.pop(job_id))  # an actor holds its CPUs until it is gone
+            self.watch()  # the last rows and checkpoints before the cell leaves the watch list
+            self.tails.pop(job_id, None)
+            self.prog.cell(job_id, 1.0)
+            for epoch in self.graph.epochs_of(job_id):
+                if (job_id, epoch) not in self.submitted:
+                    self.submit(extra, epoch)
+            trk.finish_train(job_id, "FINISHED")
+        elif kind == "evaluate":
+            slot, job = extra
+            self.prog.advance("evaluate")
+            trk.log_eval(slot.train_id, job_id, eval_name(slot), eval_params(slot, job), result)
+        else:  # a registered checkpoint kind's job
+            slot, job = extra
+            params = {"job_id": job_id, **slot.axes, "config": slot.config, "inputs": job.inputs}
+            trk.log_eval(slot.train_id, job_id, slot_name(slot), params, result, kind=kind)
 
 
 def _shutdown(actors: Any = ()) -> None:
