@@ -325,6 +325,34 @@ def build(matrices: MatrixSource) -> typer.Typer:
             for path in scatter(c, plot):
                 typer.echo(f"wrote {path}", err=True)
 
+    @app.command("analysis")
+    def analysis(
+        source: Annotated[Path, typer.Argument(help="A matrix YAML with an `analyze:` block.")],
+        store: StoreOpt = None,
+        metric: Annotated[
+            str | None,
+            typer.Option(help="family.metric names, comma-separated (default: the paper's)."),
+        ] = None,
+        epoch: Annotated[
+            int | None, typer.Option(help="This epoch (default: each cell's last analysed).")
+        ] = None,
+        format: FormatOpt = "text",
+    ) -> None:
+        """The matrix's mechanism analyses (`analyze` rows) as a table: per objective and
+        metric, per task, mean ± sample std over training seeds."""
+        from results.analysis import DEFAULT_METRICS, analysis_table
+        from results.render import render
+
+        check_format(format)
+        if not is_matrix(source):
+            raise typer.BadParameter(f"SOURCE: {source} is not a matrix YAML")
+        wanted = axes(metric) if metric else DEFAULT_METRICS
+        rows = matrices.rows(source, store, "analyze")
+        if rows.num_rows == 0:
+            typer.echo("no analysis rows for this matrix yet: run it (`intact run`) first")
+            raise typer.Exit(1)
+        emit(render(analysis_table(rows, wanted, epoch), format), [], format)
+
     @app.command("plot")
     def plot(
         source: SourceArg,

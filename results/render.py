@@ -21,6 +21,7 @@ from rich.console import Console
 from rich.table import Table as RichTable
 
 from results.aggregate import Cell, Table
+from results.analysis import AnalysisTable
 from results.correlate import Correlation
 from results.errors import ResultsError
 from results.paired import Paired
@@ -42,6 +43,8 @@ def render(obj: Any, fmt: str = "text", *, digits: int = 2) -> str:
         return _render_paired(obj, fmt)
     if isinstance(obj, Correlation):
         return _render_correlation(obj, fmt)
+    if isinstance(obj, AnalysisTable):
+        return _emit(fmt, obj.title, obj.header, obj.body, 2, obj.to_json(), [])
     raise ResultsError(f"cannot render a {type(obj).__name__}")
 
 

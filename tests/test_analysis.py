@@ -161,6 +161,15 @@ def test_the_analyze_kind_runs_every_family_on_every_checkpoint(tmp_path):
     assert res.exit_code == 0, res.output
     # 4 checkpoints (2 cells x 2 epochs) in 1 task group
     assert re.search(r"geometry\.effective_rank\s+final_distance\s+4\s+1\s", res.output), res.output
+    table = CliRunner().invoke(app, ["results", "analysis", str(path), "--format", "csv"])
+    assert table.exit_code == 0, table.output
+    lines = table.output.splitlines()
+    assert lines[0] == "objective,metric,tworoom"
+    assert any(x.startswith("goal_intact,actor.g_sep,") for x in lines)
+    assert not any(x.startswith("lewm,actor.") for x in lines)  # no actor, no actor rows
+    assert any(x.startswith("lewm,geometry.effective_rank,") and "±" not in x for x in lines)
+    bad = CliRunner().invoke(app, ["results", "analysis", str(path), "--metric", "vibes.x"])
+    assert bad.exit_code == 2 and "no analysis metric vibes.x" in bad.output
     res = CliRunner().invoke(app, ["results", "correlate", str(path), "--metrics", "nope",
                                    "--metric", "x"])  # fmt: skip
     assert res.exit_code == 2 and "no checkpoint kind of that name" in res.output
