@@ -106,6 +106,18 @@ class StoreMatrices:
         }
         return o.store.read_rows(kind, ids & o.store.done_rows(kind))
 
+    def store_records(self, uri: str) -> MatrixRecords:
+        from orchestrator.objstore import display
+
+        st = Store(uri, create=False)
+        where = display(st.root)
+        about = [f"store `{where}`"]
+        report_dir = Path(REPORT_DIR) / where.rstrip("/").rsplit("/", 1)[-1]
+        done = st.done_evals()
+        if not done:
+            return MatrixRecords([], "", about, report_dir, f"no records in {where}")
+        return MatrixRecords(st.read_records(done), f"{where}/records", about, report_dir)
+
 
 def matrix_records(o: Opened) -> MatrixRecords:
     """This matrix's records only (a store may hold several matrices' and code versions')."""

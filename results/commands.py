@@ -50,19 +50,41 @@ class MatrixSource(Protocol):
         """This matrix's rows of a registered checkpoint kind (`analyze`), an Arrow table."""
         ...
 
+    def store_records(self, uri: str) -> MatrixRecords:
+        """Every evaluation record of a store given by URI (`s3://bucket/prefix`), which
+        the results room cannot list itself."""
+        ...
+
 
 # a string, not a Path: a store may be a URI (s3://bucket/prefix), which Path would mangle
 StoreOpt = Annotated[
     str | None,
     typer.Option(help="Store directory or s3:// URI (default: the matrix's)."),
 ]
+# a string, as the store option: a store's URI is a source too, and Path would mangle it
 SourceArg = Annotated[
-    Path,
+    str,
     typer.Argument(
-        help="A matrix YAML (its records in its store), or records from anywhere: a store, "
-        "a directory of Parquet files (hive partitions too), a .parquet or .csv file."
+        help="A matrix YAML (its records in its store), or records from anywhere: a store "
+        "(a folder or an s3:// URI), a directory of Parquet files (hive partitions too), a "
+        ".parquet or .csv file."
     ),
 ]
+
+
+def source_of(text: str | Path) -> Path | str:
+    """A SOURCE as given: a URI stays a string (`s3://bucket/prefix`), anything else is a
+    path."""
+    return text if isinstance(text, str) and "://" in text else Path(text)
+
+
+def source_name(source: Path | str) -> str:
+    """What a report calls its source: a matrix's stem, a folder's or a URI's last part."""
+    if isinstance(source, str):
+        return source.rstrip("/").rsplit("/", 1)[-1]
+    return source.stem if is_matrix(source) else source.name
+
+
 FilterOpt = Annotated[
     list[str] | None,
     typer.Option("--filter", "-f", help="KEY=VALUE[,VALUE...]; repeat for several columns."),
@@ -71,8 +93,8 @@ FormatOpt = Annotated[str, typer.Option(help="text, markdown, csv, json, latex o
 PoolOpt = Annotated[bool, typer.Option(help="Pool different protocols (never done unless asked).")]
 
 
-def is_matrix(path: Path) -> bool:
-    return path.suffix.lower() in (".yaml", ".yml")
+def is_matrix(path: Path | str) -> bool:
+    return isinstance(path, Path) and path.suffix.lower() in (".yaml", ".yml")
 
 
 @dataclass
@@ -86,11 +108,20 @@ class Loaded:
     empty_reason: str = ""
 
 
-def load_source(source: Path, store: str | None, matrices: MatrixSource) -> Loaded:
-    """A matrix's records from its store, or any records file or directory, checked
-    (`Results.check`: every problem at once)."""
-    if is_matrix(source):
-        recs = matrices.records(source, store)
+def load_source(source: Path | str, store: str | None, matrices: MatrixSource) -> Loaded:
+    """A matrix's records from its store, a store's by URI, or any records file or
+    directory, checked (`Results.check`: every problem at once)."""
+    source = source_of(source)
+    if isinstance(source, str) or is_matrix(source):
+        if isinstance(source, str) and store is not None:
+            raise typer.BadParameter(
+                "--store: only with a matrix YAML; give the store itself as SOURCE"
+            )
+        recs = (
+            matrices.store_records(source)
+            if isinstance(source, str)
+            else matrices.records(source, store)
+        )
         if not recs.sources:
             return Loaded(None, recs.about, recs.report_dir, recs.empty_reason)
         records = load(recs.sources, name=recs.name, jobs=recs.jobs)
@@ -193,7 +224,7 @@ def build(matrices: MatrixSource) -> typer.Typer:
         help="Tables, paired tests, correlations, plots and reports from per-episode records.",
     )
 
-    def records_or_exit(source: Path, store: str | None, *, empty_code: int) -> Loaded:
+    def records_or_exit(source: Path | str, store: str | None, *, empty_code: int) -> Loaded:
         got = load_source(source, store, matrices)
         if got.results is None:
             typer.echo(got.empty_reason)
@@ -312,10 +343,10 @@ def build(matrices: MatrixSource) -> typer.Typer:
         q = records_or_exit(source, store, empty_code=1).results
         assert q is not None
         side: Any = metrics
-        if metrics is not None and not metrics.exists() and is_matrix(source):
+        if metrics is not None and not metrics.exists() and is_matrix(source_of(source)):
             from results.correlate import per_checkpoint
 
-            side = per_checkpoint(matrices.rows(source, store, str(metrics)), str(metrics))
+            side = per_checkpoint(matrices.rows(Path(source), store, str(metrics)), str(metrics))
         c = q.filter(conds).correlate(
             metric, target, center=axes(center), leave_out=leave_out,
             metrics=side, boot=boot, seed=seed, cluster=axes(cluster),
@@ -417,7 +448,7 @@ def build(matrices: MatrixSource) -> typer.Typer:
         conds = assignments("--filter", filter)
         got = records_or_exit(source, store, empty_code=1)
         assert got.results is not None
-        name = source.stem if is_matrix(source) else source.name
+        name = source_name(source_of(source))
         files = write_report(
             got.results.filter(conds),
             out or got.report_dir,

@@ -212,6 +212,22 @@ def test_plan_and_status_read_the_bucket(finished, tmp_path):
     assert not any(p.name.startswith("s3") for p in tmp_path.iterdir())
 
 
+def test_the_results_commands_read_a_bucket_store_by_its_uri(finished, tmp_path):
+    """A bare `s3://` store is a SOURCE like a store folder: no matrix file needed."""
+    fs, bucket, uri, loaded = finished
+    res = runner.invoke(app, ["results", "table", uri, "--format", "csv"])
+    assert res.exit_code == 0, res.output
+    assert "goal_intact,direct" in res.stdout.replace(" ", ""), res.stdout
+    res = runner.invoke(app, ["results", "report", uri, "--out", str(tmp_path / "rep")])
+    assert res.exit_code == 0, res.output
+    assert "Results: toy" in (tmp_path / "rep" / "report.md").read_text()
+    empty = runner.invoke(app, ["results", "table", f"s3://{bucket}/nothing/here"])
+    assert empty.exit_code == 0 and "no records in" in empty.stdout, empty.output
+    both = runner.invoke(app, ["results", "table", uri, "--store", uri])
+    assert both.exit_code == 2 and "--store: only with a matrix YAML" in both.output
+    assert not any(p.name.startswith("s3") for p in tmp_path.iterdir())
+
+
 def test_an_unreachable_endpoint_or_a_missing_bucket_is_one_line_exit_2(aws, tmp_path):
     import socket
 
