@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from intact.contract import CHECKPOINTS_DIR, METRICS_FILE
 from orchestrator.graph import EvalSlot, Job, JobGraph, KindSlot
@@ -111,30 +112,22 @@ def matrix_state(
                 done,
             )
         )
-    done_evals = store.done_evals()
-    for slot in graph.evals:
+    done = {"evaluate": store.done_evals()}
+    done |= {kind: store.done_rows(kind) for kind in {s.kind for s in graph.slots}}
+    pending: list[tuple[str, EvalSlot | KindSlot, list[Any]]] = [
+        *(("evaluate", e, state.open_evals) for e in graph.evals),
+        *((k.kind, k, state.open_slots) for k in graph.slots),
+    ]
+    for kind, slot, open_list in pending:  # every job that runs on a checkpoint
         ck = checkpoint(slot.train_id, slot.epoch)
         if ck is None:
             state.waiting += 1
-            state.open_evals.append(slot)
+            open_list.append(slot)
             continue
         job = slot.job(ck[1], code)
-        if job.id in done_evals:
-            kinds["evaluate"].done += 1
+        if job.id in done[kind]:
+            kinds[kind].done += 1
         else:
-            state.open_evals.append(slot)
-            failed(job.id, "evaluate")
-    done_rows = {kind: store.done_rows(kind) for kind in {s.kind for s in graph.slots}}
-    for ks in graph.slots:
-        ck = checkpoint(ks.train_id, ks.epoch)
-        if ck is None:
-            state.waiting += 1
-            state.open_slots.append(ks)
-            continue
-        job = ks.job(ck[1], code)
-        if job.id in done_rows[ks.kind]:
-            kinds[ks.kind].done += 1
-        else:
-            state.open_slots.append(ks)
-            failed(job.id, ks.kind)
+            open_list.append(slot)
+            failed(job.id, kind)
     return state
