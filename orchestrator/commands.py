@@ -326,7 +326,8 @@ def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
         console.print(_data_table(o.loaded.blocks))
         if state.waiting:
             console.print(
-                f"{state.waiting} evaluations wait for checkpoints that training will write",
+                f"{state.waiting} {'jobs' if o.graph.slots else 'evaluations'} wait for "
+                "checkpoints that training will write",
                 highlight=False,
             )
 
