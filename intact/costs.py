@@ -91,3 +91,18 @@ def evaluate_cost(
         else model_calls_per_solve * SOLVE_CORE_S_PER_CALL
     )
     return Cost(episodes * solves_per_episode * per_solve)
+
+
+# Core-seconds of one `analyze` job (one checkpoint x task) at the laptop preset, per family
+# at its default sizes (512 geometry frames, 2,000 + 500 probe rows, 64 windows): not yet
+# measured; `intact plan` then says "not measured".
+ANALYZE_CORE_S: dict[str, dict[str, float]] = {}
+
+
+def analyze_cost(preset: str, families: list[str], windows: int) -> Cost:
+    """The families' measured costs (the actor families scale with the windows)."""
+    per = ANALYZE_CORE_S.get(preset)
+    if per is None or any(f not in per for f in families):
+        return Cost(None)
+    scale = {"actor": windows / 64, "family": windows / 64}
+    return Cost(sum(per[f] * scale.get(f, 1.0) for f in families))

@@ -20,7 +20,7 @@ For each such block the kind:
 * `run(config, checkpoint=, dataset_dir=, threads=, device=)`: computes the job's rows from
   the checkpoint and its task's dataset (one Parquet file per job in the store);
 * `summarize(rows)`: the numbers tracking records for a job;
-* `core_s(config)`: its estimated cost in core-seconds (None where not measured).
+* `core_s(config, ctx)`: its estimated cost in core-seconds (None where not measured).
 
 A kind's code identity is the import closure of its `code` modules (`intact.provenance`),
 with its task's env package when `task_code` is set: an edit there re-runs its jobs and no
@@ -89,7 +89,8 @@ class CheckpointKind:
     def summarize(self, rows: list[dict[str, Any]]) -> dict[str, float]:
         return {"rows": float(len(rows))}
 
-    def core_s(self, config: dict[str, Any]) -> float | None:
+    def core_s(self, config: dict[str, Any], ctx: KindContext) -> float | None:
+        """Core-seconds of one job, None where not measured (`intact plan` says so)."""
         return None
 
 

@@ -211,7 +211,8 @@ def estimates(o: Opened, state: MatrixState) -> dict[str, float | None]:
 
     for ks in state.open_slots:  # a registered kind estimates its own jobs
         hours.setdefault(ks.kind, 0.0)
-        add(ks.kind, costs.Cost(CHECKPOINT_KINDS[ks.kind].core_s(ks.config)))
+        ctx = o.loaded.blocks[ks.block].kinds[ks.kind].context
+        add(ks.kind, costs.Cost(CHECKPOINT_KINDS[ks.kind].core_s(ks.config, ctx)))
     return hours
 
 

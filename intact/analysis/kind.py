@@ -95,6 +95,11 @@ class AnalyzeKind(CheckpointKind):
     def summarize(self, rows: list[dict[str, Any]]) -> dict[str, float]:
         return {f"{r['family']}.{r['metric']}": float(r["value"]) for r in rows}
 
+    def core_s(self, config: dict[str, Any], ctx: KindContext) -> float | None:
+        from intact import costs  # the measured figures live with the other kinds' (interface)
+
+        return costs.analyze_cost(ctx.preset, config["families"], config["windows"]).core_s
+
 
 def _encode(model: Any, pixels: np.ndarray, device: str, batch: int = 256) -> np.ndarray:
     out = []
