@@ -15,6 +15,8 @@ MATRICES = Path(__file__).resolve().parent.parent / "matrices"
 EXPECTED = {
     "laptop": (1, 4, 18),
     "laptop-4task": (4, 16, 72),
+    # laptop-4task included as it is, plus analyze on each cell's evaluated checkpoint
+    "laptop-4task-analysis": (4, 16, 72),
     # 6 cells x 3 seeds, one shared-encoder cell each; (5 Direct + 6 CEM) x 3 seeds x
     # 5 epochs x 4 tasks x 3 evaluation seeds
     "paper-factorial": (4, 18, 1980),
@@ -39,6 +41,13 @@ EXPECTED = {
 def test_matrix_job_counts(name):
     counts = expand_matrix(load_matrix(MATRICES / f"{name}.yaml"), "c0").counts()
     assert (counts["dataset"], counts["train"], counts["evaluate"]) == EXPECTED[name]
+
+
+def test_the_analysis_blocks_fan_out_per_checkpoint_and_task():
+    a = expand_matrix(load_matrix(MATRICES / "laptop-4task-analysis.yaml"), "c0").counts()
+    assert a["analyze"] == 16  # 16 cells x their last epoch
+    f = expand_matrix(load_matrix(MATRICES / "paper-factorial.yaml"), "c0").counts()
+    assert f["analyze"] == 18 * 4 * 5  # 18 shared-encoder cells x 4 tasks x E1-E5
 
 
 def test_every_shipped_matrix_is_checked():
