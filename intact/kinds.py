@@ -126,12 +126,7 @@ def by_key() -> dict[str, CheckpointKind]:
     return {k.key: k for k in CHECKPOINT_KINDS.values()}
 
 
-def _register_builtin() -> None:
-    """The kinds the science ships (after the base class exists: they import it)."""
-    from intact.analysis.kind import AnalyzeKind
-
-    if "analyze" not in CHECKPOINT_KINDS:
-        register(AnalyzeKind())
-
-
-_register_builtin()
+# The kinds the science ships register themselves when their module is imported (at its end,
+# after the class exists), in whichever order a process meets the two modules: a Ray worker
+# unpickling a kind imports its module first, a driver imports this one first.
+import intact.analysis.kind  # noqa: E402, F401

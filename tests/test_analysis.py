@@ -196,3 +196,19 @@ def test_a_bad_analyze_block_is_refused_with_its_lines(tmp_path):
     assert "m.yaml:13: analyze.families[1]: unknown family 'vibes'" in text
     assert "m.yaml:14: analyze.windows: expected an integer, got 'many'" in text
     assert not (tmp_path / "a").exists()
+
+
+@pytest.mark.parametrize("first", ["intact.analysis.kind", "intact.kinds"])
+def test_the_analyze_kind_registers_whichever_module_a_process_imports_first(first):
+    """A Ray worker unpickling the kind imports its module first (a circular import once
+    failed every analysis job there); a driver imports `intact.kinds` first."""
+    import subprocess
+    import sys
+
+    code = (
+        f"import {first}\nfrom intact.kinds import CHECKPOINT_KINDS\n"
+        "print(sorted(CHECKPOINT_KINDS))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "['analyze']"

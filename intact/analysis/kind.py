@@ -41,7 +41,7 @@ from intact.contract import MANIFEST_FILE
 from intact.data.hdf5 import EpisodeDataset
 from intact.data.manifest import load_manifest
 from intact.data.windows import build_windows, gather_window
-from intact.kinds import CheckpointKind, KindContext, KindJob
+from intact.kinds import CHECKPOINT_KINDS, CheckpointKind, KindContext, KindJob, register
 from intact.objectives import goal_intent, intent_inputs, local_intent
 from intact.train import load_checkpoint
 
@@ -218,3 +218,7 @@ def _actor_rows(config, model, meta, ds, episodes, rng, device, put) -> None:
         put("family", "cka", metrics.linear_cka(predicted, expert))
         put("family", "knn_overlap", metrics.knn_overlap(predicted, expert, config["knn"]))
         put("family", "action_r2", metrics.r2_score(predicted, expert))
+
+
+if AnalyzeKind.name not in CHECKPOINT_KINDS:
+    register(AnalyzeKind())
