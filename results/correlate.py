@@ -206,7 +206,10 @@ def per_checkpoint(rows: pa.Table, kind: str) -> Results:
         wide.setdefault(key, dict(zip(CHECKPOINT_KEY, key, strict=True)))[
             f"{r['family']}.{r['metric']}"
         ] = r["value"]
-    return load(pa.Table.from_pylist(list(wide.values())), name=f"the {kind} rows")
+    # every column of any checkpoint (LeWM's lack the actor metrics: None there)
+    names = list(dict.fromkeys(k for r in wide.values() for k in r))
+    table = pa.Table.from_pylist([{k: r.get(k) for k in names} for r in wide.values()])
+    return load(table, name=f"the {kind} rows")
 
 
 def _labels(points: pa.Table, center: tuple[str, ...]) -> np.ndarray:

@@ -90,3 +90,16 @@ def test_a_run_cluster_bootstrap_resamples_whole_runs():
     assert points.pearson_ci[0] < points.pearson < points.pearson_ci[1]
     with pytest.raises(ResultsError, match="cannot group by 'nope'"):
         q.correlate("planning_ms", target="steps", cluster=("nope",), boot=0)
+
+
+def test_per_checkpoint_keeps_a_metric_the_first_checkpoint_lacks():
+    from results.correlate import per_checkpoint
+
+    rows = pa.Table.from_pylist([
+        {"task": "a", "objective": "lewm", "train_seed": 0, "epoch": 1, "family": "geometry",
+         "metric": "srs", "value": 1.0},
+        {"task": "a", "objective": "gi", "train_seed": 0, "epoch": 1, "family": "family",
+         "metric": "cka", "value": 0.5},
+    ])  # fmt: skip
+    wide = per_checkpoint(rows, "analyze")
+    assert {"geometry.srs", "family.cka"} <= set(wide.types)
