@@ -225,7 +225,9 @@ def eval_name(slot: EvalSlot) -> str:
     return f"{a['planner']}/{a['protocol']}/epoch{a['epoch']}/eval{a['eval_seed']}"
 
 
-def eval_params(slot: EvalSlot, job: Job) -> dict[str, Any]:
+def eval_params(slot: EvalSlot | KindSlot, job: Job) -> dict[str, Any]:
+    """What MLflow records about a job that ran on a checkpoint (an evaluation or a
+    registered kind's)."""
     return {"job_id": job.id, **slot.axes, "config": slot.config, "inputs": job.inputs}
 
 
@@ -403,5 +405,5 @@ def _run_kind_slots(
             summary.update(kind.summarize(rows))
 
         if attempt(job.id, slot.kind, run):
-            params = {"job_id": job.id, **slot.axes, "config": slot.config, "inputs": job.inputs}
+            params = eval_params(slot, job)
             trk.log_eval(slot.train_id, job.id, slot_name(slot), params, summary, kind=slot.kind)

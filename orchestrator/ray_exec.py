@@ -458,8 +458,9 @@ class _Pass:
             trk.log_eval(slot.train_id, job_id, eval_name(slot), eval_params(slot, job), result)
         else:  # a registered checkpoint kind's job
             slot, job = extra
-            params = {"job_id": job_id, **slot.axes, "config": slot.config, "inputs": job.inputs}
-            trk.log_eval(slot.train_id, job_id, slot_name(slot), params, result, kind=kind)
+            trk.log_eval(
+                slot.train_id, job_id, slot_name(slot), eval_params(slot, job), result, kind=kind
+            )
 
 
 def _shutdown(actors: Any = ()) -> None:
