@@ -1,9 +1,9 @@
 """Job kinds that run on a training checkpoint, as the orchestrator sees them: one object per
 kind, registered here, and nothing else to edit to add one.
 
-Evaluation and training are the built-in kinds (`intact.jobs`); a kind registered here (a
-mechanism analysis, a probe, a test's toy) fans out from every checkpoint a matrix names
-beside the evaluations. A matrix declares its jobs under the kind's `key`:
+Dataset, training and evaluation are the built-in kinds (`intact.builtin_kinds`); a kind
+registered here (a mechanism analysis, a probe, a test's toy) fans out from every checkpoint
+a matrix names beside the evaluations. A matrix declares its jobs under the kind's `key`:
 
     analyze:
       epochs: last            # last | all | [1, 3]: the checkpoints it runs on (default last)
@@ -36,6 +36,19 @@ from typing import Any, ClassVar
 
 Path_ = tuple[str | int, ...]
 Fail = Callable[..., None]  # fail(path, problem, allowed="")
+
+
+def each_once(fail: Fail, path: Path_, values: list[Any], registry: Any) -> None:
+    """Each value once, and (when `registry` is given) one of its names: one problem per
+    offending item, at its own index."""
+    seen: set[Any] = set()
+    for i, v in enumerate(values):
+        if v in seen:
+            fail(path + (i,), f"duplicate value {v!r}")
+        seen.add(v)
+        if registry is not None and v not in registry:
+            what = "unknown name" if isinstance(v, str) else "value not allowed"
+            fail(path + (i,), f"{what} {v!r}", ", ".join(map(str, sorted(registry))))
 
 
 @dataclass(frozen=True)

@@ -68,6 +68,7 @@ INTERFACE_MODULES: tuple[str, ...] = (
     "jobs/__init__.py",
     "data/generate.py",
     "kinds.py",
+    "builtin_kinds.py",
 )
 
 

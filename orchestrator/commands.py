@@ -171,48 +171,41 @@ def _data_table(blocks: tuple[ResolvedMatrix, ...]) -> Table:
 
 
 def estimates(o: Opened, state: MatrixState) -> dict[str, float | None]:
-    """Core-hours per kind of what is still to run, from the kinds' cost estimates
-    (`intact.costs`); None where a job's kind has no measured cost."""
-    from intact import costs
+    """Core-hours per kind of what is still to run, from each kind's own cost estimate;
+    None where a job's kind has no measured cost."""
+    from intact.builtin_kinds import DATASET, EVALUATE, TRAIN
+    from intact.kinds import CHECKPOINT_KINDS
 
     hours: dict[str, float | None] = {"dataset": 0.0, "train": 0.0, "evaluate": 0.0}
 
-    def add(kind: str, cost: costs.Cost) -> None:
-        if cost.core_s is None or hours[kind] is None:
+    def add(kind: str, core_s: float | None) -> None:
+        if core_s is None or hours[kind] is None:
             hours[kind] = None
         else:
-            hours[kind] = hours[kind] + cost.core_s / 3600  # type: ignore[operator]
+            hours[kind] = hours[kind] + core_s / 3600  # type: ignore[operator]
 
     for ds in state.open_datasets:
-        d = o.loaded.blocks[ds.block].data[ds.axes["task"]]
-        add("dataset", costs.dataset_cost(ds.axes["task"], d.episodes, d.max_steps, d.resolution))
+        add("dataset", DATASET.core_s(ds.config))
     done_cells = {c.train_id: c for c in state.cells}
     for tr in o.graph.trains:
         m = o.loaded.blocks[tr.block]
-        per_epoch = steps_per_epoch(m, tr)
         cell = done_cells.get(tr.id)
         left = m.train.epochs - (cell.epochs_done if cell else 0)
         if not (cell and cell.done) and left > 0:
-            add("train", costs.train_cost(m.preset.name, per_epoch * left))
+            add("train", TRAIN.core_s(m.preset.name, steps_per_epoch(m, tr) * left))
     # an evaluation's cost depends on its block's preset and planner setting only
-    per_setting: dict[tuple[int, str], costs.Cost] = {}
+    per_setting: dict[tuple[int, str], float | None] = {}
     for s in state.open_evals:
         key = (s.block, s.axes["planner"])
         if key not in per_setting:
             m = o.loaded.blocks[s.block]
             setting = m.planners[s.axes["planner"]]
-            # the protocols' budget of 50 steps, `execute_blocks` action blocks per solve
-            solves = -(-50 // (m.preset.model.action_block * setting.execute_blocks))
-            per_setting[key] = costs.evaluate_cost(
-                m.preset.name, m.spec.eval.episodes, solves, setting.model_calls
-            )
+            per_setting[key] = EVALUATE.core_s(m.preset, setting, m.spec.eval.episodes)
         add("evaluate", per_setting[key])
-    from intact.kinds import CHECKPOINT_KINDS
-
     for ks in state.open_slots:  # a registered kind estimates its own jobs
         hours.setdefault(ks.kind, 0.0)
         ctx = o.loaded.blocks[ks.block].kinds[ks.kind].context
-        add(ks.kind, costs.Cost(CHECKPOINT_KINDS[ks.kind].core_s(ks.config, ctx)))
+        add(ks.kind, CHECKPOINT_KINDS[ks.kind].core_s(ks.config, ctx))
     return hours
 
 

@@ -16,8 +16,11 @@ from functools import cached_property
 from itertools import product
 from typing import Any
 
+from intact.builtin_kinds import DATASET, EVALUATE, TRAIN
+from intact.kinds import CHECKPOINT_KINDS
+from intact.provenance import CodeIdentity, kind_identity, modules_identity
 from orchestrator.devices import held_device
-from orchestrator.resolve import ResolvedMatrix, non_default, resolve
+from orchestrator.resolve import ResolvedMatrix, resolve
 from orchestrator.spec import LoadedMatrix, MatrixSpec, Resources, keep
 
 
@@ -31,8 +34,6 @@ def job_id(
     """`code` is the science code's identity; a job hashes its own kind's part of it, for its
     task where the kind runs task code (`intact.provenance.kind_identity`): a planner edit
     re-runs evaluations only, an edit of Cube's simulator Cube's jobs only."""
-    from intact.provenance import kind_identity
-
     ident = kind_identity(code, kind, task)
     blob = canonical_json({"kind": kind, "config": config, "inputs": inputs, "code": ident})
     return f"{kind}-{hashlib.sha256(blob.encode()).hexdigest()[:20]}"
@@ -74,24 +75,8 @@ class EvalSlot:
     block: int = 0  # the matrix block that declared it (not in the id)
 
     def evaluate_kwargs(self) -> dict[str, Any]:
-        """The keyword arguments of `intact.jobs.evaluate_job` this slot stands for. A named
-        setting goes as its name plus its class under the entry's `planner` key, so the
-        records carry the setting's name."""
-        from intact.planners import CLASS_KEY
-
-        c = self.config
-        planner, params = c["planner"], c.get("planner_params")
-        if "setting" in c:
-            planner, params = c["setting"], {CLASS_KEY: c["planner"], **(params or {})}
-        return {
-            "planner": planner,
-            "planner_params": params,
-            "protocol": c["protocol"],
-            "eval_seed": c["eval_seed"],
-            "episodes": c["episodes"],
-            "pair_source": c.get("pair_source", "all"),
-            "history": c.get("history"),
-        }
+        """The keyword arguments of `intact.jobs.evaluate_job` this slot stands for."""
+        return EVALUATE.arguments(self.config)
 
     def job(self, checkpoint_sha256: str, code: str) -> Job:
         inputs = {"checkpoint_sha256": checkpoint_sha256, "train": self.train_id}
@@ -121,8 +106,6 @@ class KindSlot:
     block: int = 0
 
     def job(self, checkpoint_sha256: str, code: str) -> Job:
-        from intact.kinds import CHECKPOINT_KINDS
-
         k = CHECKPOINT_KINDS[self.kind]
         inputs = {"checkpoint_sha256": checkpoint_sha256, "train": self.train_id}
         task = self.axes["task"] if k.task_code else None
@@ -141,8 +124,6 @@ class KindSlot:
 def _modules_identity(code: str, modules: tuple[str, ...], task: str | None) -> str:
     """A registered kind's code identity under the science identity `code` (a plain string,
     as tests pass, stands for itself)."""
-    from intact.provenance import CodeIdentity, modules_identity
-
     return modules_identity(tuple(modules), task) if isinstance(code, CodeIdentity) else code
 
 
@@ -185,43 +166,22 @@ class JobGraph:
         return [final] if final is not None else []
 
 
-def resolved_values(value: Any) -> dict[str, Any]:
-    """A resolved config dataclass as the values that differ from the class's own defaults:
-    what an id hashes, so a field added with a default that keeps today's behaviour keeps
-    every id, and two presets that resolve alike share their jobs."""
-    default = type(value)()
-    return non_default(value.to_dict(), default.to_dict())
-
-
 def _train_config(m: ResolvedMatrix, objective: str, seed: int) -> dict[str, Any]:
-    """A training job's canonical config, from resolved values: the model and the schedule
-    (as they differ from the config classes' defaults), the objective's cell, name and
-    options, the seed, and torch's thread count unless it is the default one. The preset's
-    name stays because the checkpoint records it (it is part of its bytes)."""
-    o = m.objectives[objective]
-    t_cfg: dict[str, Any] = {
-        "preset": m.preset.name,
-        "model": resolved_values(m.preset.model),
-        "train": resolved_values(m.train),
-        "objective": objective,
-        "seed": seed,
-    }
-    if o.base != objective:
-        t_cfg["objective_base"] = o.base
-    if o.options:
-        t_cfg["objective_overrides"] = o.options
-    if (threads := torch_threads(m.spec.train.resources)) != DEFAULT_THREADS:
-        t_cfg["threads"] = threads
-    if m.spec.train.resources.gpus > 0:  # a GPU's checkpoint has other bytes than a CPU's
-        t_cfg["device"] = held_device(m.spec.train.resources.gpus)
-    return t_cfg
+    """A training job's canonical config (`intact.builtin_kinds.TrainKind.config`), with
+    the thread count and device the block's resources give it."""
+    res = m.spec.train.resources
+    return TRAIN.config(
+        m.training,
+        objective,
+        seed,
+        threads=torch_threads(res),
+        default_threads=DEFAULT_THREADS,
+        device=held_device(res.gpus) if res.gpus > 0 else None,
+    )
 
 
 def _dataset_config(m: ResolvedMatrix, task: str) -> dict[str, Any]:
-    """A dataset job's canonical config: the task, the seed and its resolved `DataConfig`
-    values (as they differ from the class's defaults), never the preset's name: widening a
-    preset's model keeps every dataset."""
-    return {"task": task, "seed": m.spec.data.seed, "data": resolved_values(m.data[task])}
+    return DATASET.config(task, m.spec.data.seed, m.data[task])
 
 
 def expand_matrix(loaded: LoadedMatrix, code: str) -> JobGraph:
@@ -391,27 +351,19 @@ def _eval_slots(
     ]
     for c in combinations(eval_axes, spec.eval.zip):
         setting = m.planners[c["planner"]]
-        planner, cls_name, p = setting.name, setting.cls, setting.non_default
         combo = {**axes, **c}
         if not keep(spec, combo):
             continue
-        e_cfg: dict[str, Any] = {
-            **extra,
-            "planner": cls_name,
-            "protocol": c["protocol"],
-            "eval_seed": c["eval_seed"],
-            "episodes": spec.eval.episodes,
-        }
-        if c["pair_source"] != "all":  # the default stays out of the id
-            e_cfg["pair_source"] = c["pair_source"]
-        if spec.eval.history is not None:  # so does the model's own history
-            e_cfg["history"] = spec.eval.history
-        if p:
-            e_cfg["planner_params"] = p
-        if spec.eval.resources.gpus > 0:
-            e_cfg["device"] = held_device(spec.eval.resources.gpus)
-        if cls_name != planner:
-            e_cfg["setting"] = planner
+        e_cfg = EVALUATE.config(
+            setting,
+            protocol=c["protocol"],
+            eval_seed=c["eval_seed"],
+            episodes=spec.eval.episodes,
+            pair_source=c["pair_source"],
+            history=spec.eval.history,
+            device=held_device(spec.eval.resources.gpus) if spec.eval.resources.gpus > 0 else None,
+            extra=extra,
+        )
         cost = setting.model_calls * spec.eval.episodes
         evals.append(
             EvalSlot(tr.id, c["epoch"], e_cfg, spec.eval.resources, combo, cost=cost, block=block)
@@ -420,16 +372,9 @@ def _eval_slots(
 
 
 def steps_per_epoch(m: ResolvedMatrix, train: Job) -> int:
-    """The optimiser steps of one epoch of a training job, from its data sizes
-    (`intact.costs`): what its cost estimate and its place in the queue rest on."""
-    from intact import costs
-
-    tasks = list(dataset_inputs(train))
-    task_rows = [costs.rows(t, m.data[t].episodes, m.data[t].max_steps) for t in tasks]
-    return costs.steps_per_epoch(
-        task_rows, [m.data[t].episodes for t in tasks], m.train.frames, m.train.batch_size,
-        m.train.max_steps_per_epoch,
-    )  # fmt: skip
+    """The optimiser steps of one epoch of a training job, from its data sizes: what its
+    cost estimate and its place in the queue rest on."""
+    return TRAIN.steps_per_epoch(m.train, {t: m.data[t] for t in dataset_inputs(train)})
 
 
 def longest_first(graph: JobGraph, blocks: tuple[ResolvedMatrix, ...]) -> list[Job]:

@@ -15,7 +15,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from intact.builtin_kinds import EVALUATE
 from intact.contract import CHECKPOINTS_DIR, DATASETS_DIR
+from intact.kinds import CHECKPOINT_KINDS
 from orchestrator import remote
 from orchestrator.devices import usable_device
 from orchestrator.graph import (
@@ -81,41 +83,26 @@ def train_done(
 
 
 def dataset_kwargs(m: ResolvedMatrix, ds: Job) -> dict[str, Any]:
-    """`intact.jobs.dataset.run` arguments: the resolved values its id hashes (workers look
-    up nothing)."""
-    task = ds.config["task"]
-    return {
-        "task": task,
-        "data": m.data[task],
-        "seed": ds.config["seed"],
-        "workers": max(1, int(ds.resources.cpus)),
-    }
+    """`intact.builtin_kinds.DatasetKind.run` arguments: the job's config (the resolved
+    values its id hashes: workers look up nothing) and its rendering processes."""
+    return {"config": ds.config, "workers": max(1, int(ds.resources.cpus))}
 
 
 def train_kwargs(
     m: ResolvedMatrix, train: Job, ds_dir: DatasetDirs, store: Store
 ) -> dict[str, Any]:
-    """`intact.jobs.train.run` arguments: the resolved model, schedule and objective its id
-    hashes; `ds_dir` maps dataset job ids to their directories (on a remote store: their
-    references, and `out_dir` is a `Destination`; `orchestrator.remote.train_job` makes
-    them local). The torch thread count comes from the job's config (its id), never from
-    the process or executor it runs in: it changes the bytes."""
-    cfg = train.config
-    dirs = {task: _input(ds_dir[i]) for task, i in dataset_inputs(train).items()}
-    kw: dict[str, Any] = {
+    """`intact.builtin_kinds.TrainKind.run` arguments: the job's config (the resolved
+    model, schedule and objective its id hashes) and its inputs; `ds_dir` maps dataset job
+    ids to their directories (on a remote store: their references, and `out_dir` is a
+    `Destination`; `orchestrator.remote.train_job` makes them local). The torch thread
+    count comes from the config (its id), never from the process or executor it runs in:
+    it changes the bytes."""
+    return {
+        "config": train.config,
         "out_dir": store.out_dir(CHECKPOINTS_DIR, train.id),
-        "model": m.preset.model,
-        "train_cfg": m.train,
-        "objective": m.objectives[cfg["objective"]].objective,
-        "preset": m.preset.name,
-        "seed": cfg["seed"],
-        "threads": cfg.get("threads", DEFAULT_THREADS),
+        "dataset_dirs": {t: _input(ds_dir[i]) for t, i in dataset_inputs(train).items()},
+        "default_threads": DEFAULT_THREADS,
     }
-    if cfg.get("multitask"):
-        kw["dataset_dirs"] = dirs
-    else:
-        (kw["dataset_dir"],) = dirs.values()
-    return kw
 
 
 def _input(value: Path | Published | None) -> str | Published:
@@ -350,17 +337,15 @@ def run_matrix(
             ds: Path | Published = ds,
             summary: dict[str, float] = summary,
         ) -> None:
-            from intact.evaluation import summarize
-
             recs = remote.evaluate_job(
+                slot.config,
                 checkpoint=ck,
                 dataset_dir=ds,
                 threads=torch_threads(slot.resources),  # as a Ray task does
                 device=usable_device(slot.resources.gpus),
-                **slot.evaluate_kwargs(),
             )
             store.write_records(job.id, recs, records_meta(slot, job, identity))
-            summary.update(summarize(recs))
+            summary.update(EVALUATE.summarize(recs))
 
         if attempt(job.id, "evaluate", evaluate):
             trk.log_eval(slot.train_id, job.id, eval_name(slot), eval_params(slot, job), summary)
@@ -382,8 +367,6 @@ def _run_kind_slots(
 ) -> None:
     """Every job of a registered checkpoint kind whose checkpoint exists and whose rows are
     not in the store, one after another."""
-    from intact.kinds import CHECKPOINT_KINDS
-
     done: dict[str, set[str]] = {}
     train_by_id = {t.id: t for t in graph.trains}
     for slot in graph.slots:

@@ -26,10 +26,13 @@ os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 
 import ray  # noqa: E402
 
+from intact.builtin_kinds import EVALUATE  # noqa: E402
 from intact.contract import DATASETS_DIR  # noqa: E402
+from intact.kinds import CHECKPOINT_KINDS  # noqa: E402
 from orchestrator import remote  # noqa: E402
 from orchestrator.devices import usable_device  # noqa: E402
 from orchestrator.graph import (  # noqa: E402
+    DEFAULT_THREADS,
     EvalSlot,
     Job,
     JobGraph,
@@ -156,16 +159,15 @@ class TrainActor:
 
 @ray.remote(max_retries=EVAL_RETRIES)
 def _eval_task(
-    threads: int, gpus: float, store_root: str, job_id: str, meta: dict, **kwargs: Any
-) -> dict[str, float]:
+    threads: int, gpus: float, store_root: str, job_id: str, meta: dict, config: dict,
+    **kwargs: Any,
+) -> dict[str, float]:  # fmt: skip
     import torch
 
-    from intact.evaluation import summarize
-
     torch.set_num_threads(threads)
-    recs = remote.evaluate_job(threads=threads, device=usable_device(gpus), **kwargs)
+    recs = remote.evaluate_job(config, threads=threads, device=usable_device(gpus), **kwargs)
     Store(store_root).write_records(job_id, recs, meta)
-    return summarize(recs)
+    return EVALUATE.summarize(recs)
 
 
 @ray.remote(max_retries=EVAL_RETRIES)
@@ -333,8 +335,6 @@ class _Pass:
         """Every job of one checkpoint still to run: its registered kinds' and evaluations,
         longest first, so the cheap jobs fill the cores at the end instead of one long CEM
         job running alone (the classic longest-processing-time rule)."""
-        from intact.kinds import CHECKPOINT_KINDS
-
         store, code = self.store, self.code
         self.submitted.add((train.id, epoch))
         for slot in sorted(self.kinds_of.get((train.id, epoch), []), key=lambda s: -s.cost):
@@ -366,9 +366,9 @@ class _Pass:
                 store.root,
                 job.id,
                 records_meta(slot, job, self.identity),
+                slot.config,
                 checkpoint=remote.job_arg(checkpoint),
                 dataset_dir=remote.job_arg(eval_dataset_dir(slot, train, self.ds_dir)),
-                **slot.evaluate_kwargs(),
             )
             self.pending[ref] = ("evaluate", job.id, (slot, job))
 
@@ -388,7 +388,7 @@ class _Pass:
             kw = train_kwargs(self.loaded.blocks[tr.block], tr, self.ds_dir, store)
             actor = TrainActor.options(
                 num_cpus=tr.resources.cpus, num_gpus=tr.resources.gpus
-            ).remote(kw["threads"], tr.resources.gpus)
+            ).remote(tr.config.get("threads", DEFAULT_THREADS), tr.resources.gpus)
             self.trk.start_train(
                 tr.id, train_name(tr), train_params(self.loaded.blocks[tr.block], tr), train_tags()
             )

@@ -129,10 +129,10 @@ def _init_types(cls: type, where: str) -> dict[str, pa.DataType]:
 @functools.cache
 def planner_struct() -> pa.StructType:
     """The union of every registered planner's parameters, by name, sorted."""
-    from intact.planners import PLANNERS
+    from intact.builtin_kinds import EVALUATE
 
     found: dict[str, list[pa.DataType]] = {}
-    for name, cls in PLANNERS.items():
+    for name, cls in EVALUATE.planner_classes().items():
         for key, kind in _init_types(cls, f"planner {name}").items():
             found.setdefault(key, []).append(kind)
     return pa.struct(
@@ -145,10 +145,11 @@ def objective_struct() -> pa.StructType:
     """The objective's fields (the dataclass `intact.objectives.Objective`), sorted."""
     import dataclasses
 
-    from intact.objectives import Objective
+    from intact.builtin_kinds import TRAIN
 
-    hints = typing.get_type_hints(Objective)
-    fields = sorted(f.name for f in dataclasses.fields(Objective))
+    objective = TRAIN.objective_class()
+    hints = typing.get_type_hints(objective)
+    fields = sorted(f.name for f in dataclasses.fields(objective))
     return pa.struct([(f, arrow_type(hints[f], f"objective.{f}")) for f in fields])
 
 

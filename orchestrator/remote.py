@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING, Any
 
 import pyarrow.fs as pafs
 
+from intact.builtin_kinds import DATASET, EVALUATE, TRAIN
 from intact.contract import (
     CHECKPOINTS_DIR,
     METRICS_FILE,
@@ -119,15 +120,13 @@ def _folder_files(folder: Path) -> dict[str, Path]:
 
 
 # -- the job functions ---------------------------------------------------------------------
-def dataset_job(out_dir: str | Destination, **kwargs: Any) -> Any:
-    """`intact.jobs.dataset.run`, publishing its folder when the store is remote."""
-    from intact.jobs import dataset
-
+def dataset_job(out_dir: str | Destination, *, config: dict[str, Any], workers: int) -> Any:
+    """The dataset kind's `run`, publishing its folder when the store is remote."""
     if not isinstance(out_dir, Destination):
-        return dataset.run(out_dir, **kwargs)
+        return DATASET.run(config, out_dir, workers=workers)
     work = _work_dir("dataset-")
     try:
-        result = dataset.run(work, **kwargs)
+        result = DATASET.run(config, work, workers=workers)
         fs, _ = open_filesystem(out_dir.store)
         publish(fs, out_dir.remote_dir(), _folder_files(work))
         return result
@@ -135,13 +134,16 @@ def dataset_job(out_dir: str | Destination, **kwargs: Any) -> Any:
         shutil.rmtree(work, ignore_errors=True)
 
 
-def evaluate_job(*, checkpoint: Any, dataset_dir: Any, **kwargs: Any) -> list[dict[str, Any]]:
-    """`intact.jobs.evaluate.run` on local copies of a remote checkpoint and dataset."""
-    from intact.jobs import evaluate
-
+def evaluate_job(
+    config: dict[str, Any], *, checkpoint: Any, dataset_dir: Any, threads: int, device: str
+) -> list[dict[str, Any]]:
+    """The evaluation kind's `run` on local copies of a remote checkpoint and dataset."""
     if isinstance(checkpoint, Published):
         checkpoint = str(fetch_file(checkpoint))
-    return evaluate.run(checkpoint=checkpoint, dataset_dir=_as_local(dataset_dir), **kwargs)
+    return EVALUATE.run(
+        config, checkpoint=checkpoint, dataset_dir=_as_local(dataset_dir), threads=threads,
+        device=device,
+    )  # fmt: skip
 
 
 def kind_job(
@@ -163,36 +165,42 @@ def kind_job(
     )  # fmt: skip
 
 
-def train_job(**kwargs: Any) -> Any:
-    """`intact.jobs.train.run`; on a remote store: resumed from the bucket, trained in a
+def train_job(
+    *,
+    config: dict[str, Any],
+    out_dir: str | Destination,
+    dataset_dirs: dict[str, Any],
+    default_threads: int,
+    on_metrics: Callable[[int, int, dict], None] | None = None,
+    device: str = "cpu",
+) -> Any:
+    """The training kind's `run`; on a remote store: resumed from the bucket, trained in a
     node-local folder, every epoch published as soon as its checkpoint exists."""
-    from intact.jobs import train
-
-    dest = kwargs.get("out_dir")
-    if not isinstance(dest, Destination):
-        return train.run(**kwargs)
-    fs, _ = open_filesystem(dest.store)
+    kw: dict[str, Any] = {"default_threads": default_threads, "device": device}
+    if not isinstance(out_dir, Destination):
+        return TRAIN.run(
+            config, out_dir=out_dir, dataset_dirs=dataset_dirs, on_metrics=on_metrics, **kw
+        )
+    fs, _ = open_filesystem(out_dir.store)
     work = _work_dir("train-")
     try:
-        committed = fetch_resume(fs, dest.remote_dir(), work)
-        if kwargs.get("dataset_dirs") is not None:
-            kwargs["dataset_dirs"] = {t: _as_local(d) for t, d in kwargs["dataset_dirs"].items()}
-        else:
-            kwargs["dataset_dir"] = _as_local(kwargs["dataset_dir"])
-        publisher = EpochPublisher(fs, dest.remote_dir(), work, committed)
-        user_cb: Callable[[int, int, dict], None] | None = kwargs.pop("on_metrics", None)
+        committed = fetch_resume(fs, out_dir.remote_dir(), work)
+        local_dirs = {t: _as_local(d) for t, d in dataset_dirs.items()}
+        publisher = EpochPublisher(fs, out_dir.remote_dir(), work, committed)
 
-        def on_metrics(step: int, epoch: int, metrics: dict) -> None:
+        def published(step: int, epoch: int, metrics: dict) -> None:
             publisher.poll()  # first, so what the caller then reads is in the store
-            if user_cb is not None:
-                user_cb(step, epoch, metrics)
+            if on_metrics is not None:
+                on_metrics(step, epoch, metrics)
 
         with publisher.watching():
-            result = train.run(**{**kwargs, "out_dir": str(work)}, on_metrics=on_metrics)
+            result = TRAIN.run(
+                config, out_dir=str(work), dataset_dirs=local_dirs, on_metrics=published, **kw
+            )
         publisher.poll()
         missing = [c.epoch for c in result.checkpoints if c.epoch not in publisher.done]
         if missing:
-            raise RuntimeError(f"{dest}: epochs {missing} trained but not published")
+            raise RuntimeError(f"{out_dir}: epochs {missing} trained but not published")
         return result
     finally:
         shutil.rmtree(work, ignore_errors=True)
