@@ -12,9 +12,11 @@ with `--cem-iterations` for longer jobs) are run three ways on the same machine:
 
 The overhead of a way is its wall time on the cores it holds against the ideal
 `compute / cores` (`wall * cores / compute - 1`), and its rate is jobs per second of wall
-time. Ray is started before the clocks start (a fixed cost a matrix pays once, said apart), the
-MLflow store already exists, and the workers are warmed by one round of tasks, as a long
-run's are after its first jobs.
+time. The driver's own share is its process CPU time over the run (its threads included)
+against the jobs' compute: what the orchestrator itself takes from the cores. Ray is
+started before the clocks start (a fixed cost a matrix pays once, said apart), the MLflow
+store already exists, and the workers are warmed by one round of tasks, as a long run's
+are after its first jobs.
 
     .venv/bin/python -m benchmarks.orchestration_overhead --jobs 300
     .venv/bin/python -m benchmarks.orchestration_overhead --jobs 150 --cem-iterations 10
@@ -154,9 +156,10 @@ def main() -> None:
         # plain Ray tasks, workers warmed by one round first
         task = ray.remote(num_cpus=1)(evaluate_job)
         ray.get([task.remote(**calls[i % len(calls)]) for i in range(args.cpus)])
-        t = time.perf_counter()
+        t, cpu = time.perf_counter(), time.process_time()
         ray.get([task.remote(**kw) for kw in calls])
         plain = time.perf_counter() - t
+        plain_cpu = time.process_time() - cpu
 
         # intact on a copy of the store without the records of these jobs (workers warm)
         store = tmp / "run"
@@ -165,9 +168,17 @@ def main() -> None:
         loaded = load_matrix(path)
         spec = loaded.spec
         tracker = Tracker(store, spec.name, uri=spec.tracking.uri, enabled=spec.tracking.enabled)
-        t = time.perf_counter()
-        rep = run_matrix_ray(loaded, Store(store), code, tracker=tracker)
+        t, cpu = time.perf_counter(), time.process_time()
+        if os.environ.get("OVERHEAD_PROFILE"):  # where the driver's time goes
+            import cProfile
+
+            prof = cProfile.Profile()
+            rep = prof.runcall(run_matrix_ray, loaded, Store(store), code, tracker=tracker)
+            prof.dump_stats(os.environ["OVERHEAD_PROFILE"])
+        else:
+            rep = run_matrix_ray(loaded, Store(store), code, tracker=tracker)
         ours = time.perf_counter() - t
+        driver_cpu = time.process_time() - cpu
         assert rep.ran["evaluate"] == len(calls) and not rep.failed, rep
         ray.shutdown()
     finally:
@@ -189,6 +200,15 @@ def main() -> None:
     for name, wall in (("plain Ray", plain), ("intact", ours)):
         print(f"{name:<12}{wall:>9.2f}{n / wall:>9.1f}{wall / ideal - 1:>10.1%}")
     print(f"intact / plain Ray wall: {ours / plain:.3f}")
+    for name, cpu in (("plain Ray", plain_cpu), ("intact", driver_cpu)):
+        print(
+            f"{name} driver CPU: {cpu:.2f} s, {1000 * cpu / n:.1f} ms a job, "
+            f"{cpu / compute:.1%} of the jobs' compute"
+        )
+    if os.environ.get("OVERHEAD_PROFILE"):
+        import pstats
+
+        pstats.Stats(os.environ["OVERHEAD_PROFILE"]).sort_stats("cumulative").print_stats(40)
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import hashlib
 import io
 import json
 import os
@@ -96,6 +97,42 @@ def table(root: Path) -> str:
     return buf.getvalue()
 
 
+DIGEST_COLUMNS = ("job_id", "episode", "task", "objective", "planner", "train_seed", "epoch",
+                  "eval_seed", "success", "steps", "final_distance")  # fmt: skip
+
+
+def digest(rows: list[tuple[Any, ...]]) -> tuple[int, str]:
+    """(row count, SHA-256 of the rows sorted): the table's content, whatever its layout."""
+    h = hashlib.sha256()
+    for row in sorted(rows):
+        h.update(repr(row).encode())
+    return len(rows), h.hexdigest()
+
+
+def written(evals: int, per_eval: int) -> tuple[int, str]:
+    """The digest of the rows `run` writes."""
+    rows = [
+        (f"evaluate-{i:08d}", *(r[c] for c in DIGEST_COLUMNS[1:]))
+        for i in range(evals)
+        for r in episodes(i, per_eval)
+    ]
+    return digest(rows)
+
+
+def stored(root: Path) -> tuple[int, str]:
+    """The digest of the rows the store's record files hold (parts and per-job files, each
+    evaluation once: `results.query.store_files`)."""
+    import pyarrow.parquet as pq
+
+    from results.query import store_files
+
+    rows: list[tuple[Any, ...]] = []
+    for f in store_files(root / RECORDS_DIR):
+        t = pq.read_table(f, columns=list(DIGEST_COLUMNS))
+        rows += zip(*(t.column(c).to_pylist() for c in DIGEST_COLUMNS), strict=True)
+    return digest(rows)
+
+
 def done_cold_warm(root: Path, n: int) -> tuple[float, float]:
     (root / RECORDS_DIR / VERIFIED_FILE).unlink(missing_ok=True)
     cold, done = timed(lambda: Store(root).done_evals())
@@ -136,6 +173,9 @@ def run(evals: int, per_eval: int, out: Path) -> dict[str, Any]:
     m["files_after"], m["bytes_after"] = records_size(root)
     m["done_cold_after"], m["done_warm_after"] = done_cold_warm(root, evals)
     m["table_after"], csv_after = timed(lambda: table(root))
+    m["digest_s"], after = timed(lambda: stored(root))
+    assert after == written(evals, per_eval), "compaction lost or duplicated rows"
+    m["rows_checked"] = after[0]
     assert csv_after == csv_before, "the table changed with compaction"
     m["again_s"], again = timed(lambda: compact(Store(root)))
     assert again.folded == 0 and not again.parts
@@ -156,7 +196,8 @@ def report(m: dict[str, Any]) -> str:
     lines = [
         f"{m['evals']:,} evaluations, {m['rows']:,} rows: written in {m['write_s']:.1f} s; "
         f"compacted into {m['parts']} parts in {m['compact_s']:.2f} s (a second pass: "
-        f"{m['again_s']:.2f} s, nothing to do)",
+        f"{m['again_s']:.2f} s, nothing to do); after it the {m['rows_checked']:,} rows "
+        "hash (sorted) to the rows written, and the table is the same text",
         f"{'':24}{'per-job files':>15}{'compacted':>12}{'ratio':>10}",
     ]
     for name, before, after in rows:

@@ -57,6 +57,7 @@ MAX_ENTITIES_PER_BATCH = 1000
 MAX_PARAM_VALUE = 6000
 MAX_TAG_VALUE = 8000
 MAX_KEY = 250
+INDEX_PAGE = 5000  # runs per page of the experiment's index (MLflow allows up to 50,000)
 
 # Row fields that index a metric row rather than measure something.
 INDEX_FIELDS = frozenset({"step", "epoch", "total_steps"})
@@ -153,6 +154,8 @@ class Tracker:
         self._steps: dict[str, int] = {}  # run id -> highest metric step logged
         self._params: dict[str, set[str]] = {}  # run id -> param keys present
         self._open: set[str] = set()  # job ids this tracker set RUNNING and did not finish
+        self._finished: set[str] = set()  # run ids known to be FINISHED
+        self._metric_keys: dict[str, set[str]] = {}  # run id -> metric keys present
 
     @property
     def uri(self) -> str:
@@ -271,22 +274,39 @@ class Tracker:
             client.set_terminated(parent, "FINISHED")
         tags = {PARENT_TAG: parent, TRAIN_TAG: train_job_id}
         child = self._run(eval_job_id, name=name, kind=kind, tags=tags)
-        run = client.get_run(child)
-        if run.info.status == "FINISHED":
+        if child in self._finished:
             return
-        self._log_params(child, flatten(params))
-        from mlflow.entities import Metric
+        from mlflow.entities import Metric, Param
 
+        have_params = self._params.setdefault(child, set())
+        params = [Param(k, v) for k, v in sorted(flatten(params).items()) if k not in have_params]
         now = int(time.time() * 1000)
-        have = set(run.data.metrics)
+        have = self._metric_keys.setdefault(child, set())
         metrics = []
         for k, v in summary.items():
             value = _number(v)
             if value is not None and _key(k) not in have:
                 metrics.append(Metric(_key(k), value, now, 0))
-        for part in _chunks(metrics, MAX_METRICS_PER_BATCH):
-            client.log_batch(child, metrics=part)
+        # one request for the params and metrics of a small job (MLflow's per-batch limits
+        # permitting), then the status: three calls per evaluation with the run's creation
+        first = params[:MAX_PARAMS_PER_BATCH]
+        rest = _chunks(params[MAX_PARAMS_PER_BATCH:], MAX_PARAMS_PER_BATCH)
+        if (
+            len(first) + len(metrics) <= MAX_ENTITIES_PER_BATCH
+            and len(metrics) <= MAX_METRICS_PER_BATCH
+        ):
+            if first or metrics:
+                client.log_batch(child, metrics=metrics, params=first)
+        else:
+            rest = _chunks(params, MAX_PARAMS_PER_BATCH)
+            for part in _chunks(metrics, MAX_METRICS_PER_BATCH):
+                client.log_batch(child, metrics=part)
+        for part in rest:
+            client.log_batch(child, params=part)
+        have_params.update(p.key for p in params)
+        have.update(m.key for m in metrics)
         client.set_terminated(child, "FINISHED")
+        self._finished.add(child)
 
     @_guarded
     def close(self) -> None:
@@ -305,6 +325,8 @@ class Tracker:
         self._runs.clear()
         self._steps.clear()
         self._params.clear()
+        self._finished.clear()
+        self._metric_keys.clear()
 
     # -- internals ----------------------------------------------------------------------------
     def _connect(self) -> Any:
@@ -337,7 +359,43 @@ class Tracker:
                 self.experiment, artifact_location=self._artifacts
             )
         self._client = client
+        self._index(client)
         return client
+
+    def _index(self, client: Any) -> None:
+        """Every run of the experiment by its job id, read once per connection (paged):
+        the driver is the only writer while it holds the store, so a job id that is not
+        here has no run, and finding or creating a job's run costs no search of its own
+        (a search per evaluation was most of the driver's cost per job)."""
+        from mlflow.entities import ViewType
+
+        token = None
+        while True:
+            page = client.search_runs(
+                [self._experiment_id],
+                run_view_type=ViewType.ACTIVE_ONLY,
+                max_results=INDEX_PAGE,
+                order_by=["attributes.start_time ASC"],
+                page_token=token,
+            )
+            for run in page:
+                job_id = run.data.tags.get(JOB_TAG)
+                if job_id is None or job_id in self._runs:
+                    continue  # not ours, or a later duplicate: the oldest run is the job's
+                self._remember(job_id, run)
+            token = page.token
+            if not token:
+                return
+
+    def _remember(self, job_id: str, run: Any) -> None:
+        run_id = run.info.run_id
+        self._runs[job_id] = run_id
+        self._params[run_id] = set(run.data.params)
+        self._metric_keys[run_id] = set(run.data.metrics)
+        step = run.data.tags.get(STEP_TAG)
+        self._steps[run_id] = int(step) if step is not None else -1
+        if run.info.status == "FINISHED":
+            self._finished.add(run_id)
 
     def _run(
         self,
@@ -348,33 +406,19 @@ class Tracker:
         tags: dict[str, str] | None = None,
         create: bool = True,
     ) -> Any:
-        """The run id of `job_id`: cached, else searched by tag, else created (or None)."""
+        """The run id of `job_id`: from the experiment's index (`_index`), else created (or
+        None)."""
+        client = self._connect()
         if job_id in self._runs:
             return self._runs[job_id]
-        from mlflow.entities import ViewType
-
-        client = self._connect()
-        quoted = job_id.replace("\\", "\\\\").replace("'", "\\'")
-        found = client.search_runs(
-            [self._experiment_id],
-            filter_string=f"tags.`{JOB_TAG}` = '{quoted}'",
-            run_view_type=ViewType.ACTIVE_ONLY,
-            max_results=1,
-            order_by=["attributes.start_time ASC"],
-        )
-        if found:
-            run = found[0]
-            self._params[run.info.run_id] = set(run.data.params)
-            step = run.data.tags.get(STEP_TAG)
-            self._steps[run.info.run_id] = int(step) if step is not None else -1
-        elif create:
-            all_tags = {JOB_TAG: job_id, KIND_TAG: kind, **(tags or {})}
-            run = client.create_run(self._experiment_id, tags=all_tags, run_name=name or job_id)
-            self._params[run.info.run_id] = set()
-            self._steps[run.info.run_id] = -1
-        else:
+        if not create:
             return None
+        all_tags = {JOB_TAG: job_id, KIND_TAG: kind, **(tags or {})}
+        run = client.create_run(self._experiment_id, tags=all_tags, run_name=name or job_id)
         self._runs[job_id] = run.info.run_id
+        self._params[run.info.run_id] = set()
+        self._metric_keys[run.info.run_id] = set()
+        self._steps[run.info.run_id] = -1
         return run.info.run_id
 
     def _send_metrics(self, run_id: str, metrics: list[Any], step: int) -> None:

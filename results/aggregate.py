@@ -13,6 +13,11 @@ filtered to one value would be averaged silently; instead it is an error naming 
 the epoch, which defaults to each training run's latest evaluated epoch. Protocols are
 never pooled unless asked (`pool_protocols=True`). Missing cells stay missing (rendered
 `--`), and groups missing training seeds, evaluation seeds or episodes come back as warnings.
+
+Every float sum is taken in a fixed order (a float metric's episodes sorted by value, the
+evaluation seeds and training seeds by number), so a table is the same to the last bit
+whatever the order the files are scanned in: per-job files or compacted parts, one thread
+or many (a mean printed at a rounding tie would otherwise flip its last digit).
 """
 
 from __future__ import annotations
@@ -116,6 +121,13 @@ class Aggregate:
         return out
 
 
+def _exact_sum(kind: str) -> bool:
+    """Whether a column's sum is exact in doubles whatever the order of its rows (booleans
+    and integers: below 2**53); a float's sum depends on the order it is added in."""
+    kind = kind.upper()
+    return kind == "BOOLEAN" or kind.endswith("INT") or kind in ("BIGINT", "INTEGER", "HUGEINT")
+
+
 def _stage1(q: Results, axes: tuple[str, ...], metric: str) -> tuple[pa.Table, list[str]]:
     """Counts and sums per condition x training seed x evaluation seed: the only full scan."""
     q.require(SEED, EVAL, metric, *axes, why="aggregation")
@@ -129,7 +141,12 @@ def _stage1(q: Results, axes: tuple[str, ...], metric: str) -> tuple[pa.Table, l
     keys = [c for c in _unique([*axes, *design]) if c not in (SEED, EVAL)]
     m = quote(metric)
     select = f"{_cols([*keys, SEED, EVAL])}, count(*) AS _n, count({m}) AS _nm, "
-    select += f"sum(CAST({m} AS DOUBLE)) AS _sum"
+    if _exact_sum(q.types[metric]):
+        select += f"sum(CAST({m} AS DOUBLE)) AS _sum"
+    else:  # a float sum in a fixed order: the same table whatever the files' layout
+        select += (
+            f"list_sum(list_sort(list(CAST({m} AS DOUBLE)) FILTER (WHERE {m} IS NOT NULL))) AS _sum"
+        )
     s1 = q.arrow(select, "GROUP BY ALL")
     if s1.num_rows == 0:
         shown = ", ".join(f"{k}={list(v)}" for k, v in q.conditions) or "none"
@@ -212,20 +229,25 @@ def aggregate(
 
     per_ckpt = _unique([*axes_l, *hidden, SEED])
     con.execute(
-        f"CREATE TEMP TABLE s2 AS SELECT {_cols(per_ckpt)}, avg(_sum / _nm) AS value, "
+        f"CREATE TEMP TABLE s2 AS SELECT {_cols(per_ckpt)}, "
+        f"list_avg(list(_sum / _nm ORDER BY {quote(EVAL)})) AS value, "
         f"list({quote(EVAL)} ORDER BY {quote(EVAL)}) AS eval_seeds, "
         f"list(_n ORDER BY {quote(EVAL)}) AS episodes_per_seed, "
-        f"sum(_n) AS episodes, sum(_nm) AS n_metric, sum(_sum) AS total FROM {src} GROUP BY ALL"
+        f"sum(_n) AS episodes, sum(_nm) AS n_metric, "
+        f"list_sum(list(_sum ORDER BY {quote(EVAL)})) AS total FROM {src} GROUP BY ALL"
     )
     group = f"GROUP BY {_cols(axes_l)} ORDER BY {_cols(axes_l)} NULLS LAST" if axes_l else ""
     epochs = ", list(DISTINCT epoch ORDER BY epoch) AS epochs" if "epoch" in hidden else ""
     groups = to_arrow(
         con,
-        f"SELECT {_cols(axes_l) + ', ' if axes_l else ''}avg(value) * {scale} AS mean, "
-        f"stddev_samp(value) * {scale} AS std, count(*) AS n_seeds, "
+        f"SELECT {_cols(axes_l) + ', ' if axes_l else ''}"
+        f"list_avg(list(value ORDER BY {quote(SEED)})) * {scale} AS mean, "
+        f"list_stddev_samp(list(value ORDER BY {quote(SEED)})) * {scale} AS std, "
+        "count(*) AS n_seeds, "
         f"list({quote(SEED)} ORDER BY {quote(SEED)}) AS seeds, "
         f'list(value * {scale} ORDER BY {quote(SEED)}) AS "values", '
-        f"sum(total) / sum(n_metric) * {scale} AS pooled, CAST(sum(episodes) AS BIGINT) AS "
+        f"list_sum(list(total ORDER BY {quote(SEED)})) / sum(n_metric) * {scale} AS pooled, "
+        "CAST(sum(episodes) AS BIGINT) AS "
         f"episodes{epochs} FROM s2 {group}",
     )
     checkpoints = to_arrow(

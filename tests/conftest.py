@@ -55,3 +55,26 @@ def s3_endpoint():
         yield f"http://127.0.0.1:{port}"
     finally:
         server.stop()
+
+
+@pytest.fixture
+def aws(s3_endpoint, monkeypatch, tmp_path, toy_preset):
+    """The standard AWS environment pointing at the moto server, a fresh bucket, and a
+    node-local cache under the test's folder; returns (filesystem, bucket)."""
+    import uuid
+
+    import pyarrow.fs as pafs
+
+    from intact.presets import PRESETS
+
+    monkeypatch.setitem(PRESETS, "toy", toy_preset)
+    monkeypatch.setenv("AWS_ACCESS_KEY_ID", "test")
+    monkeypatch.setenv("AWS_SECRET_ACCESS_KEY", "test")
+    monkeypatch.setenv("AWS_DEFAULT_REGION", "us-east-1")
+    monkeypatch.setenv("AWS_ENDPOINT_URL", s3_endpoint)
+    monkeypatch.setenv("INTACT_CACHE", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)  # a store path mangled into a local folder would land here
+    fs = pafs.S3FileSystem(endpoint_override=s3_endpoint, allow_bucket_creation=True)
+    bucket = f"b-{uuid.uuid4().hex[:12]}"
+    fs.create_dir(bucket)
+    return fs, bucket

@@ -126,3 +126,30 @@ def test_bad_axes_and_metrics_name_the_column():
         q.table(rows=("task",), columns=("task",))
     with pytest.raises(ResultsError, match="no records match"):
         q.filter(task="zzz").table()
+
+
+def test_the_table_is_the_same_to_the_last_bit_whatever_the_row_order():
+    """Means of float sums depend on the order they are added in; the aggregation fixes the
+    order (values sorted, seeds by number), so records read from per-job files or from
+    compacted parts, in any order, give the same bits."""
+    import random
+
+    rng = random.Random(0)
+    recs = []
+    for seed in range(7):
+        for es in range(9):
+            for ep in range(7):
+                r = rec("a", "g", seed, es, rng.random() < 0.37, ep=ep)
+                r["final_distance"] = rng.random() / 3
+                recs.append(r)
+    seen = set()
+    for trial in range(6):
+        rows = list(recs)
+        random.Random(trial).shuffle(rows)
+        q = load(rows)
+        cells = []
+        for metric in ("success", "final_distance"):
+            c = q.table(metric=metric).cell(("g", "direct"), ("a",))
+            cells.append((c.mean, c.std, c.values, c.pooled))
+        seen.add(repr(cells))
+    assert len(seen) == 1, seen

@@ -6,7 +6,6 @@ is deleted trains that epoch only; a wrong endpoint or bucket is one line and ex
 from __future__ import annotations
 
 import time
-import uuid
 from pathlib import Path
 from typing import Any
 
@@ -75,23 +74,6 @@ def reference(tmp_path_factory, toy_preset):
         rep = run_matrix(loaded, store, code="c0")
         assert not rep.failed and rep.ran == RAN
         return _rows(store), _hashes(store, loaded)
-
-
-@pytest.fixture
-def aws(s3_endpoint, monkeypatch, tmp_path, toy_preset):
-    """The standard AWS environment pointing at the moto server, a fresh bucket, and a
-    node-local cache under the test's folder; returns (filesystem, bucket)."""
-    monkeypatch.setitem(PRESETS, "toy", toy_preset)
-    monkeypatch.setenv("AWS_ACCESS_KEY_ID", "test")
-    monkeypatch.setenv("AWS_SECRET_ACCESS_KEY", "test")
-    monkeypatch.setenv("AWS_DEFAULT_REGION", "us-east-1")
-    monkeypatch.setenv("AWS_ENDPOINT_URL", s3_endpoint)
-    monkeypatch.setenv("INTACT_CACHE", str(tmp_path / "cache"))
-    monkeypatch.chdir(tmp_path)  # a store path mangled into a local folder would land here
-    fs = pafs.S3FileSystem(endpoint_override=s3_endpoint, allow_bucket_creation=True)
-    bucket = f"b-{uuid.uuid4().hex[:12]}"
-    fs.create_dir(bucket)
-    return fs, bucket
 
 
 def _keys(fs: pafs.FileSystem, prefix: str) -> set[str]:

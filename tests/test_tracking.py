@@ -207,6 +207,41 @@ def test_eval_is_a_child_of_the_cell_run(tracker, client, logged):
     assert logged == []
 
 
+def test_an_evaluation_costs_three_calls_and_no_search(root, client, logged, monkeypatch):
+    """The experiment's runs are read once per connection (`Tracker._index`); after that an
+    evaluation is its run's creation, one batch of params and metrics, and its end, and a
+    second tracker (a rerun) finds the finished runs in its index and sends nothing."""
+    from mlflow.tracking import MlflowClient
+
+    calls: list[str] = []
+    for name in ("search_runs", "create_run", "log_batch", "set_terminated", "get_run"):
+        real = getattr(MlflowClient, name)
+
+        def spy(self, *a, _real=real, _name=name, **kw):
+            calls.append(_name)
+            return _real(self, *a, **kw)
+
+        monkeypatch.setattr(MlflowClient, name, spy)
+    first = Tracker(root, EXPERIMENT, log=logged.append)
+    first.start_train("train-calls", "calls", {"seed": 3})
+    calls.clear()
+    for i in range(5):
+        first.log_eval("train-calls", f"evaluate-calls-{i}", "ev", {"eval_seed": i}, {"success": 1})
+    assert calls.count("search_runs") == 0 and "get_run" not in calls
+    assert len(calls) == 3 * 5, calls
+    first.close()
+    calls.clear()
+    again = Tracker(root, EXPERIMENT, log=logged.append)
+    for i in range(5):
+        again.log_eval("train-calls", f"evaluate-calls-{i}", "ev", {"eval_seed": i}, {"success": 1})
+    assert set(calls) == {"search_runs"}, calls  # the index, paged; nothing written
+    for i in range(5):
+        run = one_run(client, f"evaluate-calls-{i}")
+        assert run.info.status == "FINISHED" and run.data.metrics == {"success": 1.0}
+        assert run.data.params == {"eval_seed": str(i)}
+    assert logged == []
+
+
 def test_close_kills_unfinished_runs(tracker, client):
     tracker.start_train("train-killed", "killed", {})
     tracker.start_train("train-done", "done", {})
