@@ -7,6 +7,7 @@ prints it on stderr and exits 2, having removed nothing."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Annotated
 
@@ -33,13 +34,29 @@ def _is_matrix(path: Path) -> bool:
     return path.suffix.lower() in (".yaml", ".yml")
 
 
+_URI = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*:/")
+
+
+def _local_only(root: str) -> None:
+    """Compaction and gc rewrite and delete files in place: local stores only for now."""
+    if _URI.match(root) and not root.startswith("file:"):
+        shown = re.sub(r"^([^:/]+):/(?!/)", r"\1://", root)  # as typed, before Path folds //
+        raise StoreError(
+            f"store {shown}: compaction and gc work on a local store only; a store on object "
+            "storage is read and resumed as it is"
+        )
+
+
 def open_store(target: Path) -> Store:
     """A store to maintain: a matrix's (its `store:`), or a store directory that exists."""
     if _is_matrix(target):
         from orchestrator.spec import load_matrix
 
-        root = Path(load_matrix(target).spec.store_path)
+        path = load_matrix(target).spec.store_path
+        _local_only(path)
+        root = Path(path)
     else:
+        _local_only(str(target))
         root = target
     if not (root / RECORDS_DIR).is_dir():
         what = "does not exist" if not root.exists() else f"holds no {RECORDS_DIR}/ folder"
@@ -53,7 +70,11 @@ def referenced(matrices: list[Path], store: Path | None) -> tuple[Store, Referen
     from orchestrator.commands import open_matrix
     from orchestrator.local import matrix_eval_ids
 
+    if store is not None:
+        _local_only(str(store))
     opened = [open_matrix(m, store) for m in matrices]
+    for o in opened:
+        _local_only(str(o.store.root))
     roots = {Path(o.store.root).resolve() for o in opened}
     if len(roots) > 1:
         named = ", ".join(f"{m} -> {o.store.root}" for m, o in zip(matrices, opened, strict=True))

@@ -238,17 +238,14 @@ def aggregate(
     )
     group = f"GROUP BY {_cols(axes_l)} ORDER BY {_cols(axes_l)} NULLS LAST" if axes_l else ""
     epochs = ", list(DISTINCT epoch ORDER BY epoch) AS epochs" if "epoch" in hidden else ""
+    by_seed = f"ORDER BY {quote(SEED)}"
     groups = to_arrow(
         con,
-        f"SELECT {_cols(axes_l) + ', ' if axes_l else ''}"
-        f"list_avg(list(value ORDER BY {quote(SEED)})) * {scale} AS mean, "
-        f"list_stddev_samp(list(value ORDER BY {quote(SEED)})) * {scale} AS std, "
-        "count(*) AS n_seeds, "
-        f"list({quote(SEED)} ORDER BY {quote(SEED)}) AS seeds, "
-        f'list(value * {scale} ORDER BY {quote(SEED)}) AS "values", '
-        f"list_sum(list(total ORDER BY {quote(SEED)})) / sum(n_metric) * {scale} AS pooled, "
-        "CAST(sum(episodes) AS BIGINT) AS "
-        f"episodes{epochs} FROM s2 {group}",
+        f"SELECT {_cols(axes_l) + ', ' if axes_l else ''}list_avg(list(value {by_seed})) * "
+        f"{scale} AS mean, list_stddev_samp(list(value {by_seed})) * {scale} AS std, count(*) "
+        f"AS n_seeds, list({quote(SEED)} {by_seed}) AS seeds, list(value * {scale} {by_seed}) "
+        f'AS "values", list_sum(list(total {by_seed})) / sum(n_metric) * {scale} AS pooled, '
+        f"CAST(sum(episodes) AS BIGINT) AS episodes{epochs} FROM s2 {group}",
     )
     checkpoints = to_arrow(
         con,

@@ -490,6 +490,18 @@ def test_store_commands_refuse_bad_input_with_exit_2_and_remove_nothing(tmp_path
     assert res.exit_code == 0 and "folded 4 records files" in res.stdout
 
 
+def test_compact_and_gc_refuse_a_store_on_object_storage(tmp_path):
+    res = runner.invoke(app, ["store", "compact", "s3://bucket/stores/x"])
+    assert res.exit_code == 2 and res.stdout == ""
+    assert "s3://bucket/stores/x" in res.stderr and "local store only" in res.stderr
+    m = tmp_path / "m.yaml"
+    m.write_text(MATRIX.format(name="m", store="s3://bucket/stores/x", seed=0))
+    res = runner.invoke(app, ["store", "compact", str(m)])
+    assert res.exit_code == 2 and "local store only" in res.stderr
+    res = runner.invoke(app, ["store", "gc", str(m), "--store", "s3://bucket/stores/x"])
+    assert res.exit_code == 2 and "local store only" in res.stderr
+
+
 def test_a_file_that_does_not_fit_the_schema_stops_compaction_before_the_commit(tmp_path):
     store = Store(tmp_path)
     fill(store)
