@@ -334,7 +334,7 @@ def build(matrices: MatrixSource) -> typer.Typer:
     ) -> None:
         """Task-centred Pearson and Spearman correlation of a per-checkpoint metric with
         success, with stratified (or run-cluster) bootstrap CIs, an optional
-        leave-one-group-out, and the partial correlation controlling epoch."""
+        leave-one-group-out, and the partial correlation controlling epoch (and cohort)."""
         from results.plots import scatter
         from results.render import render
 

@@ -32,6 +32,11 @@ from results.errors import ResultsError
 from results.query import Results, load, quote, to_arrow
 from results.stats import pearson_rows, percentile_ci, rank_rows
 
+# What the partial correlation holds fixed besides the centring groups: the epoch, and the
+# cohort (a separately labelled replication, the paper's "epoch/cohort adjustment") where
+# the records carry one.
+CONTROLS = ("epoch", "cohort")
+
 
 @dataclass
 class Correlation:
@@ -49,9 +54,11 @@ class Correlation:
     leave_out: str | None = None
     logo: list[dict[str, Any]] = field(default_factory=list)
     cluster: tuple[str, ...] = ()  # what the bootstrap resamples: points, or these runs
-    # Pearson r centred within the groups and each epoch too: the association that remains
-    # once both variables' common drift over training is taken out (None without epochs)
-    partial_epoch: float | None = None
+    # Pearson r centred within the groups and each epoch (and cohort, where the checkpoints
+    # carry one) too: the association that remains once both variables' common drift over
+    # training, and a cohort's offset, is taken out (None without epochs)
+    partial: float | None = None
+    partial_controls: tuple[str, ...] = ()
 
 
 def _centre(values: np.ndarray, groups: np.ndarray) -> np.ndarray:
@@ -162,10 +169,10 @@ def correlate(
     else:
         idx = _stratified(labels, boot, rng)
         br, brho = _both(x[idx], y[idx], labels) if boot > 0 else (np.array([]), np.array([]))
-    partial = None
+    partial, controls = None, ()
     if "epoch" in points.column_names and "epoch" not in center:
-        with_epoch = _labels(points, (*center, "epoch"))
-        partial = float(_both(x, y, with_epoch)[0][0])
+        controls = tuple(c for c in CONTROLS if c in points.column_names and c not in center)
+        partial = float(_both(x, y, _labels(points, (*center, *controls)))[0][0])
     xc, yc = _centre(x, labels), _centre(y, labels)
     out = points.append_column("x_centred", pa.array(xc)).append_column("y_centred", pa.array(yc))
     out = out.append_column("group", pa.array(labels))
@@ -183,7 +190,7 @@ def correlate(
                          "spearman": float(lrho[0])})  # fmt: skip
     return Correlation(
         metric, target, center, points.num_rows, len(set(labels)), r, percentile_ci(br), rho,
-        percentile_ci(brho), boot, out, leave_out, logo, tuple(cluster), partial,
+        percentile_ci(brho), boot, out, leave_out, logo, tuple(cluster), partial, controls,
     )  # fmt: skip
 
 

@@ -368,9 +368,10 @@ def _render_correlation(c: Correlation, fmt: str) -> str:
          _num(x["pearson"], 3), _num(x["spearman"], 3)]
         for x in c.logo
     ]  # fmt: skip
-    if c.partial_epoch is not None:
-        body.append([c.metric, c.target, str(c.n), "partial, controlling epoch",
-                     _num(c.partial_epoch, 3), ""])  # fmt: skip
+    if c.partial is not None:
+        body.append([c.metric, c.target, str(c.n),
+                     f"partial, controlling {' and '.join(c.partial_controls)}",
+                     _num(c.partial, 3), ""])  # fmt: skip
     resampled = f"runs by {'/'.join(c.cluster)}" if c.cluster else "points"
     title = (
         f"{c.metric} vs {c.target} over checkpoints, centred within {'/'.join(c.center) or 'all'}"
@@ -381,6 +382,7 @@ def _render_correlation(c: Correlation, fmt: str) -> str:
         "groups": c.groups, "pearson": c.pearson, "pearson_ci": list(c.pearson_ci),
         "spearman": c.spearman, "spearman_ci": list(c.spearman_ci), "boot": c.boot,
         "leave_out": c.leave_out, "logo": c.logo, "cluster": list(c.cluster),
-        "partial_epoch": c.partial_epoch,
+        "partial": c.partial,
+        "partial_controls": list(c.partial_controls),
     }  # fmt: skip
     return _emit(fmt, title, CORR_HEADER, body, 2, extra, [])

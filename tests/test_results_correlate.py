@@ -76,7 +76,22 @@ def test_the_partial_correlation_takes_out_the_drift_over_epochs():
     ]  # fmt: skip
     c = load(_epoch_records(pts)).correlate("planning_ms", target="steps", boot=0)
     assert c.pearson < -0.8
-    assert c.partial_epoch == pytest.approx(1.0)
+    assert c.partial == pytest.approx(1.0) and c.partial_controls == ("epoch",)
+
+
+def test_the_partial_correlation_also_takes_out_a_cohort_offset():
+    # two cohorts: within each, x and y rise together; the second sits higher in x and lower
+    # in y, so pooled they anti-correlate, and centred per cohort too they agree exactly
+    pts = []
+    for cohort, dx, dy in (("main", 0, 0), ("replication", 20, -20)):
+        for t, s, e, x, y in [("a", 0, 1, 1, 1), ("a", 1, 1, 2, 2), ("a", 0, 2, 3, 3),
+                              ("a", 1, 2, 4, 4), ("b", 0, 1, 1, 2), ("b", 1, 1, 3, 4),
+                              ("b", 0, 2, 5, 6), ("b", 1, 2, 7, 8)]:  # fmt: skip
+            recs = _epoch_records([(t, s, e, x + dx, y + dy)])
+            pts += [{**r, "cohort": cohort} for r in recs]
+    c = load(pts).correlate("planning_ms", target="steps", boot=0)
+    assert c.partial_controls == ("epoch", "cohort")
+    assert c.pearson < 0 and c.partial == pytest.approx(1.0)
 
 
 def test_a_run_cluster_bootstrap_resamples_whole_runs():
