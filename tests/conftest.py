@@ -78,3 +78,49 @@ def aws(s3_endpoint, monkeypatch, tmp_path, toy_preset):
     bucket = f"b-{uuid.uuid4().hex[:12]}"
     fs.create_dir(bucket)
     return fs, bucket
+
+
+@pytest.fixture
+def killer():
+    """`with killer([(pattern, after), ...]) as killed:` kills -9, once each, the first of
+    this test's Ray workers whose title holds `pattern` as soon as `after()` holds; on exit
+    `killed[i]` lists the pids the i-th rule killed. Only descendants of this process (which
+    started the local Ray) are candidates: another Ray on the machine never loses a worker."""
+    import contextlib
+    import threading
+    import time
+
+    psutil = pytest.importorskip("psutil")
+
+    def kill_once(pattern, after, killed, stop) -> None:  # type: ignore[no-untyped-def]
+        me = psutil.Process()
+        while not stop.is_set():
+            if after():
+                for p in me.children(recursive=True):
+                    try:
+                        if pattern in " ".join(p.cmdline()):
+                            p.kill()
+                            killed.append(p.pid)
+                            return
+                    except psutil.Error:
+                        continue
+            time.sleep(0.05)
+
+    @contextlib.contextmanager
+    def killing(rules):  # type: ignore[no-untyped-def]
+        stop = threading.Event()
+        killed: list[list[int]] = [[] for _ in rules]
+        threads = [
+            threading.Thread(target=kill_once, args=(pattern, after, out, stop))
+            for (pattern, after), out in zip(rules, killed, strict=True)
+        ]
+        for t in threads:
+            t.start()
+        try:
+            yield killed
+        finally:
+            stop.set()
+            for t in threads:
+                t.join()
+
+    return killing

@@ -10,7 +10,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -107,59 +106,26 @@ def test_sigint_mid_evaluation_then_rerun_completes_exactly(tmp_path):
     assert f"'evaluate': {JOBS - partial}" in out  # only what was missing ran
 
 
-def _kill_once(pattern: str, after: callable, killed: list[int], stop: threading.Event) -> None:  # type: ignore[valid-type]
-    """Kill -9 the first Ray worker whose title contains `pattern` once `after()` holds.
-
-    Only this test's own workers (descendants of this process, which started the local Ray)
-    are candidates: another Ray on the machine must not lose a worker to a test."""
-    me = psutil.Process()
-    while not stop.is_set():
-        if after():
-            for p in me.children(recursive=True):
-                try:
-                    cmd = " ".join(p.cmdline())
-                    if pattern in cmd:
-                        p.kill()
-                        killed.append(p.pid)
-                        return
-                except psutil.Error:
-                    continue
-        time.sleep(0.05)
-
-
 @pytest.fixture
 def ray_down():
     yield
     ray.shutdown()
 
 
-def test_killed_workers_are_retried_and_resumed_without_duplicates(tmp_path, ray_down):
+def test_killed_workers_are_retried_and_resumed_without_duplicates(tmp_path, ray_down, killer):
     store_dir = tmp_path / "store"
     path = tmp_path / "m.yaml"
     path.write_text(_matrix(store_dir))
     loaded, store = load_matrix(path), Store(store_dir)
     ck_root = store_dir / "checkpoints"
-    killed_train: list[int] = []
-    killed_eval: list[int] = []
-    stop = threading.Event()
-    # a training actor dies once its first epoch checkpoint is on disk ...
-    t1 = threading.Thread(
-        target=_kill_once,
-        args=("ray::TrainActor", lambda: any(ck_root.glob("*/epoch_1.pt")), killed_train, stop),
-    )
-    # ... and an evaluation worker dies while it evaluates
-    t2 = threading.Thread(
-        target=_kill_once,
-        args=("ray::_eval_task", lambda: True, killed_eval, stop),
-    )
-    t1.start()
-    t2.start()
-    try:
+    # a training actor dies once its first epoch checkpoint is on disk, and an evaluation
+    # worker while it evaluates
+    rules = [
+        ("ray::TrainActor", lambda: any(ck_root.glob("*/epoch_1.pt"))),
+        ("ray::_eval_task", lambda: True),
+    ]
+    with killer(rules) as (killed_train, killed_eval):
         rep = run_matrix_ray(loaded, store, code="c0")
-    finally:
-        stop.set()
-        t1.join()
-        t2.join()
     assert killed_train and killed_eval, (killed_train, killed_eval)
     assert not rep.failed, [store.failure(f) for f in rep.failed]
     assert rep.ran["evaluate"] == JOBS

@@ -9,7 +9,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -68,24 +67,9 @@ def _check_rows(store: Store) -> None:
     assert len(rows) == JOBS * EPISODES
 
 
-def _kill_once(pattern: str, after, killed: list[int], stop: threading.Event) -> None:  # type: ignore[no-untyped-def]
-    """Kill -9 the first of this test's Ray workers whose title holds `pattern` once
-    `after()` holds."""
-    me = psutil.Process()
-    while not stop.is_set():
-        if after():
-            for p in me.children(recursive=True):
-                try:
-                    if pattern in " ".join(p.cmdline()):
-                        p.kill()
-                        killed.append(p.pid)
-                        return
-                except psutil.Error:
-                    continue
-        time.sleep(0.05)
-
-
-def test_killed_workers_on_a_bucket_are_retried_and_resumed_without_duplicates(aws, tmp_path):
+def test_killed_workers_on_a_bucket_are_retried_and_resumed_without_duplicates(
+    aws, tmp_path, killer
+):
     fs, bucket = aws
     root = f"{bucket}/stores/kills"
     path = tmp_path / "m.yaml"
@@ -95,26 +79,11 @@ def test_killed_workers_on_a_bucket_are_retried_and_resumed_without_duplicates(a
     def first_epoch_published() -> bool:
         return any(p.endswith(f"/epoch_1/{COMMIT_FILE}") for p in _files(fs, f"{root}/checkpoints"))
 
-    killed_train: list[int] = []
-    killed_eval: list[int] = []
-    stop = threading.Event()
-    threads = [
-        threading.Thread(
-            target=_kill_once,
-            args=("ray::TrainActor", first_epoch_published, killed_train, stop),
-        ),
-        threading.Thread(
-            target=_kill_once, args=("ray::_eval_task", lambda: True, killed_eval, stop)
-        ),
-    ]
-    for t in threads:
-        t.start()
+    rules = [("ray::TrainActor", first_epoch_published), ("ray::_eval_task", lambda: True)]
     try:
-        rep = run_matrix_ray(loaded, store, code="c0")
+        with killer(rules) as (killed_train, killed_eval):
+            rep = run_matrix_ray(loaded, store, code="c0")
     finally:
-        stop.set()
-        for t in threads:
-            t.join()
         ray.shutdown()
     assert killed_train and killed_eval, (killed_train, killed_eval)
     assert not rep.failed, [store.failure(f) for f in rep.failed]
