@@ -94,9 +94,14 @@ def evaluate_cost(
 
 
 # Core-seconds of one `analyze` job (one checkpoint x task) at the laptop preset, per family
-# at its default sizes (512 geometry frames, 2,000 + 500 probe rows, 64 windows): not yet
-# measured; `intact plan` then says "not measured".
-ANALYZE_CORE_S: dict[str, dict[str, float]] = {}
+# at its default sizes (512 geometry frames, 2,000 + 500 probe rows, 64 windows): the process
+# CPU time of one job of that family alone on one thread (checkpoint and dataset loading
+# included), the largest over the four tasks' goal-INTACT checkpoints of
+# `matrices/laptop-4task.yaml` (Reacher's family 2.38 s, its probes 0.71, its actor 0.72, its
+# geometry 0.49; the other tasks 0.2-0.6 s each). Other presets: not measured.
+ANALYZE_CORE_S: dict[str, dict[str, float]] = {
+    "laptop": {"geometry": 0.5, "probes": 0.7, "actor": 0.7, "family": 2.4},
+}
 
 
 def analyze_cost(preset: str, families: list[str], windows: int) -> Cost:

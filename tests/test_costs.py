@@ -19,6 +19,11 @@ def test_costs_scale_with_what_the_config_counts():
     assert cem > 100 * direct
     assert costs.train_cost("paper", 1000).core_s is None  # a GPU preset: not measured here
     assert costs.evaluate_cost("paper", 30, 10, 1).core_s is None
+    every = ["geometry", "probes", "actor", "family"]
+    full = costs.analyze_cost("laptop", every, 64).core_s
+    assert full > costs.analyze_cost("laptop", ["geometry"], 64).core_s > 0
+    assert costs.analyze_cost("laptop", every, 128).core_s > full  # the actor families scale
+    assert costs.analyze_cost("paper", every, 64).core_s is None
 
 
 def test_steps_per_epoch_follow_the_windows_and_the_cap():
