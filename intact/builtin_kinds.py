@@ -181,6 +181,13 @@ def check_train_overrides(overrides: dict[str, Any], fail: Fail) -> None:
             fail(path, f"must be in [0, 1), got {v}", "0 <= warmup_frac < 1")
 
 
+# torch's intra-op thread count changes the order of float reductions (MKL GEMM, ATen
+# kernels split their work by thread), so a training job's checkpoint bytes depend on it:
+# it is part of the job's config, and both executors train with exactly that many threads.
+# The default stays out of the config (and so out of the id).
+DEFAULT_THREADS = 1
+
+
 class TrainKind:
     """One cell (or one shared-encoder cell over several tasks) from a resolved model,
     schedule and objective."""
@@ -235,7 +242,6 @@ class TrainKind:
         seed: int,
         *,
         threads: int,
-        default_threads: int,
         device: str | None,
     ) -> dict[str, Any]:
         """A training job's canonical config, from resolved values: the model and the
@@ -255,13 +261,17 @@ class TrainKind:
             cfg["objective_base"] = o.base
         if o.options:
             cfg["objective_overrides"] = o.options
-        if threads != default_threads:
+        if threads != DEFAULT_THREADS:
             cfg["threads"] = threads
         if device is not None:  # a GPU's checkpoint has other bytes than a CPU's
             cfg["device"] = device
         return cfg
 
-    def arguments(self, config: dict[str, Any], default_threads: int) -> dict[str, Any]:
+    def threads(self, config: dict[str, Any]) -> int:
+        """The torch threads a training config trains with."""
+        return int(config.get("threads", DEFAULT_THREADS))
+
+    def arguments(self, config: dict[str, Any]) -> dict[str, Any]:
         """The resolved values a config stands for: `intact.jobs.train.run`'s arguments."""
         from intact.models.world import ModelConfig
         from intact.objectives import resolve_objective
@@ -275,7 +285,7 @@ class TrainKind:
             "objective": resolve_objective(base, name, config.get("objective_overrides")),
             "preset": config["preset"],
             "seed": config["seed"],
-            "threads": config.get("threads", default_threads),
+            "threads": self.threads(config),
         }
 
     def run(
@@ -284,7 +294,6 @@ class TrainKind:
         *,
         out_dir: str | Path,
         dataset_dirs: dict[str, str | Path],
-        default_threads: int,
         on_metrics: MetricsCallback | None = None,
         device: str = "cpu",
     ) -> TrainResult:
@@ -292,7 +301,7 @@ class TrainKind:
         cell), resuming from what `out_dir` holds."""
         from intact.jobs import train
 
-        kw = self.arguments(config, default_threads)
+        kw = self.arguments(config)
         if config.get("multitask"):
             kw["dataset_dirs"] = dataset_dirs
         else:

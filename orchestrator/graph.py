@@ -39,15 +39,9 @@ def job_id(
     return f"{kind}-{hashlib.sha256(blob.encode()).hexdigest()[:20]}"
 
 
-# torch's intra-op thread count changes the order of float reductions (MKL GEMM, ATen
-# kernels split their work by thread), so a training job's checkpoint bytes depend on it:
-# it is part of the job's config, derived from the CPUs the job declares, and both
-# executors train with exactly that many threads. The default stays out of the id.
-DEFAULT_THREADS = 1
-
-
 def torch_threads(res: Resources) -> int:
-    """The intra-op threads of a job holding `res`: its whole CPUs, at least one."""
+    """The intra-op threads of a job holding `res`: its whole CPUs, at least one (a
+    training job's are part of its config: `intact.builtin_kinds.DEFAULT_THREADS`)."""
     return max(1, int(res.cpus))
 
 
@@ -175,7 +169,6 @@ def _train_config(m: ResolvedMatrix, objective: str, seed: int) -> dict[str, Any
         objective,
         seed,
         threads=torch_threads(res),
-        default_threads=DEFAULT_THREADS,
         device=held_device(res.gpus) if res.gpus > 0 else None,
     )
 

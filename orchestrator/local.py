@@ -21,7 +21,6 @@ from intact.kinds import CHECKPOINT_KINDS
 from orchestrator import remote
 from orchestrator.devices import usable_device
 from orchestrator.graph import (
-    DEFAULT_THREADS,
     EvalSlot,
     Job,
     JobGraph,
@@ -82,15 +81,13 @@ def train_done(
     return bool(needed) and all(find(train.id, e) for e in needed)
 
 
-def dataset_kwargs(m: ResolvedMatrix, ds: Job) -> dict[str, Any]:
+def dataset_kwargs(ds: Job) -> dict[str, Any]:
     """`intact.builtin_kinds.DatasetKind.run` arguments: the job's config (the resolved
     values its id hashes: workers look up nothing) and its rendering processes."""
     return {"config": ds.config, "workers": max(1, int(ds.resources.cpus))}
 
 
-def train_kwargs(
-    m: ResolvedMatrix, train: Job, ds_dir: DatasetDirs, store: Store
-) -> dict[str, Any]:
+def train_kwargs(train: Job, ds_dir: DatasetDirs, store: Store) -> dict[str, Any]:
     """`intact.builtin_kinds.TrainKind.run` arguments: the job's config (the resolved
     model, schedule and objective its id hashes) and its inputs; `ds_dir` maps dataset job
     ids to their directories (on a remote store: their references, and `out_dir` is a
@@ -101,7 +98,6 @@ def train_kwargs(
         "config": train.config,
         "out_dir": store.out_dir(CHECKPOINTS_DIR, train.id),
         "dataset_dirs": {t: _input(ds_dir[i]) for t, i in dataset_inputs(train).items()},
-        "default_threads": DEFAULT_THREADS,
     }
 
 
@@ -284,7 +280,7 @@ def run_matrix(
 
             def generate(ds: Job = ds, out: Any = out) -> None:
                 torch.set_num_threads(torch_threads(ds.resources))  # as a Ray task does
-                remote.dataset_job(out, **dataset_kwargs(loaded.blocks[ds.block], ds))
+                remote.dataset_job(out, **dataset_kwargs(ds))
 
             attempt(ds.id, "dataset", generate)
         ds_dir[ds.id] = store.dataset_input(ds.id)
@@ -297,7 +293,7 @@ def run_matrix(
             continue
         if any(i in report.failed for i in dataset_inputs(tr).values()):
             continue
-        kw = train_kwargs(loaded.blocks[tr.block], tr, ds_dir, store)
+        kw = train_kwargs(tr, ds_dir, store)
         tail = remote.metrics_tail(store, tr.id)
 
         def on_metrics(_step: int, _epoch: int, _m: dict, tr: Job = tr, tail=tail) -> None:

@@ -26,13 +26,12 @@ os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 
 import ray  # noqa: E402
 
-from intact.builtin_kinds import EVALUATE  # noqa: E402
+from intact.builtin_kinds import EVALUATE, TRAIN  # noqa: E402
 from intact.contract import DATASETS_DIR  # noqa: E402
 from intact.kinds import CHECKPOINT_KINDS  # noqa: E402
 from orchestrator import remote  # noqa: E402
 from orchestrator.devices import usable_device  # noqa: E402
 from orchestrator.graph import (  # noqa: E402
-    DEFAULT_THREADS,
     EvalSlot,
     Job,
     JobGraph,
@@ -316,7 +315,7 @@ class _Pass:
             _dataset_task.options(num_cpus=ds.resources.cpus).remote(
                 torch_threads(ds.resources),
                 outs[ds.id],
-                **dataset_kwargs(self.loaded.blocks[ds.block], ds),
+                **dataset_kwargs(ds),
             ): ds
             for ds in todo
         }
@@ -385,10 +384,10 @@ class _Pass:
                 for epoch in graph.epochs_of(tr.id):
                     self.submit(tr, epoch)
                 continue
-            kw = train_kwargs(self.loaded.blocks[tr.block], tr, self.ds_dir, store)
+            kw = train_kwargs(tr, self.ds_dir, store)
             actor = TrainActor.options(
                 num_cpus=tr.resources.cpus, num_gpus=tr.resources.gpus
-            ).remote(tr.config.get("threads", DEFAULT_THREADS), tr.resources.gpus)
+            ).remote(TRAIN.threads(tr.config), tr.resources.gpus)
             self.trk.start_train(
                 tr.id, train_name(tr), train_params(self.loaded.blocks[tr.block], tr), train_tags()
             )

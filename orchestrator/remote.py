@@ -170,17 +170,16 @@ def train_job(
     config: dict[str, Any],
     out_dir: str | Destination,
     dataset_dirs: dict[str, Any],
-    default_threads: int,
     on_metrics: Callable[[int, int, dict], None] | None = None,
     device: str = "cpu",
 ) -> Any:
     """The training kind's `run`; on a remote store: resumed from the bucket, trained in a
     node-local folder, every epoch published as soon as its checkpoint exists."""
-    kw: dict[str, Any] = {"default_threads": default_threads, "device": device}
     if not isinstance(out_dir, Destination):
         return TRAIN.run(
-            config, out_dir=out_dir, dataset_dirs=dataset_dirs, on_metrics=on_metrics, **kw
-        )
+            config, out_dir=out_dir, dataset_dirs=dataset_dirs, on_metrics=on_metrics,
+            device=device,
+        )  # fmt: skip
     fs, _ = open_filesystem(out_dir.store)
     work = _work_dir("train-")
     try:
@@ -195,8 +194,9 @@ def train_job(
 
         with publisher.watching():
             result = TRAIN.run(
-                config, out_dir=str(work), dataset_dirs=local_dirs, on_metrics=published, **kw
-            )
+                config, out_dir=str(work), dataset_dirs=local_dirs, on_metrics=published,
+                device=device,
+            )  # fmt: skip
         publisher.poll()
         missing = [c.epoch for c in result.checkpoints if c.epoch not in publisher.done]
         if missing:

@@ -22,8 +22,6 @@ from intact.builtin_kinds import (
     ObjectiveSetting,
     PlannerSetting,
     Training,
-    non_default,
-    seed_range,
 )
 from intact.kinds import COMMON_KEYS, KindContext, by_key, each_once
 from orchestrator.spec import (
@@ -41,8 +39,6 @@ if TYPE_CHECKING:
     from intact.presets import DataConfig, Preset
     from intact.train import TrainConfig
 
-__all__ = ["ObjectiveSetting", "PlannerSetting", "non_default", "seed_range"]  # re-exported
-
 
 @dataclass(frozen=True)
 class ResolvedKind:
@@ -59,21 +55,34 @@ class ResolvedKind:
 @dataclass(frozen=True)
 class ResolvedMatrix:
     spec: MatrixSpec
-    preset: Preset
-    train: TrainConfig  # the preset's schedule with the matrix's overrides
-    train_overrides: dict[str, Any]  # the overrides that differ from the preset
+    training: Training  # the training block as the training kind resolved it
     data: dict[str, DataConfig]  # per task, as its datasets are generated (`data.episodes`)
-    objectives: dict[str, ObjectiveSetting]  # every objective on the axis
     planners: dict[str, PlannerSetting]  # every planner setting, in matrix order
     epochs: list[int]  # the epochs evaluated
-    multitask: bool
     kinds: dict[str, ResolvedKind] = field(default_factory=dict)  # by kind name
 
     @property
-    def training(self) -> Training:
-        """The training block as the training kind resolved it."""
-        return Training(self.preset, self.train, self.train_overrides, self.objectives,
-                        self.multitask)  # fmt: skip
+    def preset(self) -> Preset:
+        return self.training.preset
+
+    @property
+    def train(self) -> TrainConfig:
+        """The preset's schedule with the matrix's overrides."""
+        return self.training.train
+
+    @property
+    def train_overrides(self) -> dict[str, Any]:
+        """The overrides that differ from the preset."""
+        return self.training.train_overrides
+
+    @property
+    def objectives(self) -> dict[str, ObjectiveSetting]:
+        """Every objective on the axis."""
+        return self.training.objectives
+
+    @property
+    def multitask(self) -> bool:
+        return self.training.multitask
 
 
 Fail = Callable[..., None]  # fail(path, problem, allowed="")
@@ -139,14 +148,10 @@ def resolve(
     raise_all(ck.found)
     return ResolvedMatrix(
         spec=spec,
-        preset=preset,
-        train=training.train,
-        train_overrides=training.train_overrides,
+        training=training,
         data=DATASET.resolve(preset, spec.tasks, spec.data.episodes),
-        objectives=training.objectives,
         planners=planners,
         epochs=epochs,
-        multitask=training.multitask,
         kinds=kinds,
     )
 

@@ -278,8 +278,9 @@ class Tracker:
             return
         from mlflow.entities import Metric, Param
 
+        flat = flatten(params)
         have_params = self._params.setdefault(child, set())
-        params = [Param(k, v) for k, v in sorted(flatten(params).items()) if k not in have_params]
+        new_params = [Param(k, v) for k, v in sorted(flat.items()) if k not in have_params]
         now = int(time.time() * 1000)
         have = self._metric_keys.setdefault(child, set())
         metrics = []
@@ -287,23 +288,17 @@ class Tracker:
             value = _number(v)
             if value is not None and _key(k) not in have:
                 metrics.append(Metric(_key(k), value, now, 0))
-        # one request for the params and metrics of a small job (MLflow's per-batch limits
-        # permitting), then the status: three calls per evaluation with the run's creation
-        first = params[:MAX_PARAMS_PER_BATCH]
-        rest = _chunks(params[MAX_PARAMS_PER_BATCH:], MAX_PARAMS_PER_BATCH)
-        if (
-            len(first) + len(metrics) <= MAX_ENTITIES_PER_BATCH
-            and len(metrics) <= MAX_METRICS_PER_BATCH
-        ):
-            if first or metrics:
-                client.log_batch(child, metrics=metrics, params=first)
+        fits = len(new_params) + len(metrics) <= MAX_ENTITIES_PER_BATCH
+        if fits and len(new_params) <= MAX_PARAMS_PER_BATCH:
+            # a job's params and metrics in one request: with the run's creation and its
+            # end, three calls per evaluation
+            if new_params or metrics:
+                client.log_batch(child, metrics=metrics, params=new_params)
+            have_params.update(p.key for p in new_params)
         else:
-            rest = _chunks(params, MAX_PARAMS_PER_BATCH)
+            self._log_params(child, flat)
             for part in _chunks(metrics, MAX_METRICS_PER_BATCH):
                 client.log_batch(child, metrics=part)
-        for part in rest:
-            client.log_batch(child, params=part)
-        have_params.update(p.key for p in params)
         have.update(m.key for m in metrics)
         client.set_terminated(child, "FINISHED")
         self._finished.add(child)

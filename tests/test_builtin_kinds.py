@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from intact.builtin_kinds import DATASET, EVALUATE, TRAIN
-from orchestrator.graph import DEFAULT_THREADS, expand_matrix
+from orchestrator.graph import expand_matrix
 from orchestrator.spec import load_matrix
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -81,7 +81,7 @@ def test_a_job_config_stands_for_exactly_the_resolved_values(path):
         assert DATASET.data(ds.config) == m.data[ds.axes["task"]], ds.id
     for tr in graph.trains:
         m = loaded.blocks[tr.block]
-        args = TRAIN.arguments(tr.config, DEFAULT_THREADS)
+        args = TRAIN.arguments(tr.config)
         assert args["model"] == m.preset.model, tr.id
         assert args["train_cfg"] == m.train, tr.id
         assert args["objective"] == m.objectives[tr.config["objective"]].objective, tr.id
