@@ -24,6 +24,13 @@ from intact.models.world import ModelConfig
 from intact.presets import get_preset
 from intact.train import TrainConfig
 
+# The planners of the laptop matrices, as `matrices/laptop-4task.yaml` sets them.
+PROBE_PLANNERS: dict[str, tuple[str, dict[str, Any]]] = {
+    "direct": ("direct", {}),
+    "pure_cem": ("pure_cem", {"samples": 300, "iterations": 30, "elites": 30}),
+    "random": ("random", {}),
+}
+
 
 def _overrides(items: list[str], cls: type) -> dict[str, Any]:
     """KEY=VALUE pairs typed by the dataclass's field types (int, float, str)."""
@@ -49,6 +56,14 @@ def main() -> None:
     ap.add_argument("--train", nargs="*", default=[], help="TrainConfig KEY=VALUE")
     ap.add_argument("--from-epoch", type=int, default=1, help="first epoch to evaluate")
     ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument(
+        "--planners",
+        nargs="*",
+        default=["direct"],
+        choices=sorted(PROBE_PLANNERS),
+        help="planners evaluated on every probed checkpoint (pure_cem is the matrices' 300x30: "
+        "probe a LeWM cell with --objective lewm --planners pure_cem)",
+    )
     args = ap.parse_args()
     torch.set_num_threads(1)
     base = get_preset(args.preset)
@@ -68,22 +83,30 @@ def main() -> None:
     )
     print(f"train {time.perf_counter() - t0:.1f} s, {res.steps} steps", flush=True)
     for ck in res.checkpoints[args.from_epoch - 1 :]:
-        rates = [
-            100
-            * summarize(
-                evaluate_job(
-                    checkpoint=ck.path,
-                    dataset_dir=args.dataset,
-                    planner="direct",
-                    eval_seed=es,
-                    episodes=args.episodes,
-                    threads=1,
-                )
-            )["success"]
-            for es in (0, 1, 42)
-        ]
-        per = ", ".join(f"{r:.1f}" for r in rates)
-        print(f"epoch {ck.epoch}: Direct {sum(rates) / 3:.2f}% (eval seeds 0, 1, 42: {per})")
+        for name in args.planners:
+            planner, params = PROBE_PLANNERS[name]
+            t1 = time.perf_counter()
+            rates = [
+                100
+                * summarize(
+                    evaluate_job(
+                        checkpoint=ck.path,
+                        dataset_dir=args.dataset,
+                        planner=planner,
+                        planner_params=params,
+                        eval_seed=es,
+                        episodes=args.episodes,
+                        threads=1,
+                    )
+                )["success"]
+                for es in (0, 1, 42)
+            ]
+            per = ", ".join(f"{r:.1f}" for r in rates)
+            print(
+                f"epoch {ck.epoch}: {name} {sum(rates) / 3:.2f}% "
+                f"(eval seeds 0, 1, 42: {per}; {time.perf_counter() - t1:.0f} s)",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":
