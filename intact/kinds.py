@@ -18,7 +18,9 @@ For each such block the kind:
   of one checkpoint of `task` (defaults filled: nothing is looked up later); a config is what
   the job's id hashes with the checkpoint's SHA-256 and the kind's code identity;
 * `run(config, checkpoint=, dataset_dir=, threads=, device=)`: computes the job's rows from
-  the checkpoint and its task's dataset (one Parquet file per job in the store);
+  the checkpoint and its task's dataset (one Parquet file per job in the store); a kind with
+  `cross_task` set also gets `peer_dirs`, every dataset the checkpoint's cell trained on by
+  task (its own included), for measurements across a shared encoder's tasks;
 * `summarize(rows)`: the numbers tracking records for a job;
 * `core_s(config, ctx)`: its estimated cost in core-seconds (None where not measured).
 
@@ -60,6 +62,9 @@ class KindContext:
     epochs: int  # epochs each cell trains
     objectives: tuple[str, ...]
     multitask: bool
+    # Set when the graph resolves the jobs of one cell: whether its objective trains an
+    # INTACT Predictor (LeWM does not), so a kind can leave out what such a cell cannot give.
+    has_actor: bool | None = None
 
 
 @dataclass(frozen=True)
@@ -79,6 +84,7 @@ class CheckpointKind:
     key: ClassVar[str]  # the matrix key declaring its jobs
     code: ClassVar[tuple[str, ...]] = ()  # intact modules its results rest on
     task_code: ClassVar[bool] = False  # whether it also runs its task's env
+    cross_task: ClassVar[bool] = False  # whether `run` also reads the cell's other datasets
 
     def validate(self, block: dict[str, Any], ctx: KindContext, fail: Fail) -> None:
         """Unknown keys are refused unless a kind says otherwise."""

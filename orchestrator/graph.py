@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from itertools import product
 from typing import Any
@@ -270,8 +270,10 @@ def _kind_slots(
     """The jobs of every registered checkpoint kind the block declares, for one trained
     cell (one task of a multitask cell: the config then names its task)."""
     out: list[KindSlot] = []
+    has_actor = m.training.objectives[axes["objective"]].objective.has_actor
     for name, rk in m.kinds.items():
-        for kj in rk.kind.jobs(rk.block, rk.context, axes["task"]):
+        ctx = replace(rk.context, has_actor=has_actor)
+        for kj in rk.kind.jobs(rk.block, ctx, axes["task"]):
             for epoch in rk.epochs:
                 config = {**extra, **kj.config}
                 if rk.resources.gpus > 0:

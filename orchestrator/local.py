@@ -117,6 +117,16 @@ def eval_dataset_dir(
     return found
 
 
+def kind_inputs(kind: Any, slot: KindSlot, train: Job, ds_dir: DatasetDirs) -> dict[str, Any]:
+    """A checkpoint kind's dataset arguments: its task's dataset and, for a `cross_task`
+    kind, every dataset of the cell by task (`peer_dirs`). The checkpoint's id covers them:
+    its training job's id hashes its datasets' ids."""
+    args: dict[str, Any] = {"dataset_dir": remote.job_arg(eval_dataset_dir(slot, train, ds_dir))}
+    if kind.cross_task:
+        args["peer_dirs"] = {t: _input(ds_dir[i]) for t, i in dataset_inputs(train).items()}
+    return args
+
+
 def ready_evaluation(
     slot: EvalSlot, store: Store, code: str, done: set[str], report: RunReport
 ) -> tuple[Job, Path | Published] | None:
@@ -371,13 +381,13 @@ def _run_kind_slots(
             continue
         job, checkpoint = ready
         kind = CHECKPOINT_KINDS[slot.kind]
-        ds = eval_dataset_dir(slot, train_by_id[slot.train_id], ds_dir)
+        inputs = kind_inputs(kind, slot, train_by_id[slot.train_id], ds_dir)
         summary: dict[str, float] = {}
 
-        def run(slot: KindSlot = slot, job: Job = job, ck: Any = checkpoint, ds: Any = ds,
+        def run(slot: KindSlot = slot, job: Job = job, ck: Any = checkpoint, inputs: Any = inputs,
                 kind: Any = kind, summary: dict[str, float] = summary) -> None:  # fmt: skip
             rows = remote.kind_job(
-                kind, slot.config, checkpoint=ck, dataset_dir=ds,
+                kind, slot.config, checkpoint=ck, **inputs,
                 threads=torch_threads(slot.resources), device=usable_device(slot.resources.gpus),
             )  # fmt: skip
             store.write_rows(slot.kind, job.id, rows, records_meta(slot, job, identity), slot.axes)

@@ -47,6 +47,7 @@ from orchestrator.local import (  # noqa: E402
     eval_dataset_dir,
     eval_name,
     eval_params,
+    kind_inputs,
     observers,
     ready_evaluation,
     ready_slot,
@@ -172,7 +173,7 @@ def _eval_task(
 @ray.remote(max_retries=EVAL_RETRIES)
 def _kind_task(
     threads: int, gpus: float, store_root: str, kind: Any, name: str, job_id: str, meta: dict,
-    axes: dict, config: dict, checkpoint: Any, dataset_dir: Any,
+    axes: dict, config: dict, checkpoint: Any, inputs: dict[str, Any],
 ) -> dict[str, float]:  # fmt: skip
     """A job of a registered checkpoint kind; the kind object travels with it (a worker has
     no registry of its own: a kind may be registered by the driver's code only)."""
@@ -180,9 +181,8 @@ def _kind_task(
 
     torch.set_num_threads(threads)
     rows = remote.kind_job(
-        kind, config, checkpoint=checkpoint, dataset_dir=dataset_dir, threads=threads,
-        device=usable_device(gpus),
-    )  # fmt: skip
+        kind, config, checkpoint=checkpoint, **inputs, threads=threads, device=usable_device(gpus)
+    )
     Store(store_root).write_rows(name, job_id, rows, meta, axes)
     return kind.summarize(rows)
 
@@ -348,7 +348,7 @@ class _Pass:
                 CHECKPOINT_KINDS[slot.kind], slot.kind, job.id,
                 records_meta(slot, job, self.identity), slot.axes, slot.config,
                 remote.job_arg(checkpoint),
-                remote.job_arg(eval_dataset_dir(slot, train, self.ds_dir)),
+                kind_inputs(CHECKPOINT_KINDS[slot.kind], slot, train, self.ds_dir),
             )  # fmt: skip
             self.pending[ref] = (slot.kind, job.id, (slot, job))
         evals = sorted(self.evals_of.get((train.id, epoch), []), key=lambda s: -s.cost)

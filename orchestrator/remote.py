@@ -154,14 +154,17 @@ def kind_job(
     dataset_dir: Any,
     threads: int,
     device: str,
+    peer_dirs: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
     """A registered checkpoint kind's `run` (`intact.kinds`) on local copies of a remote
-    checkpoint and dataset."""
+    checkpoint and dataset (and, for a cross-task kind, of the cell's other datasets)."""
     if isinstance(checkpoint, Published):
         checkpoint = str(fetch_file(checkpoint))
+    extra = {} if peer_dirs is None else {
+        "peer_dirs": {t: str(_as_local(d)) for t, d in peer_dirs.items()}}  # fmt: skip
     return kind.run(
         config, checkpoint=str(checkpoint), dataset_dir=str(_as_local(dataset_dir)),
-        threads=threads, device=device,
+        threads=threads, device=device, **extra,
     )  # fmt: skip
 
 

@@ -43,6 +43,21 @@ def test_knn_overlap_of_a_shuffled_set_is_chance_and_a_blind_actor_has_no_g_sep(
     assert M.g_sep(mu, sd, mu.copy(), sd.copy()) == 0  # its condition changes nothing
 
 
+def test_task_purity_is_one_for_separate_tasks_and_chance_for_mixed_ones():
+    a, b = RNG.standard_normal((200, 4)), RNG.standard_normal((200, 4))
+    labels = np.array(["a"] * 200 + ["b"] * 200)
+    apart = np.vstack([a, b + 50.0])  # two clouds far apart
+    assert M.task_purity(apart, labels, "a", k=10) == 1
+    assert M.task_purity(apart, labels, "b", k=10) == 1
+    mixed = np.vstack([a, b])  # one distribution: neighbours of either task by chance
+    assert M.task_purity(mixed, labels, "a", k=10) == pytest.approx(0.5, abs=0.06)
+    three = np.vstack([a, b, RNG.standard_normal((200, 4))])
+    labels3 = np.array(["a"] * 200 + ["b"] * 200 + ["c"] * 200)
+    assert M.task_purity(three, labels3, "c", k=10) == pytest.approx(1 / 3, abs=0.05)
+    with pytest.raises(ValueError, match="no sample of 'd'"):
+        M.task_purity(apart, labels, "d")
+
+
 def test_chi_cv_matches_sampled_chi_radii():
     for k in (2, 5, 16.5):
         r = np.sqrt(RNG.chisquare(k, 400_000))
@@ -212,3 +227,32 @@ def test_the_analyze_kind_registers_whichever_module_a_process_imports_first(fir
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "['analyze']"
+
+
+def test_a_multitask_checkpoint_gets_each_tasks_purity_among_all_its_tasks(tmp_path):
+    """Task purity needs every task of a shared encoder: each task's job reads the cell's
+    other datasets, pools the same conditions, and writes its own task's row."""
+    from intact.provenance import code_identity
+    from orchestrator.local import run_matrix
+    from orchestrator.spec import load_matrix
+    from orchestrator.store import Store
+
+    text = (
+        MATRIX.replace("tasks: [tworoom]", "tasks: [tworoom, pusht]")
+        .replace("  axes:", "  multitask: true\n  axes:")
+        .replace("epochs: all\n  windows", "epochs: last\n  families: [family]\n  windows")
+    )
+    path = tmp_path / "m.yaml"
+    path.write_text(text.format(store=tmp_path / "a"))
+    rep = run_matrix(load_matrix(path), Store(tmp_path / "a"), code=code_identity())
+    # goal_intact's 2 tasks at the last epoch; LeWM has no actor, so no family jobs at all
+    assert not rep.failed and rep.ran["analyze"] == 2
+    rows = Store(tmp_path / "a").read_rows("analyze").to_pylist()
+    purity = {(r["objective"], r["task"]): r["value"] for r in rows if r["metric"] == "task_purity"}
+    assert set(purity) == {("goal_intact", "tworoom"), ("goal_intact", "pusht")}
+    assert all(0 <= v <= 1 for v in purity.values()), purity
+    # a single-task checkpoint has no other task to be pure against
+    single = Store(tmp_path / "s")
+    path.write_text(text.replace("multitask: true", "multitask: false").format(store=single.root))
+    run_matrix(load_matrix(path), single, code=code_identity())
+    assert not [r for r in single.read_rows("analyze").to_pylist() if r["metric"] == "task_purity"]

@@ -21,10 +21,12 @@ Families (definitions in `intact.analysis.metrics`):
   calls' conditionals;
 - family: predicted-expert relations of the same transitions in the task's native action
   coordinates: linear CKA, kNN overlap and pointwise R^2 of the deployed mean action
-  against the expert's.
+  against the expert's; on a multitask checkpoint also the intent task purity of the task's
+  deployed goal conditions among those of all the cell's tasks (`windows` each, every task
+  through its own head), so the kind reads the cell's other datasets (`cross_task`).
 
-The actor and family families need an INTACT Predictor: a checkpoint without one (LeWM)
-gets no rows for them, as the paper excludes such cells. Every choice is seeded by the
+The actor and family families need an INTACT Predictor: a cell without one (LeWM) gets no
+jobs for them, as the paper excludes such cells. Every choice is seeded by the
 job's `seed`, so a job id means one set of numbers.
 """
 
@@ -46,6 +48,7 @@ from intact.objectives import goal_intent, intent_inputs, local_intent
 from intact.train import load_checkpoint
 
 FAMILIES: tuple[str, ...] = ("geometry", "probes", "actor", "family")
+ACTOR_FAMILIES: tuple[str, ...] = ("actor", "family")  # need an INTACT Predictor
 DEFAULTS: dict[str, Any] = {
     "families": list(FAMILIES),
     "windows": 64,  # the paper's 64 sequences per task
@@ -61,6 +64,7 @@ class AnalyzeKind(CheckpointKind):
     name = "analyze"
     key = "analyze"
     code = ("intact.analysis.kind",)
+    cross_task = True  # task purity pools the intents of every task of a shared encoder
 
     def validate(self, block: dict[str, Any], ctx: KindContext, fail: Any) -> None:
         allowed = ", ".join(["epochs", "resources", *DEFAULTS])
@@ -85,12 +89,20 @@ class AnalyzeKind(CheckpointKind):
 
     def jobs(self, block: dict[str, Any], ctx: KindContext, task: str) -> list[KindJob]:
         config = {**DEFAULTS, **block}
-        config["families"] = [f for f in FAMILIES if f in config["families"]]  # canonical order
-        return [KindJob(config, {}, cost=len(config["families"]))]
+        wanted = [f for f in FAMILIES if f in config["families"]]  # canonical order
+        if ctx.has_actor is False:  # the paper excludes such cells from the actor families
+            wanted = [f for f in wanted if f not in ACTOR_FAMILIES]
+        if not wanted:
+            return []
+        config["families"] = wanted
+        return [KindJob(config, {}, cost=len(wanted))]
 
-    def run(self, config, *, checkpoint, dataset_dir, threads, device) -> list[dict[str, Any]]:
+    def run(
+        self, config, *, checkpoint, dataset_dir, threads, device, peer_dirs=None
+    ) -> list[dict[str, Any]]:
         torch.set_num_threads(max(1, int(threads)))
-        return analyze(config, Path(checkpoint), Path(dataset_dir), device)
+        peers = {t: Path(d) for t, d in (peer_dirs or {}).items()}
+        return analyze(config, Path(checkpoint), Path(dataset_dir), device, peers)
 
     def summarize(self, rows: list[dict[str, Any]]) -> dict[str, float]:
         return {f"{r['family']}.{r['metric']}": float(r["value"]) for r in rows}
@@ -120,7 +132,11 @@ def _rows_of(ds: EpisodeDataset, episodes: np.ndarray, last: bool) -> np.ndarray
 
 
 def analyze(
-    config: dict[str, Any], checkpoint: Path, dataset_dir: Path, device: str
+    config: dict[str, Any],
+    checkpoint: Path,
+    dataset_dir: Path,
+    device: str,
+    peer_dirs: dict[str, Path] | None = None,
 ) -> list[dict[str, Any]]:
     manifest = load_manifest(dataset_dir / MANIFEST_FILE)
     ds = EpisodeDataset(manifest.dataset_path)
@@ -161,7 +177,32 @@ def analyze(
             np.hstack([z_tr, z_tr_next]), a_tr, np.hstack([z_te, z_te_next]), a_te))  # fmt: skip
     if model.actor is not None and {"actor", "family"} & set(families):
         _actor_rows(config, model, meta, ds, test_eps, rng, device, put)
+    if model.actor is not None and "family" in families and len(peer_dirs or {}) > 1:
+        put("family", "task_purity", _task_purity(config, checkpoint, peer_dirs, manifest.task,
+                                                  device))  # fmt: skip
     return out
+
+
+def _task_purity(
+    config: dict[str, Any], checkpoint: Path, peer_dirs: dict[str, Path], task: str, device: str
+) -> float:
+    """Task purity of `task`'s deployed goal conditions among the pooled conditions of every
+    task of the cell: `windows` test windows per task, drawn by a generator seeded by
+    (seed, the task's place in name order), so each task's job pools the same conditions."""
+    tasks = sorted(peer_dirs)
+    pooled, labels = [], []
+    for i, t in enumerate(tasks):
+        manifest = load_manifest(peer_dirs[t] / MANIFEST_FILE)
+        ds = EpisodeDataset(manifest.dataset_path)
+        model, meta = load_checkpoint(checkpoint, device=device, task=t)
+        episodes = np.asarray(manifest.split["test"] or manifest.split["train"], np.int64)
+        rng = np.random.default_rng([int(config["seed"]), i])
+        z_k, z_goal, _ = _windows(config, model, meta, ds, episodes, rng, device)
+        with torch.no_grad():
+            m = goal_intent(z_k, z_goal, meta["objective"]["goal_intent"]).flatten(0, 1)
+        pooled.append(m.double().cpu().numpy())
+        labels += [t] * len(pooled[-1])
+    return metrics.task_purity(np.concatenate(pooled), np.asarray(labels), task, config["knn"])
 
 
 def _probe_rows(
@@ -176,9 +217,10 @@ def _probe_rows(
     return np.sort(rng.choice(rows, size=min(len(rows), size), replace=False))
 
 
-def _actor_rows(config, model, meta, ds, episodes, rng, device, put) -> None:
-    """The actor and family families on `windows` fixed test windows (training's own window
-    shape: `frames` latents, H = frames - 1 steps)."""
+def _windows(config, model, meta, ds, episodes, rng, device, latents: bool = False):
+    """`windows` fixed windows of the episodes in training's own shape (`frames` latents,
+    H = frames - 1 steps): their latents and z-scored action blocks (`latents`), or the
+    teacher steps z_k, the goal latent and the z-scored targets."""
     frames = int(meta["train"]["frames"])
     block = model.cfg.action_block
     index = build_windows(ds.ep_len, ds.ep_offset, episodes, frames, block)
@@ -190,6 +232,16 @@ def _actor_rows(config, model, meta, ds, episodes, rng, device, put) -> None:
         z = z.reshape(len(which), frames, -1).to(device)
         a = model.normalize_block(torch.from_numpy(acts).to(device))
         a_prev = model.normalize_block(torch.from_numpy(prev).to(device))
+        if latents:
+            return z, a, a_prev
+        z_k, _, _, target = intent_inputs(z, a, a_prev)
+        return z_k, z[:, -1], target
+
+
+def _actor_rows(config, model, meta, ds, episodes, rng, device, put) -> None:
+    """The actor and family families on `windows` fixed test windows (`_windows`)."""
+    z, a, a_prev = _windows(config, model, meta, ds, episodes, rng, device, latents=True)
+    with torch.no_grad():
         z_k, z_next, prev_k, target = intent_inputs(z, a, a_prev)
         kind = meta["objective"]["goal_intent"]
         m_goal = goal_intent(z_k, z[:, -1], kind)

@@ -9,6 +9,7 @@ job's rows depend on the checkpoint, the data and these definitions only.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -127,20 +128,38 @@ def knn_overlap(x: np.ndarray, y: np.ndarray, k: int = 10) -> float:
     """Local kNN overlap (our reading of the paper's "local kNN overlap"): for each sample,
     the share of its k nearest neighbours (Euclidean, itself excluded) under x that are also
     among its k nearest under y, averaged over samples. Ties break by index."""
-    x = np.asarray(x, dtype=np.float64).reshape(len(x), -1)
-    y = np.asarray(y, dtype=np.float64).reshape(len(y), -1)
-    n = len(x)
-    if not 1 <= k < n:
-        raise ValueError(f"k must be in [1, {n - 1}] for {n} samples, got {k}")
-
-    def neighbours(a: np.ndarray) -> np.ndarray:
-        d = ((a[:, None, :] - a[None, :, :]) ** 2).sum(-1)
-        np.fill_diagonal(d, np.inf)
-        return np.argsort(d, axis=1, kind="stable")[:, :k]
-
-    nx, ny = neighbours(x), neighbours(y)
+    nx, ny = _neighbours(x, k), _neighbours(y, k)
     shared = [len(set(a).intersection(b)) for a, b in zip(nx, ny, strict=True)]
     return float(np.mean(shared) / k)
+
+
+def _neighbours(a: np.ndarray, k: int) -> np.ndarray:
+    """Indices of each sample's k nearest others (Euclidean, itself excluded, ties by index)."""
+    a = np.asarray(a, dtype=np.float64).reshape(len(a), -1)
+    n = len(a)
+    if not 1 <= k < n:
+        raise ValueError(f"k must be in [1, {n - 1}] for {n} samples, got {k}")
+    sq = (a * a).sum(1)
+    d = sq[:, None] + sq[None, :] - 2.0 * (a @ a.T)  # n x n, not n x n x dim in memory
+    np.fill_diagonal(d, np.inf)
+    return np.argsort(d, axis=1, kind="stable")[:, :k]
+
+
+def task_purity(x: np.ndarray, labels: np.ndarray, of: Any, k: int = 10) -> float:
+    """Intent task purity (our reading; the paper names it beside kNN overlap in its
+    alignment figure and finds it negatively associated with SR, without a formula): over
+    the pooled intents of all of a shared encoder's tasks, the share of the k nearest
+    neighbours (Euclidean, itself excluded) of each sample of task `of` that belong to `of`.
+    With equal counts per task, 1 means the tasks occupy separate regions and 1 / tasks that
+    they are mixed as by chance."""
+    labels = np.asarray(labels)
+    if len(labels) != len(x):
+        raise ValueError(f"{len(labels)} labels for {len(x)} samples")
+    mine = np.flatnonzero(labels == of)
+    if not len(mine):
+        raise ValueError(f"no sample of {of!r}")
+    near = _neighbours(x, k)[mine]
+    return float((labels[near] == of).mean())
 
 
 def gaussian_nll(mean: np.ndarray, std: np.ndarray, target: np.ndarray) -> float:
