@@ -27,6 +27,7 @@ from intact.kinds import Fail, Path_, each_once
 if TYPE_CHECKING:
     from intact.data.collect import GeneratedDataset
     from intact.data.config import DataConfig
+    from intact.distributed import TaskRanks
     from intact.objectives import Objective
     from intact.presets import Preset
     from intact.train import MetricsCallback, TrainConfig, TrainResult
@@ -181,6 +182,46 @@ def check_train_overrides(overrides: dict[str, Any], fail: Fail) -> None:
             fail(path, f"must be in [0, 1), got {v}", "0 <= warmup_frac < 1")
 
 
+# The architecture a matrix may size per block (`train.model`), as the laptop matrices tune
+# PushT's patch: the image size and action shapes follow the data, the actor's sharing and
+# conditioning are objective options.
+MODEL_OVERRIDES: tuple[str, ...] = (
+    "patch", "enc_width", "enc_depth", "enc_heads", "latent_dim", "proj_hidden", "pred_depth",
+    "pred_heads", "pred_dim_head", "pred_mlp", "pred_dropout", "actor_width", "actor_layers",
+)  # fmt: skip
+
+
+def _model_overrides(preset: Preset, model: dict[str, Any], fail: Fail) -> Preset:
+    """The preset with `train.model`'s architecture values (checked: known keys, their
+    types, whole patches); its name stays, the model values are in every job's config."""
+    from dataclasses import fields, replace
+
+    from intact.models.world import ModelConfig
+
+    if not model:
+        return preset
+    types = {f.name: str(f.type) for f in fields(ModelConfig)}
+    good: dict[str, Any] = {}
+    for key, v in model.items():
+        path = ("train", "model", key)
+        if key not in MODEL_OVERRIDES:
+            fail(path, "unknown or fixed model key", ", ".join(MODEL_OVERRIDES))
+        elif types[key] == "int" and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+            fail(path, f"expected a positive integer, got {v!r}", "an integer >= 1")
+        elif types[key] == "float" and (isinstance(v, bool) or not isinstance(v, int | float)
+                                        or not 0 <= v < 1):  # fmt: skip
+            fail(path, f"expected a rate in [0, 1), got {v!r}", "0 <= value < 1")
+        else:
+            good[key] = v
+    size = preset.model.image_size
+    patch = good.get("patch", preset.model.patch)
+    if size % patch:
+        fail(("train", "model", "patch"), f"{patch} does not divide the {size} px frames",
+             f"a divisor of {size}")  # fmt: skip
+        good.pop("patch", None)
+    return replace(preset, model=replace(preset.model, **good))
+
+
 # torch's intra-op thread count changes the order of float reductions (MKL GEMM, ATen
 # kernels split their work by thread), so a training job's checkpoint bytes depend on it:
 # it is part of the job's config, and both executors train with exactly that many threads.
@@ -214,9 +255,11 @@ class TrainKind:
         objective_overrides: dict[str, dict[str, Any]],
         multitask: bool | None,
         fail: Fail,
+        model: dict[str, Any] | None = None,
     ) -> Training:
         from intact.train import TrainConfig
 
+        preset = _model_overrides(preset, model or {}, fail)
         each_once(fail, ("train", "axes", "seed"), seeds, None)
         seed_range(("train", "axes", "seed"), seeds, fail)
         check_train_overrides(overrides, fail)
@@ -243,12 +286,14 @@ class TrainKind:
         *,
         threads: int,
         device: str | None,
+        workers: int = 1,
     ) -> dict[str, Any]:
         """A training job's canonical config, from resolved values: the model and the
         schedule (as they differ from the config classes' defaults), the objective's cell,
-        name and options, the seed, torch's thread count unless it is the default one, and
-        the device when it is a GPU. The preset's name stays because the checkpoint records
-        it (it is part of its bytes)."""
+        name and options, the seed, torch's thread count unless it is the default one, the
+        device when it is a GPU, and the workers when more than one trains it (sums over
+        ranks change float order, so the bytes: `intact.distributed`). The preset's name
+        stays because the checkpoint records it (it is part of its bytes)."""
         o = training.objectives[objective]
         cfg: dict[str, Any] = {
             "preset": training.preset.name,
@@ -265,11 +310,17 @@ class TrainKind:
             cfg["threads"] = threads
         if device is not None:  # a GPU's checkpoint has other bytes than a CPU's
             cfg["device"] = device
+        if workers != 1:
+            cfg["workers"] = workers
         return cfg
 
     def threads(self, config: dict[str, Any]) -> int:
-        """The torch threads a training config trains with."""
+        """The torch threads a training config trains with (per worker)."""
         return int(config.get("threads", DEFAULT_THREADS))
+
+    def workers(self, config: dict[str, Any]) -> int:
+        """The ranks a training config trains on (`intact.distributed`)."""
+        return int(config.get("workers", 1))
 
     def arguments(self, config: dict[str, Any]) -> dict[str, Any]:
         """The resolved values a config stands for: `intact.jobs.train.run`'s arguments."""
@@ -296,12 +347,21 @@ class TrainKind:
         dataset_dirs: dict[str, str | Path],
         on_metrics: MetricsCallback | None = None,
         device: str = "cpu",
+        ranks: TaskRanks | None = None,
     ) -> TrainResult:
         """Trains the cell on its datasets (task -> directory; one entry for a single-task
-        cell), resuming from what `out_dir` holds."""
+        cell), resuming from what `out_dir` holds; `ranks`: this process's place in the
+        group of `workers` ranks the config declares."""
         from intact.jobs import train
 
+        world = ranks.world if ranks is not None else 1
+        if world != self.workers(config):
+            raise ValueError(
+                f"the job is declared for {self.workers(config)} workers, run on {world}"
+            )
         kw = self.arguments(config)
+        if ranks is not None:
+            kw["ranks"] = ranks
         if config.get("multitask"):
             kw["dataset_dirs"] = dataset_dirs
         else:

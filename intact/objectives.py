@@ -281,6 +281,23 @@ def linearity_loss(z: Tensor, kind: Linearity) -> Tensor:
     return (rel - along * chord).pow(2).mean()
 
 
+def skip_draws(
+    objective: Objective,
+    shape: tuple[int, int, int],
+    generator: torch.Generator,
+    sigreg_projections: int,
+    device: str | torch.device = "cpu",
+) -> None:
+    """Draws from `generator` exactly what `compute_losses` draws for latents of `shape`
+    (B, W, d), in its order, computing nothing: a rank that does not train a task keeps
+    the generator where one process would be (`intact.distributed`)."""
+    b, w, d = shape
+    if objective.sigreg_weight > 0:  # sigreg's projections
+        torch.randn(d, sigreg_projections, generator=generator, device=device)
+    if objective.has_actor and objective.endpoint_p is not None:  # endpoint_nll's b
+        torch.rand((b, w - 1), generator=generator, device=device)
+
+
 def compute_losses(
     model: WorldModel,
     objective: Objective,

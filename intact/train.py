@@ -37,9 +37,10 @@ from intact.data.hdf5 import atomic_target
 from intact.data.manifest import sha256_file, write_text_atomic
 from intact.data.windows import action_stats, build_windows, gather_window
 from intact.diagnostics import actor_diagnostics
+from intact.distributed import TaskRanks
 from intact.models.multitask import MultiTaskWorldModel, head_config, head_state_dict
 from intact.models.world import ModelConfig, WorldModel
-from intact.objectives import Objective, compute_losses
+from intact.objectives import Objective, compute_losses, skip_draws
 from intact.provenance import code_identity, sha256_bytes
 
 CHECKPOINT_FORMAT = "intact-checkpoint/1"
@@ -446,6 +447,7 @@ def train_multitask(
     on_checkpoint: Callable[[Checkpoint], None] | None = None,
     device: str = "cpu",
     threads: int | None = None,
+    ranks: TaskRanks | None = None,
 ) -> TrainResult:
     """Trains one shared-encoder cell over several tasks (see `MultiTaskWorldModel`).
 
@@ -453,10 +455,16 @@ def train_multitask(
     of the tasks' objectives. An epoch runs as many steps as the longest task's loader,
     shorter ones cycling through fresh permutations. The shared encoder + projector and each
     task's head are clipped separately. Each task keeps its own action dimension and action
-    statistics; the checkpoint holds one evaluable head per task. Resumes like `train`."""
+    statistics; the checkpoint holds one evaluable head per task. Resumes like `train`.
+
+    With `ranks`, this process is one rank of a task-per-rank group (`intact.distributed`):
+    it trains its own tasks' heads, the shared gradients are summed over the group, and rank
+    0 alone writes."""
     names = [t.name for t in tasks]
     if len(set(names)) != len(names) or not all(names):
         raise ValueError(f"multitask training needs distinct task names, got {names}")
+    if ranks is not None:
+        ranks.check(len(tasks))
     return _train(
         sorted(tasks, key=lambda t: t.name),
         True,
@@ -470,7 +478,44 @@ def train_multitask(
         on_checkpoint,
         device,
         threads,
+        ranks,
     )
+
+
+def _agree_start(
+    ranks: TaskRanks, point: _ResumePoint | None, model: Any, opt: Any, rng: Any, sig_gen: Any
+) -> _ResumePoint | None:
+    """Rank 0's start (its resume point, model, optimizer and generators) on every rank."""
+    mine = None
+    if ranks.writer:
+        mine = {
+            "point": point,
+            "model": {n: t.detach().cpu() for n, t in model.state_dict().items()},
+            "opt": opt.state_dict(),
+            "rng": rng.bit_generator.state,
+            "sig_gen": sig_gen.get_state(),
+        }
+    got = ranks.from_writer(mine)
+    if not ranks.writer:
+        model.load_state_dict(got["model"])
+        opt.load_state_dict(got["opt"])
+        rng.bit_generator.state = got["rng"]
+        sig_gen.set_state(got["sig_gen"])
+    return got["point"]
+
+
+def _merged(ranks: TaskRanks, last: dict[str, float]) -> dict[str, float]:
+    """Every rank's logged terms in one row: the tasks' own, and the sum of the ranks'
+    shares of the total loss (each rank's is its tasks' part)."""
+    rows = ranks.gather(last)
+    out: dict[str, float] = {}
+    for row in rows:
+        for k, v in row.items():
+            if k == "total":
+                out[k] = out.get(k, 0.0) + v
+            else:
+                out.setdefault(k, v)
+    return out
 
 
 @dataclass
@@ -509,6 +554,7 @@ def _train(
     on_checkpoint: Callable[[Checkpoint], None] | None,
     device: str,
     threads: int | None,
+    ranks: TaskRanks | None = None,
 ) -> TrainResult:
     t0 = time.perf_counter()
     if threads:
@@ -606,6 +652,10 @@ def _train(
     meta_base |= provenance or {}
     fingerprint = run_fingerprint(meta_base)
     point, (model, opt, rng, sig_gen) = _resume(out, fingerprint, train_cfg.epochs, fresh, device)
+    writer = ranks is None or ranks.writer
+    mine = [ranks is None or ranks.owns(k) for k in range(len(datas))]
+    if ranks is not None:  # every rank continues from rank 0's start, fresh or resumed
+        point = _agree_start(ranks, point, model, opt, rng, sig_gen)
     digests = dict(point.checkpoints) if point else {}
     checkpoints = [Checkpoint(out / checkpoint_name(e), d, e) for e, d in sorted(digests.items())]
     step = point.step if point else 0
@@ -649,10 +699,12 @@ def _train(
 
     out.mkdir(parents=True, exist_ok=True)
     metrics_path = out / METRICS_FILE
-    trim_metrics(metrics_path, step)
+    if writer:
+        trim_metrics(metrics_path, step)
     if resumed_from >= train_cfg.epochs:
         return TrainResult(checkpoints, time.perf_counter() - t0, step, last, resumed_from)
-    with open(metrics_path, "a", encoding="utf-8") as metrics_file:
+    shared = [model.encoder, model.projector] if ranks is not None else []  # type: ignore[union-attr]
+    with open(metrics_path if writer else os.devnull, "a", encoding="utf-8") as metrics_file:
         for epoch in range(resumed_from + 1, train_cfg.epochs + 1):
             streams = [
                 _Stream(ix, n, rng.permutation(n)) for ix, n in zip(indexes, n_windows, strict=True)
@@ -662,8 +714,14 @@ def _train(
                     g["lr"] = train_cfg.lr * lr_factor(step, total, warmup, train_cfg.schedule)
                 terms: dict[str, torch.Tensor] = {}
                 loss = torch.zeros((), device=device)
-                for d, stream, head, pre in zip(datas, streams, heads, prefixes, strict=True):
+                for k, (d, stream, head, pre) in enumerate(
+                    zip(datas, streams, heads, prefixes, strict=True)
+                ):
                     which = stream.take(train_cfg.batch_size, rng)
+                    if not mine[k]:  # another rank's task: its draws, none of its work
+                        shape = (len(which), train_cfg.frames, cfgs[d.name].latent_dim)
+                        skip_draws(objective, shape, sig_gen, train_cfg.sigreg_projections, device)
+                        continue
                     frames, acts, prev = gather_window(
                         d.pixels, d.actions, stream.index, which, train_cfg.frames, block
                     )
@@ -689,23 +747,39 @@ def _train(
                     terms["total"] = loss
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
+                if ranks is not None:
+                    ranks.sum_grads(groups[0])
                 norms = [torch.nn.utils.clip_grad_norm_(ps, train_cfg.grad_clip) for ps in groups]
                 opt.step()
                 step += 1
                 end = i == steps_per_epoch - 1
+                if ranks is not None and end:
+                    ranks.check_shared(shared, epoch)
+                    ranks.average_buffers(shared)
+                    ranks.share_heads(heads, opt)
                 if step % train_cfg.log_every == 0 or end:
                     last = {k: float(v.detach()) for k, v in terms.items()}
                     last["grad_norm"] = float(norms[0])
-                    for pre, n_ in zip(prefixes if multitask else [], norms[1:], strict=True):
-                        last[f"{pre}grad_norm"] = float(n_)
+                    for pre, n_, m in zip(
+                        prefixes if multitask else [],
+                        norms[1:],
+                        mine if multitask else [],
+                        strict=True,
+                    ):
+                        if m:
+                            last[f"{pre}grad_norm"] = float(n_)
+                    if ranks is not None:
+                        last = _merged(ranks, last)
                     last["lr"] = opt.param_groups[0]["lr"]
-                    if end:
+                    if end and writer:
                         last |= diagnostics()
                     row = {**last, "step": step, "epoch": epoch, "total_steps": total}
                     metrics_file.write(json.dumps(row, sort_keys=True) + "\n")
                     metrics_file.flush()
-                    if on_metrics:
+                    if on_metrics and writer:
                         on_metrics(step, epoch, last)
+            if not writer:
+                continue
             model.eval()
             path = out / checkpoint_name(epoch)
             data = checkpoint_bytes(model, {**meta_base, "epoch": epoch, "step": step})

@@ -170,6 +170,7 @@ def _train_config(m: ResolvedMatrix, objective: str, seed: int) -> dict[str, Any
         seed,
         threads=torch_threads(res),
         device=held_device(res.gpus) if res.gpus > 0 else None,
+        workers=res.workers,
     )
 
 

@@ -128,6 +128,7 @@ def resolve(
         objective_overrides=t.objective_overrides,
         multitask=t.multitask,
         fail=ck.fail,
+        model=t.model,
     )
     epochs = named_epochs(("eval", "epochs"), spec.eval.epochs, training.train.epochs, ck)
     planners = EVALUATE.planners(spec.eval.planners, ck.fail)
@@ -142,6 +143,7 @@ def resolve(
         pair_sources=list(e.pair_source),
         fail=ck.fail,
     )
+    _workers(spec, training.multitask, ck)
     _zips(spec, epochs, ck)
     _rules(spec, ck)
     kinds = _kinds(spec, preset.name, training.train.epochs, training.multitask, ck)
@@ -154,6 +156,19 @@ def resolve(
         epochs=epochs,
         kinds=kinds,
     )
+
+
+def _workers(spec: MatrixSpec, multitask: bool, ck: _Problems) -> None:
+    """More than one training worker: a task-per-rank group, so a multitask cell of at least
+    as many tasks (a single-task cell has no task to give a second rank)."""
+    n = spec.train.resources.workers
+    path = ("train", "resources", "workers")
+    if n > 1 and not multitask:
+        ck.fail(path, f"{n} workers need a multitask cell (one task per worker)",
+                "1, or train.multitask: true")  # fmt: skip
+    elif n > len(spec.tasks):
+        ck.fail(path, f"{n} workers for {len(spec.tasks)} tasks (one task per worker at most)",
+                f"1 to {len(spec.tasks)}")  # fmt: skip
 
 
 def _kinds(

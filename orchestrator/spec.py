@@ -83,6 +83,13 @@ class Resources(_Model):
     gpus: float = Field(0.0, ge=0)
 
 
+class TrainResources(Resources):
+    """A training cell's resources: `cpus` and `gpus` per worker, and how many workers train
+    it (more than one: a task-per-rank group on Ray Train, `intact.distributed`)."""
+
+    workers: int = Field(1, ge=1)
+
+
 class RayExecutor(_Model):
     address: str | None = None  # None: a local Ray on 127.0.0.1 with this machine's CPUs
     num_cpus: int | None = Field(None, ge=1)
@@ -117,11 +124,13 @@ class TrainSpec(_Model):
     multitask: bool | None = None
     axes: TrainAxes
     overrides: dict[str, Scalar] = {}
+    # architecture values over the preset's (`intact.builtin_kinds.MODEL_OVERRIDES`)
+    model: dict[str, Scalar] = {}
     # named objective variants: {name: {base: <cell>, <objective option>: value, ...}}, so an
     # ablation study is a list of names on the objective axis
     variants: dict[str, dict[str, Scalar]] = {}
     objective_overrides: dict[str, dict[str, Scalar]] = {}
-    resources: Resources = Resources()
+    resources: TrainResources = TrainResources()
 
 
 Rule = dict[str, Scalar | list[Scalar]]

@@ -117,6 +117,34 @@ CASES: list[tuple[str, str | bytes, list[str]]] = [
     ("rule-value", BASE + "  except: [{planner: cem}]\n", ["value 'cem' is not on the planner"]),
     ("rule-empty", BASE + "  only: [{}]\n", ["eval.only[0]: an empty rule"]),
     (
+        "model-keys",
+        edit(
+            "  preset: smoke\n",
+            "  preset: smoke\n  model: {image_size: 64, patch: 5, enc_width: 0}\n",
+        ),
+        [
+            "train.model.image_size: unknown or fixed model key",
+            "train.model.enc_width: expected a",
+            "train.model.patch: 5 does not divide the 32 px frames",
+        ],
+    ),  # fmt: skip
+    (
+        "workers-single-task",
+        edit("  preset: smoke\n", "  preset: smoke\n  resources: {workers: 2}\n"),
+        ["train.resources.workers: 2 workers need a multitask cell"],
+    ),
+    (
+        "workers-over-tasks",
+        edit("  preset: smoke\n", "  preset: smoke\n  multitask: true\n  resources: {workers: 3}\n")
+        + "tasks: [tworoom, pusht]\n",
+        ["train.resources.workers: 3 workers for 2 tasks"],
+    ),  # fmt: skip
+    (
+        "workers-0",
+        edit("  preset: smoke\n", "  preset: smoke\n  resources: {workers: 0}\n"),
+        ["train.resources.workers: input should be greater"],
+    ),  # fmt: skip
+    (
         "variant-cell-name",
         edit("  axes:", "  variants: {lewm: {base: lewm}}\n  axes:"),
         ["train.variants.lewm: a variant may not reuse"],

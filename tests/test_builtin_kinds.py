@@ -125,3 +125,23 @@ def test_the_kinds_estimate_their_own_cost():
     direct = EVALUATE.core_s(laptop, settings["direct"], 30)
     cem = EVALUATE.core_s(laptop, settings["pure_cem"], 30)
     assert 0 < direct < cem
+
+
+def test_a_block_sizes_its_model_over_the_preset_and_the_id_says_so(tmp_path):
+    from orchestrator.graph import expand
+
+    text = (
+        "name: m\ntasks: [tworoom]\ntrain:\n  preset: smoke\n"
+        "  axes: {seed: [0], objective: [lewm]}\n"
+        "eval: {eval_seed: [0], episodes: 2, planners: {direct: {}}}\n"
+    )
+    graphs = []
+    for i, extra in enumerate(("", "  model: {patch: 8, pred_dropout: 0.2}\n")):
+        path = tmp_path / f"m{i}.yaml"
+        path.write_text(text.replace("  axes:", extra + "  axes:"))
+        graphs.append(expand(load_matrix(path).spec, "c0"))
+    plain, sized = (g.trains[0] for g in graphs)
+    assert sized.config["model"]["patch"] == 8 and sized.config["model"]["pred_dropout"] == 0.2
+    assert plain.config["model"].get("patch") != 8 and plain.id != sized.id
+    assert plain.config["preset"] == sized.config["preset"] == "smoke"
+    assert TRAIN.arguments(sized.config)["model"].patch == 8  # what training builds

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from intact.data.collect import GeneratedDataset
+from intact.distributed import TaskRanks
 from intact.jobs import dataset as _dataset
 from intact.jobs import evaluate as _evaluate
 from intact.jobs import train as _train
@@ -59,9 +60,11 @@ def train_job(
     on_metrics: MetricsCallback | None = None,
     device: str = "cpu",
     threads: int | None = None,
+    ranks: TaskRanks | None = None,
 ) -> TrainResult:
     """Trains one cell on `dataset_dir`'s train split, or one shared-encoder cell over the
-    datasets of `dataset_dirs` (task -> directory). A name given as `objective` gets the
+    datasets of `dataset_dirs` (task -> directory); `ranks`: this process's place in a
+    task-per-rank group (`intact.distributed`). A name given as `objective` gets the
     preset's objective defaults (multitask: SIGReg 0.03); an `Objective` is used as it is."""
     p = get_preset(preset) if isinstance(preset, str) else preset
     obj = (
@@ -81,6 +84,7 @@ def train_job(
         on_metrics=on_metrics,
         device=device,
         threads=threads,
+        ranks=ranks,
     )
 
 

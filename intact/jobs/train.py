@@ -13,6 +13,7 @@ import numpy as np
 from intact.contract import MANIFEST_FILE
 from intact.data.hdf5 import EpisodeDataset
 from intact.data.manifest import load_manifest
+from intact.distributed import TaskRanks
 from intact.models.world import ModelConfig
 from intact.objectives import Objective
 from intact.train import MetricsCallback, TaskData, TrainConfig, TrainResult, train, train_multitask
@@ -56,12 +57,16 @@ def run(
     on_metrics: MetricsCallback | None = None,
     device: str = "cpu",
     threads: int | None = None,
+    ranks: TaskRanks | None = None,
 ) -> TrainResult:
     """Trains on the manifest's train split of `dataset_dir`, or one shared-encoder model over
     the datasets of `dataset_dirs` (task -> directory). `preset` is the name the checkpoint
-    records (and so part of its bytes)."""
+    records (and so part of its bytes). `ranks`: one rank of a task-per-rank group
+    (multitask only)."""
     if (dataset_dir is None) == (dataset_dirs is None):
         raise ValueError("give exactly one of dataset_dir and dataset_dirs")
+    if ranks is not None and dataset_dirs is None:
+        raise ValueError("task-per-rank training needs a multitask cell (dataset_dirs)")
     common = {
         "model_cfg": model,
         "train_cfg": train_cfg,
@@ -79,7 +84,7 @@ def run(
             if data.name != task:
                 raise ValueError(f"{ddir}: holds task {data.name!r}, given as {task!r}")
             datas.append(data)
-        return train_multitask(tasks=datas, provenance={"preset": preset}, **common)
+        return train_multitask(tasks=datas, provenance={"preset": preset}, ranks=ranks, **common)
     data = task_data(Path(dataset_dir), model, preset)  # type: ignore[arg-type]
     # each task keeps its own action dimension (the preset describes the architecture)
     return train(

@@ -1,0 +1,97 @@
+"""Task-per-rank training (issue 17): two gloo ranks on loopback train the same two-task
+cell as one process, and the shared-state check catches ranks that drift apart."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+from pathlib import Path
+
+import pytest
+import torch
+import torch.distributed as dist
+import torch.multiprocessing as mp
+
+from intact.distributed import TaskRanks
+from intact.jobs import dataset_job, train_job
+from intact.objectives import compute_losses, get_objective, skip_draws
+
+TASKS = ("pusht", "tworoom")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _rank(rank: int, world: int, port: int, out: str, dirs: dict[str, str]) -> None:
+    os.environ["MASTER_ADDR"], os.environ["MASTER_PORT"] = "127.0.0.1", str(port)
+    dist.init_process_group("gloo", rank=rank, world_size=world)
+    try:
+        train_job(out_dir=out, dataset_dirs=dirs, preset="smoke", seed=0, threads=1,
+                  ranks=TaskRanks(rank, world))  # fmt: skip
+    finally:
+        dist.destroy_process_group()
+
+
+@pytest.fixture(scope="module")
+def dirs(tmp_path_factory) -> dict[str, str]:
+    root = tmp_path_factory.mktemp("dist")
+    for t in TASKS:
+        dataset_job(root / t, task=t, preset="smoke", seed=0)
+    return {t: str(root / t) for t in TASKS}
+
+
+def test_skip_draws_leaves_the_generator_where_the_losses_leave_it(tiny_cfg):
+    from intact.models.world import WorldModel
+
+    for name in ("goal_intact", "lewm"):
+        objective = get_objective(name)
+        model = WorldModel(tiny_cfg)
+        z = torch.randn(4, 4, tiny_cfg.latent_dim)
+        a = torch.randn(4, 3, tiny_cfg.block_dim)
+        g1, g2 = torch.Generator().manual_seed(5), torch.Generator().manual_seed(5)
+        compute_losses(model, objective, z, a, torch.zeros(4, tiny_cfg.block_dim), g1, 16)
+        skip_draws(objective, tuple(z.shape), g2, 16)
+        assert torch.equal(g1.get_state(), g2.get_state()), name
+
+
+def test_two_ranks_train_what_one_process_trains(dirs, tmp_path):
+    one = train_job(out_dir=tmp_path / "one", dataset_dirs=dirs, preset="smoke", seed=0, threads=1)
+    mp.spawn(_rank, args=(2, _free_port(), str(tmp_path / "two"), dirs), nprocs=2, join=True)
+    rows = [
+        [json.loads(line) for line in Path(tmp_path, d, "metrics.jsonl").read_text().splitlines()]
+        for d in ("one", "two")
+    ]
+    assert len(rows[0]) == len(rows[1]) > 0
+    for a, b in zip(*rows, strict=True):
+        assert set(a) == set(b)  # every task's terms reach rank 0's rows
+        for k, v in a.items():
+            assert b[k] == pytest.approx(v, rel=1e-6, abs=1e-9), k
+    # two tasks on two ranks: each shared gradient is the same sum of two, in the same order
+    for ck in one.checkpoints:
+        two = Path(tmp_path, "two", ck.path.name)
+        assert two.read_bytes() == ck.path.read_bytes()
+
+
+def test_ranks_whose_shared_state_differs_fail_with_both_hashes(tmp_path):
+    mp.spawn(_drift, args=(2, _free_port(), str(tmp_path)), nprocs=2, join=True)
+    msgs = {p.read_text() for p in tmp_path.glob("rank*.txt")}
+    assert len(msgs) == 1
+    (msg,) = msgs
+    assert "epoch 3: the shared state differs across ranks (rank 0: " in msg and "rank 1: " in msg
+
+
+def _drift(rank: int, world: int, port: int, out: str) -> None:
+    os.environ["MASTER_ADDR"], os.environ["MASTER_PORT"] = "127.0.0.1", str(port)
+    dist.init_process_group("gloo", rank=rank, world_size=world)
+    try:
+        torch.manual_seed(rank)  # each rank its own weights: they disagree
+        try:
+            TaskRanks(rank, world).check_shared([torch.nn.Linear(3, 2)], epoch=3)
+        except RuntimeError as exc:
+            Path(out, f"rank{rank}.txt").write_text(str(exc))
+    finally:
+        dist.destroy_process_group()
