@@ -322,6 +322,12 @@ class TrainKind:
         """The ranks a training config trains on (`intact.distributed`)."""
         return int(config.get("workers", 1))
 
+    def ranks(self, rank: int, world: int) -> TaskRanks:
+        """This process's place in a cell's group of `world` ranks, for `run`."""
+        from intact.distributed import TaskRanks
+
+        return TaskRanks(rank, world)
+
     def arguments(self, config: dict[str, Any]) -> dict[str, Any]:
         """The resolved values a config stands for: `intact.jobs.train.run`'s arguments."""
         from intact.models.world import ModelConfig

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from intact.builtin_kinds import EVALUATE
+from intact.builtin_kinds import EVALUATE, TRAIN
 from intact.contract import CHECKPOINTS_DIR, DATASETS_DIR
 from intact.kinds import CHECKPOINT_KINDS
 from orchestrator import remote
@@ -314,8 +314,14 @@ def run_matrix(
             tr.id, train_name(tr), train_params(loaded.blocks[tr.block], tr), train_tags()
         )
 
-        def fit(kw: dict[str, Any] = kw, cb: Any = on_metrics, gpus: float = tr.resources.gpus):
-            remote.train_job(on_metrics=cb, device=usable_device(gpus), **kw)
+        def fit(kw: dict[str, Any] = kw, cb: Any = on_metrics, tr: Job = tr) -> None:
+            device = usable_device(tr.resources.gpus)
+            if TRAIN.workers(tr.config) > 1:  # a group of local processes (gloo on loopback)
+                from orchestrator.train_group import local_train_group
+
+                local_train_group(kw, workers=TRAIN.workers(tr.config), device=device)
+            else:
+                remote.train_job(on_metrics=cb, device=device, **kw)
 
         ok = attempt(tr.id, "train", fit)
         trk.log_metrics(tr.id, tail.poll())

@@ -121,6 +121,10 @@ def start_ray(address: str | None = None, num_cpus: int | None = None) -> None:
     if address:
         ray.init(address=address, log_to_driver=False)
     else:
+        # Ray Train's workers rendezvous at the address Ray gives their node; a worker asks
+        # for it without the driver's `_node_ip_address`, and would get this machine's
+        # interface: on one machine Ray's own answer is loopback when this is off
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
         # "local": always a new Ray of this run's own, never one that another process
         # (a `ray start`, another test's cluster) left registered on this machine
         ray.init(
@@ -155,6 +159,20 @@ class TrainActor:
         # store the actor resumes from, and publishes each epoch to, the store.
         res = remote.train_job(device=usable_device(self.gpus), **kwargs)
         return [(c.epoch, c.sha256) for c in res.checkpoints]
+
+
+@ray.remote(num_cpus=0)
+class GroupTrainActor:
+    """The driver's handle on a cell that spans workers: it holds no CPU of its own and runs
+    Ray Train's `TorchTrainer` over the cell's workers (`orchestrator.train_group`), which
+    restarts the group from the last epoch when a worker dies."""
+
+    def train(self, job_id: str, workers: int, cpus: float, gpus: float, **kw: Any) -> list:
+        from orchestrator.train_group import ray_train_group
+
+        ray_train_group(kw, job_id=job_id, workers=workers, cpus=cpus, gpus=gpus,
+                        restarts=TRAIN_RESTARTS)  # fmt: skip
+        return []
 
 
 @ray.remote(max_retries=EVAL_RETRIES)
@@ -385,13 +403,19 @@ class _Pass:
                     self.submit(tr, epoch)
                 continue
             kw = train_kwargs(tr, self.ds_dir, store)
-            actor = TrainActor.options(
-                num_cpus=tr.resources.cpus, num_gpus=tr.resources.gpus
-            ).remote(TRAIN.threads(tr.config), tr.resources.gpus)
             self.trk.start_train(
                 tr.id, train_name(tr), train_params(self.loaded.blocks[tr.block], tr), train_tags()
             )
-            self.pending[actor.train.remote(**kw)] = ("train", tr.id, tr)
+            res, workers = tr.resources, TRAIN.workers(tr.config)
+            if workers > 1:
+                actor = GroupTrainActor.remote()
+                ref = actor.train.remote(tr.id, workers, res.cpus, res.gpus, **kw)
+            else:
+                actor = TrainActor.options(num_cpus=res.cpus, num_gpus=res.gpus).remote(
+                    TRAIN.threads(tr.config), res.gpus
+                )
+                ref = actor.train.remote(**kw)
+            self.pending[ref] = ("train", tr.id, tr)
             self.actors[tr.id] = actor
             self.tails[tr.id] = (tr, remote.metrics_tail(store, tr.id))
 

@@ -175,16 +175,27 @@ def train_job(
     dataset_dirs: dict[str, Any],
     on_metrics: Callable[[int, int, dict], None] | None = None,
     device: str = "cpu",
+    ranks: Any = None,
 ) -> Any:
     """The training kind's `run`; on a remote store: resumed from the bucket, trained in a
-    node-local folder, every epoch published as soon as its checkpoint exists."""
+    node-local folder, every epoch published as soon as its checkpoint exists. `ranks`: one
+    rank of a task-per-rank group (`orchestrator.train_group`); a rank other than 0 starts
+    from rank 0's state and writes nothing, so on a bucket it fetches and publishes nothing."""
+    extra = {} if ranks is None else {"ranks": ranks}
     if not isinstance(out_dir, Destination):
         return TRAIN.run(
             config, out_dir=out_dir, dataset_dirs=dataset_dirs, on_metrics=on_metrics,
-            device=device,
+            device=device, **extra,
         )  # fmt: skip
     fs, _ = open_filesystem(out_dir.store)
     work = _work_dir("train-")
+    if ranks is not None and not ranks.writer:
+        try:
+            local_dirs = {t: _as_local(d) for t, d in dataset_dirs.items()}
+            return TRAIN.run(config, out_dir=str(work), dataset_dirs=local_dirs, device=device,
+                             ranks=ranks)  # fmt: skip
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
     try:
         committed = fetch_resume(fs, out_dir.remote_dir(), work)
         local_dirs = {t: _as_local(d) for t, d in dataset_dirs.items()}
@@ -198,7 +209,7 @@ def train_job(
         with publisher.watching():
             result = TRAIN.run(
                 config, out_dir=str(work), dataset_dirs=local_dirs, on_metrics=published,
-                device=device,
+                device=device, **extra,
             )  # fmt: skip
         publisher.poll()
         missing = [c.epoch for c in result.checkpoints if c.epoch not in publisher.done]

@@ -20,6 +20,10 @@ from intact.objectives import compute_losses, get_objective, skip_draws
 TASKS = ("pusht", "tworoom")
 
 
+def _rows(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -29,6 +33,15 @@ def _free_port() -> int:
 def _rank(rank: int, world: int, port: int, out: str, dirs: dict[str, str]) -> None:
     os.environ["MASTER_ADDR"], os.environ["MASTER_PORT"] = "127.0.0.1", str(port)
     dist.init_process_group("gloo", rank=rank, world_size=world)
+    check = TaskRanks.check_shared
+
+    def spy(self: TaskRanks, modules, epoch: int) -> str:  # noqa: ANN001
+        digest = check(self, modules, epoch)  # raises unless every rank's hash is this
+        with open(Path(out).with_suffix(f".rank{rank}.jsonl"), "a") as f:
+            f.write(json.dumps({"epoch": epoch, "sha256": digest}) + "\n")
+        return digest
+
+    TaskRanks.check_shared = spy  # type: ignore[method-assign]
     try:
         train_job(out_dir=out, dataset_dirs=dirs, preset="smoke", seed=0, threads=1,
                   ranks=TaskRanks(rank, world))  # fmt: skip
@@ -70,6 +83,9 @@ def test_two_ranks_train_what_one_process_trains(dirs, tmp_path):
         assert set(a) == set(b)  # every task's terms reach rank 0's rows
         for k, v in a.items():
             assert b[k] == pytest.approx(v, rel=1e-6, abs=1e-9), k
+    # the shared state was checked at every epoch's end and every rank held the same
+    hashes = [_rows(tmp_path / f"two.rank{r}.jsonl") for r in (0, 1)]
+    assert hashes[0] == hashes[1] and [h["epoch"] for h in hashes[0]] == [1, 2]
     # two tasks on two ranks: each shared gradient is the same sum of two, in the same order
     for ck in one.checkpoints:
         two = Path(tmp_path, "two", ck.path.name)
