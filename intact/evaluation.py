@@ -40,7 +40,22 @@ EVALUATOR_VERSIONS: dict[str, str] = {
     "moderate": "clear-moderate/1",
     "strict": "clear-strict/1",
 }
-PAIR_SOURCES: tuple[str, ...] = ("all", "test")
+PAIR_SOURCES: tuple[str, ...] = ("all", "test", "validation")
+
+
+def validation_pairs(
+    pairs: list[tuple[int, int]], ep_offset: np.ndarray, test_episodes: list[int]
+) -> list[tuple[int, int]]:
+    """The pairs of the "all" set whose start row lies outside the test episodes, in their
+    order: what a search selects on (`intact search`), episode-disjoint from the "test" pairs
+    a confirmation reports. NOTES' 90/10 split holds no validation episodes, so with it these
+    come from the training episodes: held out from the test pairs, not from training."""
+    if not pairs:
+        return []
+    starts = np.asarray([s for s, _ in pairs], dtype=np.int64)
+    episode = np.searchsorted(np.asarray(ep_offset), starts, side="right") - 1
+    test = {int(e) for e in test_episodes}
+    return [p for p, e in zip(pairs, episode.tolist(), strict=True) if e not in test]
 
 
 def evaluate(
@@ -64,7 +79,8 @@ def evaluate(
     `planner` and `planner_params` are a planner setting (see `intact.planners`): the
     records' `planner` is the setting's name and `planner_class` the class it names.
     `pair_source` "test" takes the pairs drawn from test episodes only (the paper's
-    episode-disjoint evaluation) instead of from all episodes. `history` is how many real
+    episode-disjoint evaluation) instead of from all episodes; "validation" those of all
+    episodes that start outside the test episodes (`validation_pairs`). `history` is how many real
     past latents (the current one included) planning conditions on, 1 to the model's
     history; None takes the model's (3 for every preset: the Forward Predictor is trained on
     3-latent contexts). The official LeWM evaluation uses 1. Every record carries it.
@@ -79,17 +95,20 @@ def evaluate(
         raise ValueError(f"unknown pair source {pair_source!r}; allowed: {list(PAIR_SOURCES)}")
     ckpt_path, manifest_path = Path(checkpoint), Path(manifest)
     man = load_manifest(manifest_path)
+    stored = "all" if pair_source == "validation" else pair_source
     try:
-        pairs = [(int(s), int(g)) for s, g in man.pairs(protocol, int(eval_seed), pair_source)]
+        pairs = [(int(s), int(g)) for s, g in man.pairs(protocol, int(eval_seed), stored)]
     except KeyError as exc:
         raise ValueError(str(exc.args[0])) from None
+    if pair_source == "validation":
+        pairs = validation_pairs(pairs, EpisodeDataset(dataset).ep_offset, man.split["test"])
     if episodes is not None:
         if episodes > len(pairs):
             raise ValueError(
                 f"{manifest_path}: asked {episodes} episodes, manifest has {len(pairs)}"
             )
         pairs = pairs[:episodes]
-    budget = man.eval_pairs[pair_set_name(protocol, pair_source)].budget
+    budget = man.eval_pairs[pair_set_name(protocol, stored)].budget
 
     task = man.task
     model, meta = load_checkpoint(ckpt_path, device, task=task)

@@ -143,7 +143,7 @@ class EvalSpec(_Model):
     protocol: list[str] = Field(["official"], min_length=1)
     # "all": pairs from every episode (the paper's default); "test": from the manifest's
     # test episodes only (the episode-disjoint evaluation)
-    pair_source: list[Literal["all", "test"]] = Field(["all"], min_length=1)
+    pair_source: list[Literal["all", "test", "validation"]] = Field(["all"], min_length=1)
     eval_seed: list[int] = Field(min_length=1)
     episodes: int = Field(100, ge=1)
     # real past latents planning conditions on (1 = the official LeWM evaluation); null =
