@@ -121,6 +121,9 @@ matrices.register(
     app,
     console,
     after_run=lambda matrix, store: analysis.matrix_table(_matrix_source, matrix, store),
+    after_confirm=lambda matrix, store, names, planner: analysis.confirm_table(
+        _matrix_source, matrix, store, names, planner
+    ),
 )
 app.add_typer(analysis.build(_matrix_source), name="results")
 app.add_typer(store_commands.build(console), name="store")

@@ -118,7 +118,7 @@ COMMON_KEYS: tuple[str, ...] = ("epochs", "resources")
 # Matrix keys no kind may take (the matrix's own).
 RESERVED_KEYS: tuple[str, ...] = (
     "name", "store", "executor", "tracking", "tasks", "data", "train", "eval", "blocks",
-    "include",
+    "include", "search",
 )  # fmt: skip
 
 CHECKPOINT_KINDS: dict[str, CheckpointKind] = {}

@@ -33,6 +33,8 @@ StoreOpt = Annotated[
 
 # What `intact run` calls when a run ends: print the matrix's table (the results room's).
 AfterRun = Callable[[Path, str | None], None]
+# (confirmation matrix, store, candidate names best first, planner setting) -> paired tests
+AfterConfirm = Callable[[Path, str | None, list[str], str], None]
 
 
 def _code() -> str:
@@ -220,8 +222,102 @@ def _kinds_table(title: str, state: MatrixState, hours: dict[str, float | None])
     return table
 
 
-def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
-    """Adds run, plan and status to `app`; `after_run` prints the table a run ends with."""
+def _executor(loaded: LoadedMatrix, address: str | None, local: bool, prog: Any, log: Any) -> Any:
+    """The executor a run uses (Ray unless --local), tracking into MLflow as a run does."""
+    from orchestrator.tracking import Tracker
+
+    if local:
+        from orchestrator.local import run_matrix
+    else:
+        addr = address or loaded.spec.executor.ray.address
+        if addr:
+            os.environ["RAY_ADDRESS"] = addr  # read by orchestrator.ray_exec at import
+        from orchestrator.ray_exec import run_matrix_ray as run_matrix
+
+    def run(ld: LoadedMatrix, st: Store, code: str, **kw: Any) -> Any:
+        spec = ld.spec
+        tracker = Tracker(st.root, spec.name, uri=spec.tracking.uri, log=log,
+                          enabled=spec.tracking.enabled)  # fmt: skip
+        return run_matrix(ld, st, code, progress=prog, tracker=tracker, **kw)
+
+    return run
+
+
+def register(
+    app: typer.Typer, console: Console, after_run: AfterRun,
+    after_confirm: AfterConfirm | None = None,
+) -> None:  # fmt: skip
+    """Adds run, plan, status and search to `app`; `after_run` prints the table a run ends
+    with, `after_confirm` the paired tests of a search's confirmation."""
+
+    @app.command()
+    def search(
+        matrix: MatrixArg,
+        store: StoreOpt = None,
+        address: Annotated[
+            str | None, typer.Option(help="Ray cluster address (default: the matrix's executor).")
+        ] = None,
+        local: Annotated[bool, typer.Option(help="Serial in-process executor, no Ray.")] = False,
+        status: Annotated[bool, typer.Option(help="Show the study's trials; run nothing.")] = False,
+        confirm: Annotated[
+            bool, typer.Option(help="Run the confirmation matrix the search writes.")
+        ] = True,
+    ) -> None:
+        """Search the matrix's `search:` space with Optuna (the study in the store's
+        search/ folder; a re-run resumes it), write the best configurations and the default
+        as a confirmation matrix on the test pairs under fresh training seeds, run it and
+        print the paired tests, Holm-adjusted across the candidates."""
+        from orchestrator.monitor import RunProgress
+        from orchestrator.search import (
+            candidates,
+            confirmation_path,
+            journal_path,
+            open_study,
+            run_search,
+        )
+        from orchestrator.spec import MatrixError
+
+        loaded = load_matrix(matrix)
+        spec = loaded.spec
+        if spec.search is None:
+            raise MatrixError(str(matrix), None, "search", "this matrix declares no search",
+                              "a search: block (README, Searching)")  # fmt: skip
+        st = Store(store or spec.store_path, create=not status)
+        if "://" in str(st.root):
+            raise MatrixError(str(matrix), None, "store", "a search keeps its study in a local "
+                              "store", "a directory")  # fmt: skip
+        if status:
+            study = open_study(loaded, st, create=False)
+            _search_status(console, study, spec.search.trials, journal_path(st, spec.name))
+            return
+        prog = RunProgress(console, enabled=False)
+        run = _executor(loaded, address, local, prog, console.print)
+        t0 = time.perf_counter()
+        rep = run_search(loaded, st, _code(), run, log=console.print, ray=not local)
+        console.print(
+            f"search: {rep.trials} trials scored, {rep.pruned} pruned, {rep.failed} failed this "
+            f"call; jobs run {dict(rep.ran)} in {time.perf_counter() - t0:.1f} s"
+        )
+        _search_status(console, open_study(loaded, st), spec.search.trials,
+                       journal_path(st, spec.name))  # fmt: skip
+        path = rep.confirm or confirmation_path(st, spec.name)
+        if not path.exists():
+            console.print("no trial finished: nothing to confirm")
+            raise typer.Exit(1)
+        console.print(f"confirmation matrix: {path}")
+        if not confirm:
+            return
+        t1 = time.perf_counter()
+        report = run(load_matrix(path), st, _code())
+        console.print(
+            f"confirmation: ran {dict(report.ran)}, already done {dict(report.skipped)}, "
+            f"failed {len(report.failed)} in {time.perf_counter() - t1:.1f} s"
+        )
+        if after_confirm is not None:
+            after_confirm(path, None, candidates(path),
+                          spec.search.objective.planner)  # fmt: skip
+        if report.failed:
+            raise typer.Exit(1)
 
     @app.command()
     def run(
@@ -365,3 +461,23 @@ def register(app: typer.Typer, console: Console, after_run: AfterRun) -> None:
                 f"{o.store.root}/damaged/",
                 highlight=False,
             )
+
+
+def _search_status(console: Console, study: Any, budget: int, journal: Path) -> None:
+    """The study's trials: state, value and values, best first."""
+    if study is None:
+        console.print(f"no study yet ({journal} does not exist)")
+        return
+    table = Table(title=f"study {study.study_name}: {len(study.trials)} of {budget} trials "
+                  f"({journal}; optuna-dashboard reads it)")  # fmt: skip
+    for col in ("trial", "state", "value", "params"):
+        table.add_column(col)
+    maximize = study.direction.name == "MAXIMIZE"
+    rows = sorted(study.trials, key=lambda t: (t.value is None,
+                  -(t.value or 0) if maximize else (t.value or 0), t.number))  # fmt: skip
+    for t in rows:
+        value = "" if t.value is None else f"{t.value:.4f}"
+        params = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                           for k, v in t.params.items())  # fmt: skip
+        table.add_row(str(t.number), t.state.name.lower(), value, params)
+    console.print(table)

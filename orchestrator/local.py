@@ -46,6 +46,7 @@ class RunReport:
     skipped: Counter = field(default_factory=Counter)
     failed: list[str] = field(default_factory=list)
     blocked: int = 0  # evaluations whose checkpoint could not be produced
+    stopped: list[str] = field(default_factory=list)  # training jobs a watcher stopped
 
 
 Checkpoint = tuple[Path | Published, str]  # a remote store's checkpoints are references

@@ -217,11 +217,14 @@ def run_matrix_ray(
     progress: RunProgress | None = None,
     tracker: Tracker | None = None,
     node_restarts: int = NODE_RESTARTS,
+    watcher: Watcher | None = None,
 ) -> RunReport:
     """Run the matrix on Ray; if the Ray node is lost under it (the OOM killer took the
     raylet, a cluster head went away), start a local node again (or reconnect to the
     cluster) up to `node_restarts` times and go on: the store decides what is done, so only
-    the jobs that had not landed run again, and none is recorded as failed for it."""
+    the jobs that had not landed run again, and none is recorded as failed for it.
+    `watcher(slot, job, summary)` hears of every evaluation as it lands and names training
+    jobs to stop (a search's pruner): they are killed, and their jobs still to run dropped."""
     spec = loaded.spec
     prog, say, trk = observers(spec, store, log, progress, tracker)
     graph = expand_matrix(loaded, code)
@@ -232,7 +235,7 @@ def run_matrix_ray(
             report = RunReport()
             lost: NodeLost | None = None
             try:
-                _run_once(loaded, graph, store, code, say, prog, trk, report)
+                _run_once(loaded, graph, store, code, say, prog, trk, report, watcher)
             except NodeLost as exc:
                 lost = exc
                 _shutdown()
@@ -268,10 +271,12 @@ def _run_once(
     prog: RunProgress,
     trk: Tracker,
     report: RunReport,
+    watcher: Watcher | None = None,
 ) -> None:
     """One pass over the graph on the Ray session that is up; raises NodeLost (after
     shutting Ray down) when the node goes away under it."""
     run = _Pass(loaded, graph, store, code, say, prog, trk, report)
+    run.watcher = watcher
     run.datasets()  # every later job needs them
     prog.stage("train", len(graph.trains))
     prog.stage("evaluate", len(graph.evals))
@@ -314,6 +319,7 @@ class _Pass:
         for k in graph.slots:
             self.kinds_of.setdefault((k.train_id, k.epoch), []).append(k)
         self.submitted: set[tuple[str, int]] = set()
+        self.watcher: Watcher | None = None
 
     def fail(self, kind: str, job_id: str, exc: BaseException) -> None:
         if _node_lost(exc):
@@ -451,6 +457,26 @@ class _Pass:
             self.report.ran[kind] += 1
             self.landed(kind, job_id, extra, result)
 
+    def stop(self, train_id: str) -> None:
+        """Stops a training job on a watcher's word: its actor killed, its checkpoints'
+        jobs not sent (those in flight cancelled), counted as stopped, not failed."""
+        if train_id in self.report.stopped:
+            return
+        self.report.stopped.append(train_id)
+        for ref, (kind, job_id, extra) in list(self.pending.items()):
+            if (kind == "train" and job_id == train_id) or (
+                kind != "train" and getattr(extra[0], "train_id", None) == train_id
+            ):
+                self.pending.pop(ref)
+                if kind != "train":
+                    ray.cancel(ref, force=True)
+        if train_id in self.actors:
+            ray.kill(self.actors.pop(train_id))
+            self.trk.finish_train(train_id, "KILLED")
+        self.tails.pop(train_id, None)
+        for epoch in self.graph.epochs_of(train_id):
+            self.submitted.add((train_id, epoch))
+
     def failed(self, kind: str, job_id: str) -> None:
         if kind == "train":
             self.trk.finish_train(job_id, "FAILED")
@@ -479,11 +505,17 @@ class _Pass:
             slot, job = extra
             self.prog.advance("evaluate")
             trk.log_eval(slot.train_id, job_id, eval_name(slot), eval_params(slot, job), result)
+            if self.watcher is not None:
+                for train_id in self.watcher(slot, job, result):
+                    self.stop(train_id)
         else:  # a registered checkpoint kind's job
             slot, job = extra
             trk.log_eval(
                 slot.train_id, job_id, slot_name(slot), eval_params(slot, job), result, kind=kind
             )
+
+
+Watcher = Callable[[Any, Any, dict], list[str]]
 
 
 def _shutdown(actors: Any = ()) -> None:

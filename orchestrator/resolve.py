@@ -144,6 +144,10 @@ def resolve(
         fail=ck.fail,
     )
     _workers(spec, training.multitask, ck)
+    if spec.search is not None:
+        from orchestrator.search import check as check_search
+
+        check_search(spec, planners, ck.fail)
     _zips(spec, epochs, ck)
     _rules(spec, ck)
     kinds = _kinds(spec, preset.name, training.train.epochs, training.multitask, ck)

@@ -166,6 +166,66 @@ class EvalSpec(_Model):
         return v
 
 
+class SearchDim(_Model):
+    """One dimension of a search space: a float or int range (`log` for a log scale, `step`
+    for a lattice), or categorical values; `grid` lists the values a grid sampler visits of
+    a range."""
+
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, populate_by_name=True)
+
+    float_: list[float] | None = Field(None, alias="float", min_length=2, max_length=2)
+    int_: list[int] | None = Field(None, alias="int", min_length=2, max_length=2)
+    categorical: list[Scalar] | None = Field(None, min_length=1)
+    log: bool = False
+    step: float | None = Field(None, gt=0)
+    grid: list[Scalar] | None = Field(None, min_length=1)
+
+
+class SearchSampler(_Model):
+    name: Literal["tpe", "random", "grid"] = "tpe"
+    seed: int = Field(0, ge=0)
+
+
+class SearchPruner(_Model):
+    # median: a trial below the median of earlier trials at the same epoch stops; threshold:
+    # one whose value leaves [lower, upper] stops
+    name: Literal["median", "threshold"] = "median"
+    startup_trials: int = Field(2, ge=0)
+    warmup_epochs: int = Field(0, ge=0)
+    lower: float | None = None
+    upper: float | None = None
+
+
+class SearchObjective(_Model):
+    """The value a trial is scored by: a results query over its own evaluations."""
+
+    planner: str = Field(min_length=1)  # a setting of eval.planners
+    metric: Literal["success"] = "success"
+    pairs: Literal["validation"] = "validation"  # never the test pairs a confirmation uses
+    epoch: Literal["last"] | int = "last"
+    protocol: str = "official"
+    macro: Literal["task"] = "task"  # the mean over tasks of each task's success
+    direction: Literal["maximize", "minimize"] = "maximize"
+
+
+class SearchConfirm(_Model):
+    top: int = Field(2, ge=1)  # the best configurations confirmed against the default
+    seeds: list[int] = Field(min_length=1)  # fresh training seeds
+
+
+class SearchSpec(_Model):
+    """`search:` (`orchestrator.search`): the space, the sampler, the budget, the objective
+    and the confirmation."""
+
+    space: dict[str, SearchDim] = Field(min_length=1)
+    sampler: SearchSampler = SearchSampler()
+    trials: int = Field(ge=1)
+    concurrency: int = Field(1, ge=1)
+    pruner: SearchPruner | None = None
+    objective: SearchObjective
+    confirm: SearchConfirm
+
+
 class MatrixSpec(_Model):
     name: str = Field(min_length=1)
     store: str | None = None
@@ -178,6 +238,7 @@ class MatrixSpec(_Model):
     # the blocks of registered checkpoint kinds (`intact.kinds`), by matrix key: each is
     # written at the top level under its kind's key and checked by the kind itself
     checkpoint_kinds: dict[str, dict[str, Any]] = {}
+    search: SearchSpec | None = None
 
     @property
     def store_path(self) -> str:
@@ -574,6 +635,12 @@ def _blocks(
         theirs = {p[2:]: f for p, f in origins.items() if p[:2] == ("blocks", i)}
         out.append((_merge(data, block), {**top_lines, **mine}, {**top_origins, **theirs}))
     return out
+
+
+def document(path: str | Path) -> dict[str, Any]:
+    """The matrix file's mapping with its includes merged, as written (not validated)."""
+    p = Path(path)
+    return _document(p, (p.resolve(),))[0]
 
 
 def load_matrix(path: str | Path) -> LoadedMatrix:

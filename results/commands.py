@@ -217,6 +217,29 @@ def matrix_table(matrices: MatrixSource, matrix: Path, store: str | None) -> Non
     print_tables(got.results, "text")
 
 
+def confirm_table(
+    matrices: MatrixSource, matrix: Path, store: str | None, names: list[str], planner: str
+) -> None:
+    """A search's confirmation: each candidate against `default` on matched test episodes
+    (exact McNemar, paired difference with its cluster-bootstrap CI), the p-values adjusted
+    across the candidates by Holm's method."""
+    from results.stats import holm
+
+    got = load_source(matrix, store, matrices)
+    if got.results is None:
+        typer.echo(got.empty_reason)
+        return
+    q = got.results.filter({"planner": planner})
+    pairs = [q.compare({"objective": n}, {"objective": "default"}) for n in names]
+    adjusted = holm([p.p_value for p in pairs])
+    typer.echo(f"{'candidate':<14} {'success':>8} {'default':>8} {'diff [95% CI]':>24} "
+               f"{'a/b only':>9} {'McNemar p':>10} {'Holm p':>8}")  # fmt: skip
+    for n, p, h in zip(names, pairs, adjusted, strict=True):
+        ci = f"{p.diff:+.2f} [{p.ci[0]:+.2f}, {p.ci[1]:+.2f}]"  # percentage points
+        typer.echo(f"{n:<14} {p.success_a:>8.2f} {p.success_b:>8.2f} {ci:>24} "
+                   f"{f'{p.a_only}/{p.b_only}':>9} {p.p_value:>10.3g} {h:>8.3g}")  # fmt: skip
+
+
 def build(matrices: MatrixSource) -> typer.Typer:
     """The `results` command group, reading matrices through `matrices`."""
     app = typer.Typer(

@@ -42,6 +42,20 @@ def mcnemar_exact(a_only: int, b_only: int) -> float:
     return 1.0 if p > 1.0 - 1e-12 else p  # a tail of one half exactly, up to rounding
 
 
+def holm(p_values: list[float]) -> list[float]:
+    """Holm's step-down adjustment of k p-values (family-wise error across the k tests, no
+    independence assumed): the i-th smallest times (k - i), made monotone, capped at 1; in
+    the input's order."""
+    k = len(p_values)
+    order = sorted(range(k), key=lambda i: p_values[i])
+    out = [1.0] * k
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (k - rank) * p_values[i]))
+        out[i] = running
+    return out
+
+
 def rank_rows(values: np.ndarray) -> np.ndarray:
     """Average ranks (1-based, ties share the mean of their positions) along the last axis,
     for many rows at once: one bootstrap resample per row."""
