@@ -167,7 +167,8 @@ def test_plan_explain_names_the_block_that_declared_a_job(tmp_path):
     assert f"  task = pusht  ({where})" in lines
     seed = line("    seed: [0, 42]")
     assert f"  seed = 42  (matrices/laptop-4task.yaml:{seed}: train.axes.seed[1])" in lines
-    assert '"epochs": 24' in res.stdout  # the block's own training override
+    assert '"epochs": 12' in res.stdout  # the block's own training override
+    assert '"patch": 8' in res.stdout  # and its own model size
     res = runner.invoke(app, [*args, "kind=train,task=cube,objective=lewm,seed=0"])
     cube = line("  - tasks: [cube")
     assert f"  task = cube  (matrices/laptop-4task.yaml:{cube}: blocks[0].tasks[0])" in res.stdout
