@@ -322,6 +322,18 @@ class TrainKind:
         """The ranks a training config trains on (`intact.distributed`)."""
         return int(config.get("workers", 1))
 
+    def override_keys(self) -> list[str]:
+        """What `train.overrides` may set: the schedule's fields."""
+        from intact.train import TrainConfig
+
+        return [f.name for f in fields(TrainConfig)]
+
+    def cells(self) -> list[str]:
+        """The objective cells a variant may take as its base."""
+        from intact.objectives import CELLS
+
+        return list(CELLS)
+
     def ranks(self, rank: int, world: int) -> TaskRanks:
         """This process's place in a cell's group of `world` ranks, for `run`."""
         from intact.distributed import TaskRanks

@@ -147,7 +147,7 @@ def resolve(
     if spec.search is not None:
         from orchestrator.search import check as check_search
 
-        check_search(spec, planners, ck.fail)
+        check_search(spec, planners, training.train.epochs, ck.fail)
     _zips(spec, epochs, ck)
     _rules(spec, ck)
     kinds = _kinds(spec, preset.name, training.train.epochs, training.multitask, ck)

@@ -71,7 +71,7 @@ def dims(search: SearchSpec) -> list[Dim]:
     return out
 
 
-def check(spec: MatrixSpec, planners: dict[str, Any], fail: Fail) -> None:
+def check(spec: MatrixSpec, planners: dict[str, Any], epochs: int, fail: Fail) -> None:
     """The search block against the rest of the matrix: every dimension names something the
     matrix has, with one well-formed range; the objective's planner is a setting; the
     confirmation's seeds are fresh."""
@@ -79,8 +79,8 @@ def check(spec: MatrixSpec, planners: dict[str, Any], fail: Fail) -> None:
     if search is None:
         return
     objective_keys = {f for f in _objective_fields() if f != "name"}
-    train_keys = _train_fields()
-    variants = set(spec.train.variants) | set(_cells())
+    train_keys = set(TRAIN.override_keys())
+    variants = set(spec.train.variants) | set(TRAIN.cells())
     for d in dims(search):
         path = ("search", "space", d.name)
         kinds = [k for k in (d.spec.float_, d.spec.int_, d.spec.categorical) if k is not None]
@@ -135,9 +135,9 @@ def check(spec: MatrixSpec, planners: dict[str, Any], fail: Fail) -> None:
         fail(("search", "objective", "protocol"), f"not a protocol of eval: "
              f"{search.objective.protocol!r}", ", ".join(spec.eval.protocol))  # fmt: skip
     epoch = search.objective.epoch
-    if isinstance(epoch, int) and not 1 <= epoch <= _epochs(spec):
+    if isinstance(epoch, int) and not 1 <= epoch <= epochs:
         fail(("search", "objective", "epoch"), f"epoch {epoch} is never trained",
-             f"1 to {_epochs(spec)}, or last")  # fmt: skip
+             f"1 to {epochs}, or last")  # fmt: skip
     if len(spec.train.axes.objective) != 1:
         fail(("train", "axes", "objective"), "a search trains one objective (its trials vary it)",
              "one cell or variant")  # fmt: skip
@@ -156,31 +156,9 @@ def _objective_fields() -> list[str]:
     return [f.name for f in fields(TRAIN.objective_class())]
 
 
-def _train_fields() -> set[str]:
-    from dataclasses import fields
-
-    from intact.train import TrainConfig  # a dataclass of values: no science runs
-
-    return {f.name for f in fields(TrainConfig)}
-
-
-def _cells() -> list[str]:
-    from intact.objectives import CELLS
-
-    return list(CELLS)
-
-
 def _planner_params(cls: str) -> list[str]:
     klass = EVALUATE.planner_classes()[cls]
     return [p for p in inspect.signature(klass.__init__).parameters if p != "self"]
-
-
-def _epochs(spec: MatrixSpec) -> int:
-    from intact.presets import PRESETS
-
-    preset = PRESETS.get(spec.train.preset)
-    epochs = spec.train.overrides.get("epochs", preset.train.epochs if preset else 1)
-    return int(epochs) if isinstance(epochs, int) else 1
 
 
 # -- trials as matrix blocks ---------------------------------------------------------------------

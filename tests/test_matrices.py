@@ -31,6 +31,8 @@ EXPECTED = {
     "paper-controls": (1, 30, 90),
     "laptop-factorial": (4, 6, 44),
     "laptop-sharing": (1, 12, 36),
+    # the search's base matrix: its default cell (the trials are blocks `intact search` writes)
+    "laptop-search": (1, 1, 3),
     # 16 planner settings x 4 tasks x 3 checkpoints x 3 evaluation seeds
     "planner-matrix": (4, 12, 576),
     "planner-matrix-laptop": (1, 2, 96),
