@@ -33,6 +33,10 @@ StoreOpt = Annotated[
 
 # What `intact run` calls when a run ends: print the matrix's table (the results room's).
 AfterRun = Callable[[Path, str | None], None]
+AddressOpt = Annotated[
+    str | None, typer.Option(help="Ray cluster address (default: the matrix's executor).")
+]
+LocalOpt = Annotated[bool, typer.Option(help="Serial in-process executor, no Ray.")]
 # (confirmation matrix, store, candidate names best first, planner setting) -> paired tests
 AfterConfirm = Callable[[Path, str | None, list[str], str], None]
 
@@ -254,10 +258,8 @@ def register(
     def search(
         matrix: MatrixArg,
         store: StoreOpt = None,
-        address: Annotated[
-            str | None, typer.Option(help="Ray cluster address (default: the matrix's executor).")
-        ] = None,
-        local: Annotated[bool, typer.Option(help="Serial in-process executor, no Ray.")] = False,
+        address: AddressOpt = None,
+        local: LocalOpt = False,
         status: Annotated[bool, typer.Option(help="Show the study's trials; run nothing.")] = False,
         confirm: Annotated[
             bool, typer.Option(help="Run the confirmation matrix the search writes.")
@@ -323,10 +325,8 @@ def register(
     def run(
         matrix: MatrixArg,
         store: StoreOpt = None,
-        address: Annotated[
-            str | None, typer.Option(help="Ray cluster address (default: the matrix's executor).")
-        ] = None,
-        local: Annotated[bool, typer.Option(help="Serial in-process executor, no Ray.")] = False,
+        address: AddressOpt = None,
+        local: LocalOpt = False,
         progress: Annotated[bool, typer.Option(help="Progress bars per stage with an ETA.")] = True,
         wait_for_store: Annotated[
             float,
