@@ -173,3 +173,26 @@ def test_a_pruner_stops_a_trial_on_its_first_epoch(tmp_path):
     (cell,) = Path(tmp_path, "store", "checkpoints").iterdir()
     assert (cell / "epoch_1.pt").exists() and not (cell / "epoch_30.pt").exists()
     assert rep.confirm is None  # no finished trial to confirm
+
+
+def test_intact_search_confirms_and_prints_holm_adjusted_paired_tests(tmp_path):
+    from typer.testing import CliRunner
+
+    from cli.main import app
+
+    search = """\
+  space:
+    objective.goal_weight: {categorical: [0.05, 0.1]}
+  sampler: {name: grid}
+  trials: 4"""
+    path = _matrix(tmp_path, search)
+    res = CliRunner().invoke(app, ["search", str(path), "--local"])
+    assert res.exit_code == 0, res.output
+    assert "search: 2 trials scored, 0 pruned, 0 failed" in res.output
+    assert "Holm p" in res.output and "candidate_2" in res.output
+    status = CliRunner().invoke(app, ["search", str(path), "--status"])
+    assert status.exit_code == 0 and "2 of 4 trials" in status.output
+    plain = _matrix(tmp_path, search).read_text().split("search:")[0]
+    path.write_text(plain)
+    bad = CliRunner().invoke(app, ["search", str(path)])
+    assert bad.exit_code == 2 and "search: this matrix declares no search" in bad.output
