@@ -8,15 +8,14 @@ import json
 from pathlib import Path
 
 import pytest
+import ray
+import ray.train.torch  # noqa: F401  (a dependency: its absence fails, never skips)
 
-ray = pytest.importorskip("ray")
-pytest.importorskip("ray.train.torch")
-
-from intact.builtin_kinds import TRAIN  # noqa: E402
-from orchestrator.graph import dataset_inputs, expand_matrix  # noqa: E402
-from orchestrator.ray_exec import run_matrix_ray  # noqa: E402
-from orchestrator.spec import load_matrix  # noqa: E402
-from orchestrator.store import Store  # noqa: E402
+from intact.builtin_kinds import TRAIN
+from orchestrator.graph import dataset_inputs, expand_matrix
+from orchestrator.ray_exec import run_matrix_ray
+from orchestrator.spec import load_matrix
+from orchestrator.store import Store
 
 MATRIX = """\
 name: group
