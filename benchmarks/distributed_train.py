@@ -161,11 +161,12 @@ def main() -> None:
     preset = get_preset(args.preset)
     batch = args.batch or preset.train.batch_size
     flops = step_flops(args.preset, batch)
-    peak = matmul_peak(args.cores)
+    workers = [int(x) for x in args.workers.split(",")]
+    peaks = {t: matmul_peak(t) for t in sorted({max(1, args.cores // w) for w in workers})}
     print(
         f"preset {preset.name}: 4 tasks, batch {batch} per task, image {preset.model.image_size};"
-        f" {flops / 1e9:.1f} GFLOP per step; fp32 matmul peak {peak:.1f} GFLOP/s "
-        f"({args.cores} threads, 2048^3 torch.mm)"
+        f" {flops / 1e9:.2f} GFLOP per step (forward + backward); fp32 matmul peak (2048^3 "
+        "torch.mm): " + ", ".join(f"{v:.1f} GFLOP/s on {t} thread(s)" for t, v in peaks.items())
     )
     epoch_steps = preset.train.max_steps_per_epoch
     head = f"{'workers':>7} {'threads/worker':>14} {'s/step':>8} {'comm share':>10} "
@@ -173,10 +174,11 @@ def main() -> None:
     if epoch_steps:
         head += f" {'s/epoch':>8}"
     print(head)
-    for w in (int(x) for x in args.workers.split(",")):
+    for w in workers:
         threads = max(1, args.cores // w)
         r = measure(args.preset, batch, args.steps, w, threads)
         rate = flops / r["s_per_step"] / 1e9
+        peak = w * peaks[threads]  # the peak of the same threads, summed over the workers
         line = (
             f"{w:>7} {threads:>14} {r['s_per_step']:>8.3f} {r['comm_s'] / r['s_per_step']:>10.1%}"
         )
