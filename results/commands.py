@@ -230,7 +230,10 @@ def confirm_table(
         typer.echo(got.empty_reason)
         return
     q = got.results.filter({"planner": planner})
-    pairs = [q.compare({"objective": n}, {"objective": "default"}) for n in names]
+    # the planner named on both sides: a candidate's planner parameters differ from the
+    # default's by design (`DEPENDENT`), so they are compared, not required to be equal
+    pairs = [q.compare({"objective": n, "planner": planner},
+                       {"objective": "default", "planner": planner}) for n in names]  # fmt: skip
     adjusted = holm([p.p_value for p in pairs])
     typer.echo(f"{'candidate':<14} {'success':>8} {'default':>8} {'diff [95% CI]':>24} "
                f"{'a/b only':>9} {'McNemar p':>10} {'Holm p':>8}")  # fmt: skip

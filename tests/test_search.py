@@ -180,18 +180,20 @@ def test_intact_search_confirms_and_prints_holm_adjusted_paired_tests(tmp_path):
 
     from cli.main import app
 
+    # the candidates' planner parameters differ from the default's: compared, not refused
     search = """\
   space:
     objective.goal_weight: {categorical: [0.05, 0.1]}
+    planner.direct.execute_blocks: {categorical: [2, 3]}
   sampler: {name: grid}
-  trials: 4"""
+  trials: 6"""
     path = _matrix(tmp_path, search)
     res = CliRunner().invoke(app, ["search", str(path), "--local"])
     assert res.exit_code == 0, res.output
-    assert "search: 2 trials scored, 0 pruned, 0 failed" in res.output
+    assert "search: 4 trials scored, 0 pruned, 0 failed" in res.output
     assert "Holm p" in res.output and "candidate_2" in res.output
     status = CliRunner().invoke(app, ["search", str(path), "--status"])
-    assert status.exit_code == 0 and "2 of 4 trials" in status.output
+    assert status.exit_code == 0 and "4 of 6 trials" in status.output
     plain = _matrix(tmp_path, search).read_text().split("search:")[0]
     path.write_text(plain)
     bad = CliRunner().invoke(app, ["search", str(path)])
