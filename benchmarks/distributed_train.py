@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
 import tempfile
 import time
 from dataclasses import replace
@@ -100,10 +99,9 @@ def measure(preset: str, batch: int, steps: int, workers: int, threads: int) -> 
         else:
             import torch.multiprocessing as mp
 
-            with socket.socket() as s:
-                s.bind(("127.0.0.1", 0))
-                port = int(s.getsockname()[1])
-            mp.spawn(_run, args=(workers, port, args, out), nprocs=workers, join=True)
+            from orchestrator.train_group import free_port
+
+            mp.spawn(_run, args=(workers, free_port(), args, out), nprocs=workers, join=True)
         return json.loads(Path(out).read_text())
 
 

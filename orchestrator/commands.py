@@ -465,6 +465,8 @@ def register(
 
 def _search_status(console: Console, study: Any, budget: int, journal: Path) -> None:
     """The study's trials: state, value and values, best first."""
+    from orchestrator.search import params_text
+
     if study is None:
         console.print(f"no study yet ({journal} does not exist)")
         return
@@ -477,7 +479,5 @@ def _search_status(console: Console, study: Any, budget: int, journal: Path) -> 
                   -(t.value or 0) if maximize else (t.value or 0), t.number))  # fmt: skip
     for t in rows:
         value = "" if t.value is None else f"{t.value:.4f}"
-        params = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
-                           for k, v in t.params.items())  # fmt: skip
-        table.add_row(str(t.number), t.state.name.lower(), value, params)
+        table.add_row(str(t.number), t.state.name.lower(), value, params_text(t.params))
     console.print(table)

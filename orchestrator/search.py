@@ -410,7 +410,7 @@ def run_search(loaded: LoadedMatrix, store: Store, code: str, run: Executor, *,
         batch_loaded = load_matrix(path)
         per_trial = [_one_block(batch_loaded, i) for i in range(len(batch))]
         watcher = _pruning(batch, per_trial, code) if search.pruner is not None and ray else None
-        log(f"trials {first}-{last}: " + "; ".join(_params_text(p) for _, p, _ in batch))
+        log(f"trials {first}-{last}: " + "; ".join(params_text(p) for _, p, _ in batch))
         rep = run(batch_loaded, store, code, **({"watcher": watcher} if watcher else {}))
         for k, v in rep.ran.items():
             report.ran[k] += v
@@ -428,7 +428,7 @@ def run_search(loaded: LoadedMatrix, store: Store, code: str, run: Executor, *,
                 continue
             _tell(study, number, values=value)
             report.trials += 1
-            log(f"trial {number}: {value:.4f} ({_params_text(params)})")
+            log(f"trial {number}: {value:.4f} ({params_text(params)})")
     report.confirm = write_confirmation(loaded, store, study)
     return report
 
@@ -470,7 +470,7 @@ def _pruning(batch: list[tuple[int, dict, Any]], per_trial: list[LoadedMatrix],
     return Pruning(trials, dict(expected)) if trials else None
 
 
-def _params_text(params: dict[str, Any]) -> str:
+def params_text(params: dict[str, Any]) -> str:
     return ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
                      for k, v in params.items())  # fmt: skip
 
@@ -511,7 +511,7 @@ def write_confirmation(loaded: LoadedMatrix, store: Store, study: Any) -> Path |
     path = confirmation_path(store, spec.name)
     data = {**data, "name": doc_name}
     header = "# Written by `intact search`: " + "; ".join(
-        f"candidate_{i} = trial {t.number} ({_params_text(t.params)}; validation {t.value:.4f})"
+        f"candidate_{i} = trial {t.number} ({params_text(t.params)}; validation {t.value:.4f})"
         for i, t in enumerate(best, 1)
     )
     matrix_file(data, blocks, path, str(store.root))  # the search's store: its datasets

@@ -66,7 +66,8 @@ def ray_train_group(
         raise result.error
 
 
-def _free_port() -> int:
+def free_port() -> int:
+    """A free TCP port on loopback, for a process group's rendezvous."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
@@ -87,4 +88,4 @@ def local_train_group(kw: dict[str, Any], *, workers: int, device: str = "cpu") 
     """Trains the cell on `workers` local processes (gloo on 127.0.0.1), for `--local`."""
     import torch.multiprocessing as mp
 
-    mp.spawn(_local_rank, args=(workers, _free_port(), kw, device), nprocs=workers, join=True)
+    mp.spawn(_local_rank, args=(workers, free_port(), kw, device), nprocs=workers, join=True)
