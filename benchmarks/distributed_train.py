@@ -99,7 +99,7 @@ def measure(preset: str, batch: int, steps: int, workers: int, threads: int) -> 
         else:
             import torch.multiprocessing as mp
 
-            from orchestrator.train_group import free_port
+            from orchestrator.executors.train_group import free_port
 
             mp.spawn(_run, args=(workers, free_port(), args, out), nprocs=workers, join=True)
         return json.loads(Path(out).read_text())

@@ -30,8 +30,8 @@ from pathlib import Path
 from typing import Any
 
 from intact.contract import RECORDS_DIR
-from orchestrator.compact import compact
 from orchestrator.store import VERIFIED_FILE, Store
+from orchestrator.store.compact import compact
 
 TASKS = ("pusht", "cube", "reacher", "tworoom")
 CELLS = (("goal_intact", "direct"), ("goal_intact", "random"), ("lewm", "pure_cem"))

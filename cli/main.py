@@ -24,7 +24,7 @@ from rich.console import Console
 from intact import commands as science
 from orchestrator import commands as matrices
 from orchestrator import store_commands, submit
-from orchestrator.spec import MatrixError
+from orchestrator.matrix.spec import MatrixError
 from orchestrator.store import StoreError
 from results import ResultsError
 from results import commands as analysis

@@ -75,7 +75,7 @@ INTERFACE_MODULES: tuple[str, ...] = (
 class CodeIdentity(str):
     """The identity of the whole science code, carrying one identity per job kind in
     `kinds` (`"train"`, and per task `"dataset/<task>"`, `"evaluate/<task>"`);
-    `orchestrator.graph` hashes a job with its own (see `kind_identity`)."""
+    `orchestrator.matrix.graph` hashes a job with its own (see `kind_identity`)."""
 
     kinds: dict[str, str]
 

@@ -18,9 +18,9 @@ from rich.console import Console
 from rich.table import Table
 
 from intact.contract import REPORT_DIR
-from orchestrator.graph import JobGraph, expand_matrix, steps_per_epoch
-from orchestrator.resolve import ResolvedMatrix
-from orchestrator.spec import LoadedMatrix, load_matrix
+from orchestrator.matrix.graph import JobGraph, expand_matrix, steps_per_epoch
+from orchestrator.matrix.resolve import ResolvedMatrix
+from orchestrator.matrix.spec import LoadedMatrix, load_matrix
 from orchestrator.status import MatrixState, matrix_state
 from orchestrator.store import Store
 
@@ -86,7 +86,7 @@ class StoreMatrices:
         return matrix_records(o)
 
     def cells(self, matrix: Path, store: str | None) -> list[tuple[str, int, Path]]:
-        from orchestrator.remote import metrics_file
+        from orchestrator.executors.remote import metrics_file
 
         o = open_matrix(matrix, store)
         return [
@@ -96,7 +96,7 @@ class StoreMatrices:
 
     def rows(self, matrix: Path, store: str | None, kind: str) -> Any:
         from intact.kinds import CHECKPOINT_KINDS
-        from orchestrator.local import CheckpointLookup
+        from orchestrator.executors.serial import CheckpointLookup
 
         if kind not in CHECKPOINT_KINDS:
             raise typer.BadParameter(
@@ -113,7 +113,7 @@ class StoreMatrices:
         return o.store.read_rows(kind, ids & o.store.done_rows(kind))
 
     def store_records(self, uri: str) -> MatrixRecords:
-        from orchestrator.objstore import display
+        from orchestrator.store.objstore import display
 
         st = Store(uri, create=False)
         where = display(st.root)
@@ -129,7 +129,7 @@ def matrix_records(o: Opened) -> MatrixRecords:
     """This matrix's records only (a store may hold several matrices' and code versions')."""
     import pyarrow.fs as pafs
 
-    from orchestrator.local import matrix_eval_ids
+    from orchestrator.executors.serial import matrix_eval_ids
 
     st = o.store
     about = [f"matrix `{o.loaded.spec.name}` ({o.loaded.path})", f"store `{st.root}`"]
@@ -231,12 +231,14 @@ def _executor(loaded: LoadedMatrix, address: str | None, local: bool, prog: Any,
     from orchestrator.tracking import Tracker
 
     if local:
-        from orchestrator.local import run_matrix
+        from orchestrator.executors.serial import run_matrix
     else:
         addr = address or loaded.spec.executor.ray.address
         if addr:
-            os.environ["RAY_ADDRESS"] = addr  # read by orchestrator.ray_exec at import
-        from orchestrator.ray_exec import run_matrix_ray as run_matrix
+            os.environ["RAY_ADDRESS"] = (
+                addr  # read by orchestrator.executors.ray_executor at import
+            )
+        from orchestrator.executors.ray_executor import run_matrix_ray as run_matrix
 
     def run(ld: LoadedMatrix, st: Store, code: str, **kw: Any) -> Any:
         spec = ld.spec
@@ -269,6 +271,7 @@ def register(
         search/ folder; a re-run resumes it), write the best configurations and the default
         as a confirmation matrix on the test pairs under fresh training seeds, run it and
         print the paired tests, Holm-adjusted across the candidates."""
+        from orchestrator.matrix.spec import MatrixError
         from orchestrator.monitor import RunProgress
         from orchestrator.search import (
             candidates,
@@ -277,7 +280,6 @@ def register(
             open_study,
             run_search,
         )
-        from orchestrator.spec import MatrixError
 
         loaded = load_matrix(matrix)
         spec = loaded.spec
@@ -344,13 +346,15 @@ def register(
         st = Store(store or spec.store_path)
         lost: tuple[type[Exception], ...] = ()  # the executor's "gave up on its nodes"
         if local:
-            from orchestrator.local import run_matrix
+            from orchestrator.executors.serial import run_matrix
         else:
             addr = address or spec.executor.ray.address
             if addr:
-                os.environ["RAY_ADDRESS"] = addr  # read by orchestrator.ray_exec at import
-            from orchestrator.ray_exec import NodeLost
-            from orchestrator.ray_exec import run_matrix_ray as run_matrix
+                os.environ["RAY_ADDRESS"] = (
+                    addr  # read by orchestrator.executors.ray_executor at import
+                )
+            from orchestrator.executors.ray_executor import NodeLost
+            from orchestrator.executors.ray_executor import run_matrix_ray as run_matrix
 
             lost = (NodeLost,)
         prog = RunProgress(console, enabled=progress)
@@ -396,7 +400,7 @@ def register(
         """Validate a matrix and show the jobs it expands to per kind: done, failed, to run."""
         o = open_matrix(matrix, store)
         if explain is not None:
-            from orchestrator.explain import explain as why
+            from orchestrator.matrix.explain import explain as why
 
             typer.echo(why(o.loaded, o.graph, o.store, o.code, explain), nl=False)
             return

@@ -32,7 +32,7 @@ from typing import Any
 import yaml
 
 from intact.builtin_kinds import EVALUATE, TRAIN
-from orchestrator.spec import LoadedMatrix, MatrixSpec, SearchDim, SearchSpec, load_matrix
+from orchestrator.matrix.spec import LoadedMatrix, MatrixSpec, SearchDim, SearchSpec, load_matrix
 from orchestrator.store import Store
 
 SEARCH_DIR = "search"
@@ -238,7 +238,7 @@ def matrix_file(data: dict[str, Any], blocks: list[dict[str, Any]], path: Path,
 def trial_value(loaded: LoadedMatrix, store: Store, code: str, epoch: int | None) -> float | None:
     """The macro over tasks of each task's mean success on the batch matrix `loaded`'s own
     evaluations of its cells at `epoch` (None: each cell's last); None if any is missing."""
-    from orchestrator.graph import expand_matrix
+    from orchestrator.matrix.graph import expand_matrix
 
     graph = expand_matrix(loaded, code)
     ids: dict[str, str] = {}
@@ -381,7 +381,7 @@ def run_search(loaded: LoadedMatrix, store: Store, code: str, run: Executor, *,
     spec = loaded.spec
     search = spec.search
     assert search is not None
-    from orchestrator.spec import document
+    from orchestrator.matrix.spec import document
 
     data = document(loaded.path)
     study = open_study(loaded, store)
@@ -455,7 +455,7 @@ def _one_block(batch: LoadedMatrix, i: int) -> LoadedMatrix:
 
 def _pruning(batch: list[tuple[int, dict, Any]], per_trial: list[LoadedMatrix],
              code: str) -> Pruning | None:  # fmt: skip
-    from orchestrator.graph import expand_matrix
+    from orchestrator.matrix.graph import expand_matrix
 
     trials: dict[str, Any] = {}
     expected: dict[tuple[str, int], int] = defaultdict(int)
@@ -493,7 +493,7 @@ def write_confirmation(loaded: LoadedMatrix, store: Store, study: Any) -> Path |
     """The best trials as `candidate_<rank>` and the matrix's own configuration as `default`,
     under the confirmation's fresh training seeds, on the test pairs, at the objective's
     epoch: one matrix for `intact run` and `intact results compare`."""
-    from orchestrator.spec import document
+    from orchestrator.matrix.spec import document
 
     spec = loaded.spec
     search = spec.search

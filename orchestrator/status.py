@@ -10,9 +10,9 @@ from pathlib import Path
 from typing import Any
 
 from intact.contract import CHECKPOINTS_DIR, METRICS_FILE
-from orchestrator.graph import EvalSlot, Job, JobGraph, KindSlot
-from orchestrator.local import CheckpointLookup, train_done, train_name
-from orchestrator.remote import last_metrics
+from orchestrator.executors.remote import last_metrics
+from orchestrator.executors.serial import CheckpointLookup, train_done, train_name
+from orchestrator.matrix.graph import EvalSlot, Job, JobGraph, KindSlot
 from orchestrator.store import Failure, Store
 
 

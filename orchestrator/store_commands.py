@@ -1,5 +1,5 @@
 """The `intact store` commands: `compact` (fold per-job records into partitioned parts) and
-`gc` (remove what none of the named matrices references), over `orchestrator.compact`.
+`gc` (remove what none of the named matrices references), over `orchestrator.store.compact`.
 
 Bad input (a matrix that does not load, matrices on different stores, a path that is not a
 store, a store in use by a run) raises `MatrixError` or `StoreError`: the console script
@@ -15,8 +15,8 @@ import typer
 from rich.console import Console
 
 from intact.contract import RECORDS_DIR
-from orchestrator.compact import Collected, Referenced, collect, compact
 from orchestrator.store import Store, StoreError
+from orchestrator.store.compact import Collected, Referenced, collect, compact
 
 
 def _mb(n: int) -> str:
@@ -50,7 +50,7 @@ def _local_only(root: str) -> None:
 def open_store(target: Path) -> Store:
     """A store to maintain: a matrix's (its `store:`), or a store directory that exists."""
     if _is_matrix(target):
-        from orchestrator.spec import load_matrix
+        from orchestrator.matrix.spec import load_matrix
 
         path = load_matrix(target).spec.store_path
         _local_only(path)
@@ -68,7 +68,7 @@ def referenced(matrices: list[Path], store: Path | None) -> tuple[Store, Referen
     """The store the matrices share and the ids they reference: every one must load and
     name the same store."""
     from orchestrator.commands import open_matrix
-    from orchestrator.local import matrix_eval_ids
+    from orchestrator.executors.serial import matrix_eval_ids
 
     if store is not None:
         _local_only(str(store))

@@ -1,7 +1,7 @@
 """`intact submit`: a matrix sent to a Ray cluster through the Jobs API, at most once.
 
 The job's submission id is derived from the matrix (its name and the hash of what it
-computes, `orchestrator.records.matrix_hash`) and the store it writes to, so submitting
+computes, `orchestrator.store.records.matrix_hash`) and the store it writes to, so submitting
 the same matrix again finds the job already submitted and reports it instead of starting a
 second driver on the same store. Only when that job has ended without success (failed,
 stopped) does a resubmission start a new attempt, `<id>-2`, `<id>-3`, ...: `intact run`
@@ -25,7 +25,7 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 
-from orchestrator.spec import MatrixError, load_matrix
+from orchestrator.matrix.spec import MatrixError, load_matrix
 
 # What never travels to the cluster: stores, environments, caches, the repository itself.
 EXCLUDES = [".git", ".venv", "runs", "docs", "**/__pycache__", "**/.pytest_cache", "mlruns"]
@@ -72,7 +72,7 @@ class Submission:
 def prepare(matrix: Path, store: str | None, cwd: Path) -> Submission:
     """The job for a matrix (validated: a malformed one raises `MatrixError`), which must
     lie under `cwd`, the working directory the job uploads."""
-    from orchestrator.records import matrix_hash
+    from orchestrator.store.records import matrix_hash
 
     loaded = load_matrix(matrix)
     where = store or loaded.spec.store_path

@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 
 VIEW = "records"
 # A compacted store keeps its parts under records/parts/, listed by manifest.json (written by
-# `intact store compact`; the names are `orchestrator.records.PARTS_DIR` / `PARTS_MANIFEST`,
+# `intact store compact`; the names are `orchestrator.store.records.PARTS_DIR` / `PARTS_MANIFEST`,
 # which this room may not import: tests/test_store_compact.py checks that they agree).
 PARTS_DIR = "parts"
 PARTS_MANIFEST = "manifest.json"

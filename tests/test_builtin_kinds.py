@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from intact.builtin_kinds import DATASET, EVALUATE, TRAIN
-from orchestrator.graph import expand_matrix
-from orchestrator.spec import load_matrix
+from orchestrator.matrix.graph import expand_matrix
+from orchestrator.matrix.spec import load_matrix
 
 ROOT = Path(__file__).resolve().parent.parent
 MATRICES = sorted((ROOT / "matrices").glob("*.yaml"))
@@ -128,7 +128,7 @@ def test_the_kinds_estimate_their_own_cost():
 
 
 def test_a_block_sizes_its_model_over_the_preset_and_the_id_says_so(tmp_path):
-    from orchestrator.graph import expand
+    from orchestrator.matrix.graph import expand
 
     text = (
         "name: m\ntasks: [tworoom]\ntrain:\n  preset: smoke\n"

@@ -15,8 +15,8 @@ import torch
 from intact.jobs import dataset_job, evaluate_job, train_job
 from intact.models.world import WorldModel
 from intact.planners import PlanningContext, episode_generator, episode_seed, make_planner
-from orchestrator.graph import expand
-from orchestrator.spec import load_matrix
+from orchestrator.matrix.graph import expand
+from orchestrator.matrix.spec import load_matrix
 
 ROOT = Path(__file__).resolve().parent.parent
 FEW, MANY = 6, 15  # episodes of the small and the large job (MANY pairs in the manifest)

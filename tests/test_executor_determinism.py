@@ -17,10 +17,10 @@ import pytest
 ray = pytest.importorskip("ray")
 torch = pytest.importorskip("torch")
 
-from orchestrator.graph import expand  # noqa: E402
-from orchestrator.local import run_matrix  # noqa: E402
-from orchestrator.ray_exec import run_matrix_ray  # noqa: E402
-from orchestrator.spec import load_matrix  # noqa: E402
+from orchestrator.executors.ray_executor import run_matrix_ray  # noqa: E402
+from orchestrator.executors.serial import run_matrix  # noqa: E402
+from orchestrator.matrix.graph import expand  # noqa: E402
+from orchestrator.matrix.spec import load_matrix  # noqa: E402
 from orchestrator.store import Store  # noqa: E402
 
 MATRIX = """\
@@ -50,7 +50,7 @@ def _matrix(tmp_path, cpus: int):
 @pytest.fixture(scope="module")
 def ray_session():
     """One local Ray (127.0.0.1, 2 CPUs) for the module: `run_matrix_ray` joins it."""
-    from orchestrator.ray_exec import start_ray
+    from orchestrator.executors.ray_executor import start_ray
 
     ray.shutdown()
     start_ray(num_cpus=2)

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from orchestrator.graph import expand
-from orchestrator.spec import load_matrix
+from orchestrator.matrix.graph import expand
+from orchestrator.matrix.spec import load_matrix
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -87,8 +87,8 @@ def test_training_cells_start_longest_first():
     each task's cells in the matrix's order (the sort is stable)."""
     from pathlib import Path
 
-    from orchestrator.graph import expand_matrix, longest_first
-    from orchestrator.spec import load_matrix
+    from orchestrator.matrix.graph import expand_matrix, longest_first
+    from orchestrator.matrix.spec import load_matrix
 
     loaded = load_matrix(Path(__file__).parent.parent / "matrices" / "laptop-4task.yaml")
     graph = expand_matrix(loaded, "c0")

@@ -18,8 +18,8 @@ import pytest
 ray = pytest.importorskip("ray")
 psutil = pytest.importorskip("psutil")
 
-from orchestrator.ray_exec import run_matrix_ray  # noqa: E402
-from orchestrator.spec import load_matrix  # noqa: E402
+from orchestrator.executors.ray_executor import run_matrix_ray  # noqa: E402
+from orchestrator.matrix.spec import load_matrix  # noqa: E402
 from orchestrator.store import Store  # noqa: E402
 
 EPISODES = 4

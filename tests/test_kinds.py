@@ -13,9 +13,9 @@ import pytest
 import torch
 
 from intact.kinds import CheckpointKind, KindContext, KindJob, register, unregister
-from orchestrator.graph import expand_matrix
-from orchestrator.local import run_matrix
-from orchestrator.spec import MatrixError, load_matrix
+from orchestrator.executors.serial import run_matrix
+from orchestrator.matrix.graph import expand_matrix
+from orchestrator.matrix.spec import MatrixError, load_matrix
 from orchestrator.store import Store
 
 
@@ -140,7 +140,7 @@ def test_ray_runs_a_registered_kind_from_every_checkpoint(tmp_path, toy, monkeyp
     import ray
     import ray.cloudpickle
 
-    from orchestrator.ray_exec import run_matrix_ray
+    from orchestrator.executors.ray_executor import run_matrix_ray
 
     monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the toy lives here

@@ -6,8 +6,8 @@ from __future__ import annotations
 import pytest
 
 from intact.presets import PRESETS
-from orchestrator.local import run_matrix
-from orchestrator.spec import load_matrix
+from orchestrator.executors.serial import run_matrix
+from orchestrator.matrix.spec import load_matrix
 from orchestrator.store import Store
 from results.table import success_table
 
@@ -195,7 +195,7 @@ def test_a_cell_no_evaluation_reads_trains_to_its_last_epoch_once(
     """The matrix declares the LeWM cell although every evaluation of it is excepted: it
     is trained (to its last epoch), then done, and a re-run neither trains it again nor
     shows it as still to run."""
-    from orchestrator.graph import expand_matrix
+    from orchestrator.matrix.graph import expand_matrix
 
     monkeypatch.setitem(PRESETS, "toy", toy_preset)
     path = tmp_path / "toy.yaml"

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.graph import expand, expand_matrix
-from orchestrator.spec import load_matrix
+from orchestrator.matrix.graph import expand, expand_matrix
+from orchestrator.matrix.spec import load_matrix
 
 MATRICES = Path(__file__).resolve().parent.parent / "matrices"
 

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.graph import expand
-from orchestrator.spec import MatrixError, load_matrix
+from orchestrator.matrix.graph import expand
+from orchestrator.matrix.spec import MatrixError, load_matrix
 
 BODY = """\
 name: lang
@@ -48,7 +48,7 @@ def test_a_float_range_reads_back_as_written(tmp_path):
     text = BODY.format(seeds="[0]").replace(
         "  axes:", "  variants: {v: {base: lewm, sigreg_weight: 0.5}}\n  axes:"
     )
-    from orchestrator.spec import _range_items
+    from orchestrator.matrix.spec import _range_items
 
     assert _range_items([0.01, 0.05, 0.01], "f", 1, "k") == [0.01, 0.02, 0.03, 0.04]
     assert load_matrix(write(tmp_path, "m.yaml", text)).spec.train.variants["v"]
@@ -153,7 +153,7 @@ def test_bad_zips(tmp_path, zip_, fragment):
 
 
 def test_blocks_are_sub_matrices_sharing_the_file_and_their_jobs_are_a_union(tmp_path):
-    from orchestrator.graph import expand_matrix
+    from orchestrator.matrix.graph import expand_matrix
 
     text = BODY.format(seeds="[0]") + (
         "blocks:\n"

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.graph import dataset_inputs, expand
-from orchestrator.local import run_matrix
-from orchestrator.spec import MatrixError, load_matrix
+from orchestrator.executors.serial import run_matrix
+from orchestrator.matrix.graph import dataset_inputs, expand
+from orchestrator.matrix.spec import MatrixError, load_matrix
 from orchestrator.store import Store
 
 MULTI = """\

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from intact.planners import InferenceIdentityError, make_planner
-from orchestrator.graph import expand
-from orchestrator.spec import MatrixError, load_matrix
+from orchestrator.matrix.graph import expand
+from orchestrator.matrix.spec import MatrixError, load_matrix
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "matrices" / "planner-matrix.yaml"

@@ -128,7 +128,7 @@ def test_every_science_module_belongs_to_a_job_kind():
 
 
 def test_graph_ids_use_the_kinds_identity():
-    from orchestrator.graph import job_id
+    from orchestrator.matrix.graph import job_id
 
     code = P.CodeIdentity("all", {"dataset/a": "d1", "train": "t1", "evaluate/a": "e1"})
     other = P.CodeIdentity("all2", {"dataset/a": "d1", "train": "t1", "evaluate/a": "e2"})

@@ -9,8 +9,8 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from orchestrator.ray_exec import run_matrix_ray  # noqa: E402
-from orchestrator.spec import load_matrix  # noqa: E402
+from orchestrator.executors.ray_executor import run_matrix_ray  # noqa: E402
+from orchestrator.matrix.spec import load_matrix  # noqa: E402
 from orchestrator.store import Store  # noqa: E402
 
 MATRIX = """\
@@ -124,7 +124,7 @@ def test_gpu_jobs_land_on_gpu_nodes_and_never_fall_back_to_the_cpu(toy, tmp_path
     from ray.cluster_utils import Cluster
 
     from orchestrator.devices import held_device
-    from orchestrator.graph import expand_matrix
+    from orchestrator.matrix.graph import expand_matrix
 
     _, store = toy
     gpu_matrix = tmp_path / "gpu.yaml"
@@ -180,7 +180,8 @@ def test_a_local_run_never_attaches_to_another_cluster_on_the_machine():
         head_node_args={"num_cpus": 1, "node_ip_address": "127.0.0.1", "include_dashboard": False},
     )
     code = (
-        "import ray\nfrom orchestrator.ray_exec import start_ray\nstart_ray(num_cpus=1)\n"
+        "import ray\nfrom orchestrator.executors.ray_executor import start_ray\n"
+        "start_ray(num_cpus=1)\n"
         "print(ray.get_runtime_context().gcs_address)\nray.shutdown()\n"
     )
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}

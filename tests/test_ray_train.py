@@ -12,9 +12,9 @@ import ray
 import ray.train.torch  # noqa: F401  (a dependency: its absence fails, never skips)
 
 from intact.builtin_kinds import TRAIN
-from orchestrator.graph import dataset_inputs, expand_matrix
-from orchestrator.ray_exec import run_matrix_ray
-from orchestrator.spec import load_matrix
+from orchestrator.executors.ray_executor import run_matrix_ray
+from orchestrator.matrix.graph import dataset_inputs, expand_matrix
+from orchestrator.matrix.spec import load_matrix
 from orchestrator.store import Store
 
 MATRIX = """\

@@ -52,7 +52,7 @@ def test_the_walk_sees_lazy_imports(tmp_path):
     module = tmp_path / "m.py"
     module.write_text(
         "from intact.contract import RECORDS_DIR\n"
-        "def f():\n    from orchestrator.graph import expand\n    import results\n"
+        "def f():\n    from orchestrator.matrix.graph import expand\n    import results\n"
     )
     assert imported_packages(module) == {("orchestrator", 3), ("results", 4)}
 

@@ -15,11 +15,11 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from intact.presets import PRESETS
-from orchestrator.graph import expand_matrix
-from orchestrator.local import run_matrix
-from orchestrator.spec import LoadedMatrix, load_matrix
-from orchestrator.staging import ATTEMPTS_DIR, COMMIT_FILE, read_commit
+from orchestrator.executors.serial import run_matrix
+from orchestrator.matrix.graph import expand_matrix
+from orchestrator.matrix.spec import LoadedMatrix, load_matrix
 from orchestrator.store import DAMAGED_DIR, Store
+from orchestrator.store.staging import ATTEMPTS_DIR, COMMIT_FILE, read_commit
 
 MATRIX = """\
 name: toy-s3
@@ -283,7 +283,7 @@ def test_a_two_node_ray_cluster_on_a_bucket_writes_what_a_local_store_holds(
     ray = pytest.importorskip("ray")
     from ray.cluster_utils import Cluster
 
-    from orchestrator.ray_exec import run_matrix_ray
+    from orchestrator.executors.ray_executor import run_matrix_ray
 
     fs, bucket = aws
     monkeypatch.delenv("AWS_ENDPOINT_URL")

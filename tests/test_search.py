@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from orchestrator.local import run_matrix
+from orchestrator.executors.serial import run_matrix
+from orchestrator.matrix.spec import MatrixError, load_matrix
 from orchestrator.search import open_study, run_search
-from orchestrator.spec import MatrixError, load_matrix
 from orchestrator.store import Store
 
 MATRIX = """\
@@ -155,7 +155,7 @@ def test_a_killed_driver_resumes_its_study_without_rerunning_finished_trials(tmp
 
 def test_a_pruner_stops_a_trial_on_its_first_epoch(tmp_path):
     ray = pytest.importorskip("ray")
-    from orchestrator.ray_exec import run_matrix_ray
+    from orchestrator.executors.ray_executor import run_matrix_ray
 
     search = """\
   space:

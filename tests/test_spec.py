@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.spec import MatrixError, keep, load_matrix
+from orchestrator.matrix.spec import MatrixError, keep, load_matrix
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import pyarrow.fs as pafs
 import pytest
 
-from orchestrator.staging import (
+from orchestrator.store.staging import (
     ATTEMPTS_DIR,
     COMMIT_FILE,
     Cache,

@@ -17,8 +17,9 @@ from typer.testing import CliRunner
 import results
 from cli.main import app
 from intact.contract import RECORD_FIELDS
-from orchestrator import compact as compaction
-from orchestrator.records import (
+from orchestrator.store import Store
+from orchestrator.store import compact as compaction
+from orchestrator.store.records import (
     PARTS_DIR,
     PARTS_MANIFEST,
     SCHEMA_KEY,
@@ -27,7 +28,6 @@ from orchestrator.records import (
     planner_struct,
     records_schema,
 )
-from orchestrator.store import Store
 
 runner = CliRunner()
 
@@ -331,7 +331,7 @@ def test_done_evals_is_warm_after_compaction(tmp_path, monkeypatch):
     for p in parts:
         os.utime(store.parts_dir() / p.path, ns=(old, old))
     assert Store(tmp_path).done_evals() == set(ids)  # cold: hashes, fills the index
-    import orchestrator.store as store_module
+    import orchestrator.store.store as store_module
 
     def no_hashing(path):
         raise AssertionError(f"hashed {path} again")
@@ -517,8 +517,8 @@ def test_a_file_that_does_not_fit_the_schema_stops_compaction_before_the_commit(
 
 def test_the_executors_record_the_matrix_name_and_a_hash_of_its_spec(tmp_path):
     from orchestrator.commands import open_matrix
-    from orchestrator.local import records_meta
-    from orchestrator.records import matrix_identity
+    from orchestrator.executors.serial import records_meta
+    from orchestrator.store.records import matrix_identity
 
     a = open_matrix(matrix_file(tmp_path, "a", 0, tmp_path / "s"), None)
     slot = a.graph.evals[0]

@@ -108,7 +108,7 @@ def test_a_failed_write_leaves_no_temporary_and_no_record(tmp_path, monkeypatch)
 
 
 def test_a_full_disk_does_not_crash_the_ledger(tmp_path, monkeypatch, capsys):
-    import orchestrator.store as S
+    import orchestrator.store.store as S
 
     store = Store(tmp_path)
 

@@ -10,13 +10,13 @@ Layout under the root:
     ledger/<job-id>.json          failures (with traceback) and attempt counts
     damaged/...                   artefacts that failed their hash, moved aside
 
-A store on object storage (`s3://bucket/prefix`, see `orchestrator.objstore`) has no shared
-disk: datasets and checkpoints are published there by `orchestrator.staging` (files under
+A store on object storage (`s3://bucket/prefix`, see `orchestrator.store.objstore`) has no shared
+disk: datasets and checkpoints are published there by `orchestrator.store.staging` (files under
 `<dir>/attempts/<uuid>/`, visible once `<dir>/COMMIT.json` names them), as
 `datasets/<id>/` and `checkpoints/<train-id>/epoch_<N>/` (the checkpoint, its sidecar, its
 training state and the metrics so far), and read by workers through a node-local cache
-(`orchestrator.remote`). There a dataset or a checkpoint is done when its commit exists and
-names its files; a checkpoint's hash is the committed one.
+(`orchestrator.executors.remote`). There a dataset or a checkpoint is done when its commit
+exists and names its files; a checkpoint's hash is the committed one.
 
 Completion is decided by what the store holds, never by a controller's memory: an
 evaluation is done when its Parquet file exists under its id and hashes to its sidecar, and
@@ -65,7 +65,7 @@ from intact.contract import (
     checkpoint_name,
 )
 from intact.data.manifest import sha256_file, write_text_atomic
-from orchestrator.objstore import (
+from orchestrator.store.objstore import (
     Destination,
     Published,
     StoreURIError,
@@ -74,14 +74,14 @@ from orchestrator.objstore import (
     lock_path,
     open_filesystem,
 )
-from orchestrator.records import (
+from orchestrator.store.records import (
     PARTS_DIR,
     PARTS_MANIFEST,
     SCHEMA_VERSION,
     conform,
     records_table,
 )
-from orchestrator.staging import ATTEMPTS_DIR, COMMIT_FILE, read_commit
+from orchestrator.store.staging import ATTEMPTS_DIR, COMMIT_FILE, read_commit
 
 
 @dataclass(frozen=True)
@@ -225,7 +225,7 @@ class Store:
 
     def out_dir(self, kind: str, job_id: str) -> str | Destination:
         """Where a job writes its artefacts: its folder (created) on a local store, a
-        `Destination` to publish to on a remote one (`orchestrator.remote` does)."""
+        `Destination` to publish to on a remote one (`orchestrator.executors.remote` does)."""
         if self.local:
             return str(self.local_dir(kind, job_id))
         return Destination(self.root, f"{kind}/{job_id}")
@@ -557,7 +557,7 @@ class Store:
         self, eval_id: str, records: list[dict[str, Any]], meta: dict[str, Any]
     ) -> str:
         """Write all rows of one evaluation atomically, in the declared schema
-        (`orchestrator.records`); the job id, and the `matrix` and `matrix_hash` of `meta`
+        (`orchestrator.store.records`); the job id, and the `matrix` and `matrix_hash` of `meta`
         when given, travel in every row and in the file's metadata. Writing the same id
         twice keeps exactly one file."""
         if not records:

@@ -8,9 +8,9 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
-from orchestrator.graph import EvalSlot, Job, JobGraph
-from orchestrator.local import CheckpointLookup
-from orchestrator.spec import LoadedMatrix, _dotted, _file_of, _line_of
+from orchestrator.executors.serial import CheckpointLookup
+from orchestrator.matrix.graph import EvalSlot, Job, JobGraph
+from orchestrator.matrix.spec import LoadedMatrix, _dotted, _file_of, _line_of
 from orchestrator.store import Store
 
 SHOWN = 20  # jobs printed at most; the rest are counted

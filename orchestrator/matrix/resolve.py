@@ -24,7 +24,7 @@ from intact.builtin_kinds import (
     Training,
 )
 from intact.kinds import COMMON_KEYS, KindContext, by_key, each_once
-from orchestrator.spec import (
+from orchestrator.matrix.spec import (
     AXES,
     Lines,
     MatrixError,

@@ -47,8 +47,15 @@ from intact.contract import (
 )
 from intact.data.manifest import sha256_file
 from orchestrator.monitor import MetricsTail, step_fraction
-from orchestrator.objstore import Destination, Published, epoch_dir, open_filesystem
-from orchestrator.staging import ATTEMPTS_DIR, Cache, Commit, StagingError, publish, read_commit
+from orchestrator.store.objstore import Destination, Published, epoch_dir, open_filesystem
+from orchestrator.store.staging import (
+    ATTEMPTS_DIR,
+    Cache,
+    Commit,
+    StagingError,
+    publish,
+    read_commit,
+)
 
 if TYPE_CHECKING:
     from orchestrator.store import Store
@@ -179,7 +186,7 @@ def train_job(
 ) -> Any:
     """The training kind's `run`; on a remote store: resumed from the bucket, trained in a
     node-local folder, every epoch published as soon as its checkpoint exists. `ranks`: one
-    rank of a task-per-rank group (`orchestrator.train_group`); a rank other than 0 starts
+    rank of a task-per-rank group (`orchestrator.executors.train_group`); a rank other than 0 starts
     from rank 0's state and writes nothing, so on a bucket it fetches and publishes nothing."""
     extra = {} if ranks is None else {"ranks": ranks}
     if not isinstance(out_dir, Destination):

@@ -11,7 +11,7 @@ unreachable endpoint for many seconds, so both are set here: a short connect tim
 
 A path in a store on object storage means nothing to another machine, so the driver hands
 workers a `Destination` (where a job publishes) or a `Published` artefact (what a job
-reads: the store's URI, the artefact's folder and its commit); `orchestrator.remote` turns
+reads: the store's URI, the artefact's folder and its commit); `orchestrator.executors.remote` turns
 them into node-local files. Both pickle (Ray sends them to workers)."""
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from urllib.parse import parse_qsl, urlsplit
 
 import pyarrow.fs as pafs
 
-from orchestrator.staging import ATTEMPTS_DIR, Commit
+from orchestrator.store.staging import ATTEMPTS_DIR, Commit
 
 # query options of an s3:// root -> how each is parsed
 S3_OPTIONS: dict[str, type] = {

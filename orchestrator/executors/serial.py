@@ -18,9 +18,9 @@ from typing import Any
 from intact.builtin_kinds import EVALUATE, TRAIN
 from intact.contract import CHECKPOINTS_DIR, DATASETS_DIR
 from intact.kinds import CHECKPOINT_KINDS
-from orchestrator import remote
 from orchestrator.devices import usable_device
-from orchestrator.graph import (
+from orchestrator.executors import remote
+from orchestrator.matrix.graph import (
     EvalSlot,
     Job,
     JobGraph,
@@ -29,12 +29,12 @@ from orchestrator.graph import (
     expand_matrix,
     torch_threads,
 )
+from orchestrator.matrix.resolve import ResolvedMatrix
+from orchestrator.matrix.spec import LoadedMatrix, MatrixSpec
 from orchestrator.monitor import RunProgress
-from orchestrator.objstore import Published
-from orchestrator.records import matrix_identity
-from orchestrator.resolve import ResolvedMatrix
-from orchestrator.spec import LoadedMatrix, MatrixSpec
 from orchestrator.store import Store, holding_lock
+from orchestrator.store.objstore import Published
+from orchestrator.store.records import matrix_identity
 from orchestrator.tracking import Tracker
 
 Log = Callable[[str], None]
@@ -92,7 +92,7 @@ def train_kwargs(train: Job, ds_dir: DatasetDirs, store: Store) -> dict[str, Any
     """`intact.builtin_kinds.TrainKind.run` arguments: the job's config (the resolved
     model, schedule and objective its id hashes) and its inputs; `ds_dir` maps dataset job
     ids to their directories (on a remote store: their references, and `out_dir` is a
-    `Destination`; `orchestrator.remote.train_job` makes them local). The torch thread
+    `Destination`; `orchestrator.executors.remote.train_job` makes them local). The torch thread
     count comes from the config (its id), never from the process or executor it runs in:
     it changes the bytes."""
     return {
@@ -171,7 +171,7 @@ def slot_name(slot: KindSlot) -> str:
 
 def records_meta(slot: EvalSlot | KindSlot, job: Job, matrix: dict[str, str]) -> dict[str, Any]:
     """What an evaluation's Parquet file records about the job that wrote it; `matrix` is
-    `orchestrator.records.matrix_identity` of the matrix run (its name and spec hash)."""
+    `orchestrator.store.records.matrix_identity` of the matrix run (its name and spec hash)."""
     return {"train_job": slot.train_id, "config": slot.config, **job.inputs, **matrix}
 
 
@@ -318,7 +318,7 @@ def run_matrix(
         def fit(kw: dict[str, Any] = kw, cb: Any = on_metrics, tr: Job = tr) -> None:
             device = usable_device(tr.resources.gpus)
             if TRAIN.workers(tr.config) > 1:  # a group of local processes (gloo on loopback)
-                from orchestrator.train_group import local_train_group
+                from orchestrator.executors.train_group import local_train_group
 
                 local_train_group(kw, workers=TRAIN.workers(tr.config), device=device)
             else:

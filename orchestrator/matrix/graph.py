@@ -20,8 +20,8 @@ from intact.builtin_kinds import DATASET, EVALUATE, TRAIN
 from intact.kinds import CHECKPOINT_KINDS
 from intact.provenance import CodeIdentity, kind_identity, modules_identity
 from orchestrator.devices import held_device
-from orchestrator.resolve import ResolvedMatrix, resolve
-from orchestrator.spec import LoadedMatrix, MatrixSpec, Resources, keep
+from orchestrator.matrix.resolve import ResolvedMatrix, resolve
+from orchestrator.matrix.spec import LoadedMatrix, MatrixSpec, Resources, keep
 
 
 def canonical_json(obj: Any) -> str:

@@ -15,7 +15,7 @@ import tempfile
 from typing import Any
 
 from intact.builtin_kinds import TRAIN
-from orchestrator import remote
+from orchestrator.executors import remote
 
 
 def run_rank(rank: int, world: int, kw: dict[str, Any], device: str) -> None:

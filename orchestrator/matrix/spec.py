@@ -4,7 +4,7 @@ A matrix names axes (tasks, training seeds, objectives, planners with their para
 evaluation seeds, protocols, epochs) and `except` / `only` rules that drop combinations.
 Every error names the file, the line, the key, what was wrong and what is allowed, and is
 raised before anything is written. Names are looked up in the science room's registries
-once, by `orchestrator.resolve`; no string from a matrix is ever evaluated.
+once, by `orchestrator.matrix.resolve`; no string from a matrix is ever evaluated.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 if TYPE_CHECKING:
-    from orchestrator.resolve import ResolvedMatrix
+    from orchestrator.matrix.resolve import ResolvedMatrix
 
 Scalar = int | float | str | bool | None
 
@@ -248,7 +248,7 @@ class MatrixSpec(_Model):
 @dataclass(frozen=True)
 class LoadedMatrix:
     """A validated matrix: its schema, where it came from, and its names resolved once
-    (`orchestrator.resolve.ResolvedMatrix`)."""
+    (`orchestrator.matrix.resolve.ResolvedMatrix`)."""
 
     spec: MatrixSpec
     path: Path
@@ -645,7 +645,7 @@ def document(path: str | Path) -> dict[str, Any]:
 
 def load_matrix(path: str | Path) -> LoadedMatrix:
     """Parse and validate; raises MatrixError (never a traceback) listing every problem."""
-    from orchestrator.resolve import resolve
+    from orchestrator.matrix.resolve import resolve
 
     p = Path(path)
     file = str(p)

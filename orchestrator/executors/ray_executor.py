@@ -1,4 +1,5 @@
-"""The Ray executor: the same store-decided semantics as `orchestrator.local`, fanned out.
+"""The Ray executor: the same store-decided semantics as the serial executor
+(`orchestrator.executors.serial`), fanned out.
 
 Training cells run as Ray actors (restarted by Ray if their process dies), evaluation jobs
 as coarse Ray tasks submitted as soon as their training cell's checkpoints are in the store
@@ -6,7 +7,7 @@ as coarse Ray tasks submitted as soon as their training cell's checkpoints are i
 only: it is recorded in the ledger with its traceback and the rest of the matrix goes on.
 The driver resolves names to configs; workers receive resolved objects, never names to
 look up, and set torch's threads to the CPUs their job holds (a training job: to the count
-its config names, which `orchestrator.local` uses too, so both write the same bytes).
+its config names, which `orchestrator.executors.serial` uses too, so both write the same bytes).
 """
 
 from __future__ import annotations
@@ -29,19 +30,9 @@ import ray  # noqa: E402
 from intact.builtin_kinds import EVALUATE, TRAIN  # noqa: E402
 from intact.contract import DATASETS_DIR  # noqa: E402
 from intact.kinds import CHECKPOINT_KINDS  # noqa: E402
-from orchestrator import remote  # noqa: E402
 from orchestrator.devices import usable_device  # noqa: E402
-from orchestrator.graph import (  # noqa: E402
-    EvalSlot,
-    Job,
-    JobGraph,
-    KindSlot,
-    dataset_inputs,
-    expand_matrix,
-    longest_first,
-    torch_threads,
-)
-from orchestrator.local import (  # noqa: E402
+from orchestrator.executors import remote  # noqa: E402
+from orchestrator.executors.serial import (  # noqa: E402
     RunReport,
     dataset_kwargs,
     eval_dataset_dir,
@@ -59,11 +50,21 @@ from orchestrator.local import (  # noqa: E402
     train_params,
     train_tags,
 )
+from orchestrator.matrix.graph import (  # noqa: E402
+    EvalSlot,
+    Job,
+    JobGraph,
+    KindSlot,
+    dataset_inputs,
+    expand_matrix,
+    longest_first,
+    torch_threads,
+)
+from orchestrator.matrix.spec import LoadedMatrix  # noqa: E402
 from orchestrator.monitor import RunProgress  # noqa: E402
-from orchestrator.objstore import Destination  # noqa: E402
-from orchestrator.records import matrix_identity  # noqa: E402
-from orchestrator.spec import LoadedMatrix  # noqa: E402
 from orchestrator.store import Store, holding_lock  # noqa: E402
+from orchestrator.store.objstore import Destination  # noqa: E402
+from orchestrator.store.records import matrix_identity  # noqa: E402
 from orchestrator.tracking import Tracker  # noqa: E402
 
 Log = Callable[[str], None]
@@ -164,11 +165,11 @@ class TrainActor:
 @ray.remote(num_cpus=0)
 class GroupTrainActor:
     """The driver's handle on a cell that spans workers: it holds no CPU of its own and runs
-    Ray Train's `TorchTrainer` over the cell's workers (`orchestrator.train_group`), which
+    Ray Train's `TorchTrainer` over the cell's workers (`orchestrator.executors.train_group`), which
     restarts the group from the last epoch when a worker dies."""
 
     def train(self, job_id: str, workers: int, cpus: float, gpus: float, **kw: Any) -> list:
-        from orchestrator.train_group import ray_train_group
+        from orchestrator.executors.train_group import ray_train_group
 
         ray_train_group(kw, job_id=job_id, workers=workers, cpus=cpus, gpus=gpus,
                         restarts=TRAIN_RESTARTS)  # fmt: skip

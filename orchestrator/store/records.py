@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any, Literal
 import pyarrow as pa
 
 if TYPE_CHECKING:
-    from orchestrator.spec import LoadedMatrix
+    from orchestrator.matrix.spec import LoadedMatrix
 
 SCHEMA_VERSION = "records/2"
 SCHEMA_KEY = "intact.schema"  # file metadata: which schema the file was written in

@@ -31,8 +31,8 @@ import pyarrow.parquet as pq
 
 from intact.contract import CHECKPOINTS_DIR, DATASETS_DIR, LEDGER_DIR, SHA256_SUFFIX
 from intact.data.manifest import write_text_atomic
-from orchestrator.records import PARTS_MANIFEST, RecordsError, conform
 from orchestrator.store import DAMAGED_DIR, Part, Store, StoreError
+from orchestrator.store.records import PARTS_MANIFEST, RecordsError, conform
 
 PARTITIONS = ("task", "objective")
 

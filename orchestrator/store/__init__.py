@@ -1,0 +1,28 @@
+"""The store room: where a matrix's artefacts live and how they are known to be done.
+
+It owns the layout of a store (a directory or an object-storage URI), the commit protocol
+that makes an artefact visible only once it is whole, the index of what is done, the driver's
+lock, the records' Arrow schema and compaction. `objstore` is the one place that decides
+whether a store is a local directory or a bucket. It may import the science room's store
+contract (`intact.contract`, `intact.data.manifest`'s file helpers) and nothing else of the
+orchestrator but its own modules: the matrix language and the executors sit above it."""
+
+from orchestrator.store.store import (
+    DAMAGED_DIR,
+    VERIFIED_FILE,
+    Failure,
+    Part,
+    Store,
+    StoreError,
+    holding_lock,
+)
+
+__all__ = [
+    "DAMAGED_DIR",
+    "VERIFIED_FILE",
+    "Failure",
+    "Part",
+    "Store",
+    "StoreError",
+    "holding_lock",
+]
