@@ -62,6 +62,7 @@ KIND_ORDER: tuple[str, ...] = tuple(KIND_ENTRIES)
 INTERFACE_MODULES: tuple[str, ...] = (
     "commands.py",
     "contract.py",
+    "axes.py",
     "costs.py",
     "provenance.py",
     "presets.py",

@@ -18,8 +18,9 @@ FORBIDDEN = {
     "results": {"intact", "orchestrator", "cli"},
     "orchestrator": {"results", "cli"},
 }
-# modules any room may import: the contract of the store, which imports nothing itself
-SHARED = {"intact.contract"}
+# modules any room may import: the contract of the store and the axis table, which import
+# nothing but the standard library
+SHARED = {"intact.contract", "intact.axes"}
 
 
 def imported_packages(path: Path) -> set[tuple[str, int]]:
@@ -59,3 +60,8 @@ def test_the_walk_sees_lazy_imports(tmp_path):
 
 def test_the_contract_imports_nothing():
     assert imported_packages(ROOT / "intact" / "contract.py") == {("__future__", 7)}
+
+
+def test_the_axis_table_imports_only_the_standard_library():
+    found = {pkg for pkg, _ in imported_packages(ROOT / "intact" / "axes.py")}
+    assert found <= {"__future__", "collections", "dataclasses", "typing"}
