@@ -30,6 +30,8 @@ import tempfile
 from collections import defaultdict
 from pathlib import Path
 
+from intact.provenance import imported_modules
+
 ROOMS = ("intact", "orchestrator", "results", "cli", "benchmarks")
 
 
@@ -72,38 +74,6 @@ def _module_name(root: Path, path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def _is_type_checking(test: ast.expr) -> bool:
-    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
-        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
-    )
-
-
-def _imports(tree: ast.AST, module: str, is_pkg: bool) -> set[str]:
-    package = module if is_pkg else module.rpartition(".")[0]
-    found: set[str] = set()
-
-    def visit(node: ast.AST) -> None:
-        if isinstance(node, ast.If) and _is_type_checking(node.test):
-            for child in node.orelse:
-                visit(child)
-            return
-        if isinstance(node, ast.Import):
-            found.update(a.name for a in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
-                base = ".".join(anchor + ([node.module] if node.module else []))
-            else:
-                base = node.module or ""
-            found.add(base)
-            found.update(f"{base}.{a.name}" for a in node.names)
-        for child in ast.iter_child_nodes(node):
-            visit(child)
-
-    visit(tree)
-    return found
-
-
 def import_cycles(root: Path) -> dict[str, list[list[str]]]:
     """package -> the strongly connected groups (two modules or more) of its import graph,
     counting only imports between modules of that package (its subpackages' modules are
@@ -113,8 +83,7 @@ def import_cycles(root: Path) -> dict[str, list[list[str]]]:
         modules[_module_name(root, path)] = path
     edges: dict[str, set[str]] = {}
     for name, path in modules.items():
-        tree = ast.parse(path.read_text(encoding="utf-8"))
-        targets = _imports(tree, name, path.name == "__init__.py")
+        targets = imported_modules(path, name)
         # a module imports itself through nothing; a package's __init__ is left out as a
         # target (importing `a.b` runs `a` first, which is not a cycle of the code's making)
         edges[name] = {t for t in targets if t in modules and t != name and not _is_parent(t, name)}
@@ -257,7 +226,8 @@ def trace_matrix(root: Path) -> tuple[list[str], int]:
         if event != "call":
             return
         path = frame.f_code.co_filename
-        if not path.startswith(str(root)) or "/tests/" in path or "/benchmarks/" in path:
+        skip = ("/tests/", "/benchmarks/", "/.venv/", "/site-packages/")
+        if not path.startswith(str(root)) or any(s in path for s in skip):
             return
         if any(id(v) in followed for v in frame.f_locals.values()):
             rel = Path(path).relative_to(root).as_posix()
@@ -299,7 +269,7 @@ def _reachable(obj: object, depth: int = 6) -> set[int]:
             children = list(o)
         elif dataclasses.is_dataclass(o):
             children = [getattr(o, f.name) for f in dataclasses.fields(o)]
-        elif hasattr(o, "model_fields"):
+        elif hasattr(type(o), "model_fields"):
             children = [getattr(o, n) for n in type(o).model_fields]
         else:
             return
@@ -312,7 +282,7 @@ def _reachable(obj: object, depth: int = 6) -> set[int]:
 
 def _load(matrix: Path):  # noqa: ANN202
     try:
-        from orchestrator.matrix.spec import load_matrix
+        from orchestrator.matrix.load import load_matrix
     except ImportError:
         from orchestrator.spec import load_matrix
     return load_matrix(matrix)

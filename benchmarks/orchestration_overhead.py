@@ -80,9 +80,9 @@ def _eval_calls(path: Path, store_root: Path, code: str) -> list[dict[str, Any]]
     """The keyword arguments of every evaluation job of the matrix, as the executors build
     them (its checkpoint and dataset exist)."""
     from intact.contract import DATASETS_DIR
-    from orchestrator.executors.serial import eval_dataset_dir
+    from orchestrator.executors.base import eval_dataset_dir
     from orchestrator.matrix.graph import expand_matrix
-    from orchestrator.matrix.spec import load_matrix
+    from orchestrator.matrix.load import load_matrix
     from orchestrator.store import Store
 
     loaded = load_matrix(path)
@@ -124,7 +124,7 @@ def main() -> None:
     from intact.jobs import evaluate_job
     from intact.provenance import code_identity
     from orchestrator.executors.ray_executor import run_matrix_ray, start_ray
-    from orchestrator.matrix.spec import load_matrix
+    from orchestrator.matrix.load import load_matrix
     from orchestrator.store import Store
     from orchestrator.tracking import Tracker
 

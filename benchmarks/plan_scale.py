@@ -31,7 +31,7 @@ from pathlib import Path
 from intact.provenance import code_identity
 from orchestrator.commands import Opened, _state, estimates
 from orchestrator.matrix.graph import expand_matrix
-from orchestrator.matrix.spec import load_matrix
+from orchestrator.matrix.load import load_matrix
 from orchestrator.store import Store
 
 MATRIX = """\

@@ -55,7 +55,7 @@ class Row:
 
 
 def settings(matrix: Path) -> dict[str, dict[str, Any]]:
-    from orchestrator.matrix.spec import load_matrix
+    from orchestrator.matrix.load import load_matrix
 
     return {**dict(load_matrix(matrix).spec.eval.planners), **EXTRA}
 

@@ -2,8 +2,8 @@
 the one error path; it holds no logic of its own.
 
 - `data` (science only) comes from `intact.commands`;
-- `run`, `plan`, `status` come from `orchestrator.commands`, `store compact` and `store gc`
-  from `orchestrator.store_commands`, `submit` from `orchestrator.submit`;
+- `run`, `plan`, `status`, `search` come from `orchestrator.commands`, `store compact` and
+  `store gc` from `orchestrator.store_commands`, `submit` from `orchestrator.submit`;
 - `results ...` comes from `results.commands`, reading matrices through the orchestrator's
   store (the analysis room never imports the orchestrator).
 
@@ -119,10 +119,12 @@ _matrix_source = matrices.StoreMatrices()
 science.register(app, console)
 matrices.register(
     app,
-    console,
-    after_run=lambda matrix, store: analysis.matrix_table(_matrix_source, matrix, store),
-    after_confirm=lambda matrix, store, names, planner: analysis.confirm_table(
-        _matrix_source, matrix, store, names, planner
+    matrices.Hooks(
+        console,
+        after_run=lambda matrix, store: analysis.matrix_table(_matrix_source, matrix, store),
+        after_confirm=lambda matrix, store, names, planner: analysis.confirm_table(
+            _matrix_source, matrix, store, names, planner
+        ),
     ),
 )
 app.add_typer(analysis.build(_matrix_source), name="results")

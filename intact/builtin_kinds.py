@@ -17,8 +17,8 @@ delegates, and a job's id rests on the run module it delegates to (`intact.jobs.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, fields
+from collections.abc import Callable, Mapping
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -529,20 +529,22 @@ class EvaluateKind:
         self,
         preset: Preset,
         tasks: list[str],
+        values: Mapping[str, list[Any]],
         *,
-        eval_seeds: list[int],
         episodes: int,
-        history: int | None,
-        protocols: list[str],
-        pair_sources: list[str],
         fail: Fail,
     ) -> None:
-        """Evaluation seeds, episodes, history and protocols against the preset and tasks."""
+        """The evaluation axes' values (by axis name, `intact.axes`) and the episode count
+        against the preset and tasks: each value once, evaluation seeds and protocols
+        known, the history within the model's, each task's protocols its own."""
+        import intact.axes as axis_table
         from intact.data.collect import OFFICIAL_EVAL_SEEDS
         from intact.evaluation import EVALUATOR_VERSIONS
         from intact.tasks import TASKS
 
-        each_once(fail, ("eval", "eval_seed"), eval_seeds, {s: s for s in OFFICIAL_EVAL_SEEDS})
+        known = {"eval_seed": {s: s for s in OFFICIAL_EVAL_SEEDS}, "protocol": EVALUATOR_VERSIONS}
+        for name, vals in values.items():
+            each_once(fail, axis_table.axis(name).path, vals, known.get(name))
         pairs = preset.data.pairs_per_seed
         if episodes > pairs:
             fail(
@@ -552,14 +554,15 @@ class EvaluateKind:
                 f"1 to {pairs}",
             )
         most = preset.model.history
-        if history is not None and history > most:
-            fail(
-                ("eval", "history"),
-                f"history {history} exceeds preset {preset.name!r}'s model history {most}",
-                f"1 to {most}",
-            )
-        each_once(fail, ("eval", "protocol"), protocols, EVALUATOR_VERSIONS)
-        each_once(fail, ("eval", "pair_source"), pair_sources, None)
+        histories = values.get("history", [None])
+        for i, history in enumerate(histories):
+            if history is not None and history > most:
+                fail(
+                    ("eval", "history") if len(histories) == 1 else ("eval", "history", i),
+                    f"history {history} exceeds preset {preset.name!r}'s model history {most}",
+                    f"1 to {most}",
+                )
+        protocols = values.get("protocol", [])
         for t in (t for t in tasks if t in TASKS):
             supported = getattr(TASKS[t], "PROTOCOLS", ("official",))
             for i, protocol in enumerate(protocols):
@@ -573,29 +576,24 @@ class EvaluateKind:
     def config(
         self,
         setting: PlannerSetting,
+        values: Mapping[str, Any],
         *,
-        protocol: str,
-        eval_seed: int,
         episodes: int,
-        pair_source: str,
-        history: int | None,
         device: str | None,
         extra: dict[str, Any],
     ) -> dict[str, Any]:
-        """An evaluation's canonical config: defaults stay out (the `all` pair source, the
-        model's own history, the planner class's own parameters, the CPU), so adding an
-        axis value or spelling out a default keeps every id."""
+        """An evaluation's canonical config: the planner setting, the evaluation axes'
+        values by their config keys (`intact.axes`: an axis's default is left out, as are
+        the planner class's own parameters and the CPU), so adding an axis value or
+        spelling out a default keeps every id."""
+        import intact.axes as axis_table
+
         cfg: dict[str, Any] = {
             **extra,
             "planner": setting.cls,
-            "protocol": protocol,
-            "eval_seed": eval_seed,
+            **axis_table.config_entries(values, "evaluate"),
             "episodes": episodes,
         }
-        if pair_source != "all":
-            cfg["pair_source"] = pair_source
-        if history is not None:
-            cfg["history"] = history
         if setting.non_default:
             cfg["planner_params"] = setting.non_default
         if device is not None:
@@ -605,23 +603,11 @@ class EvaluateKind:
         return cfg
 
     def arguments(self, config: dict[str, Any]) -> dict[str, Any]:
-        """`intact.jobs.evaluate.run`'s arguments for a config. A named setting goes as its
-        name plus its class under the entry's `planner` key, so the records carry the
-        setting's name."""
-        from intact.planners import CLASS_KEY
+        """The evaluation settings a config stands for (`intact.evaluation.EvalSettings`),
+        as `intact.jobs.evaluate_job`'s keyword arguments."""
+        from intact.evaluation import EvalSettings
 
-        planner, params = config["planner"], config.get("planner_params")
-        if "setting" in config:
-            planner, params = config["setting"], {CLASS_KEY: config["planner"], **(params or {})}
-        return {
-            "planner": planner,
-            "planner_params": params,
-            "protocol": config["protocol"],
-            "eval_seed": config["eval_seed"],
-            "episodes": config["episodes"],
-            "pair_source": config.get("pair_source", "all"),
-            "history": config.get("history"),
-        }
+        return asdict(EvalSettings.from_config(config))
 
     def run(
         self,
@@ -632,11 +618,12 @@ class EvaluateKind:
         threads: int,
         device: str = "cpu",
     ) -> list[dict[str, Any]]:
+        from intact.evaluation import EvalSettings
         from intact.jobs import evaluate
 
         return evaluate.run(
-            checkpoint=checkpoint, dataset_dir=dataset_dir, threads=threads, device=device,
-            **self.arguments(config),
+            EvalSettings.from_config(config), checkpoint=checkpoint, dataset_dir=dataset_dir,
+            device=device, threads=threads,
         )  # fmt: skip
 
     def summarize(self, records: list[dict[str, Any]]) -> dict[str, float]:

@@ -9,16 +9,20 @@ contract (`intact.contract.RECORD_FIELDS`) that the orchestrator and `results` r
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from intact import axes
 from intact.data.hdf5 import EpisodeDataset
-from intact.data.manifest import load_manifest, pair_set_name, sha256_file
+from intact.data.manifest import Manifest, load_manifest, pair_set_name, sha256_file
+from intact.models.world import WorldModel
 from intact.planners import (
+    CLASS_KEY,
     PlanningContext,
     PlanTrace,
     episode_generator,
@@ -40,7 +44,7 @@ EVALUATOR_VERSIONS: dict[str, str] = {
     "moderate": "clear-moderate/1",
     "strict": "clear-strict/1",
 }
-PAIR_SOURCES: tuple[str, ...] = ("all", "test", "validation")
+PAIR_SOURCES: tuple[str, ...] = tuple(axes.axis("pair_source").allowed or ())
 
 
 def validation_pairs(
@@ -58,59 +62,148 @@ def validation_pairs(
     return [p for p, e in zip(pairs, episode.tolist(), strict=True) if e not in test]
 
 
-def evaluate(
-    *,
-    checkpoint: str | Path,
-    dataset: str | Path,
-    manifest: str | Path,
-    planner: str,
-    planner_params: dict[str, Any] | None = None,
-    protocol: str = "official",
-    eval_seed: int = 0,
-    episodes: int | None = None,
-    pair_source: str = "all",
-    history: int | None = None,
-    device: str = "cpu",
-    threads: int | None = None,
-    progress: Callable[[int, int], None] | None = None,
-) -> list[dict[str, Any]]:
-    """Runs the manifest's pairs of `protocol` for `eval_seed` and returns one record each.
+@dataclass(frozen=True)
+class EvalSettings:
+    """What one evaluation job varies, as one value: the planner setting, the protocol, the
+    evaluation seed, how many of its pairs, which pairs and the planning history.
 
     `planner` and `planner_params` are a planner setting (see `intact.planners`): the
     records' `planner` is the setting's name and `planner_class` the class it names.
     `pair_source` "test" takes the pairs drawn from test episodes only (the paper's
     episode-disjoint evaluation) instead of from all episodes; "validation" those of all
-    episodes that start outside the test episodes (`validation_pairs`). `history` is how many real
-    past latents (the current one included) planning conditions on, 1 to the model's
+    episodes that start outside the test episodes (`validation_pairs`). `history` is how many
+    real past latents (the current one included) planning conditions on, 1 to the model's
     history; None takes the model's (3 for every preset: the Forward Predictor is trained on
     3-latent contexts). The official LeWM evaluation uses 1. Every record carries it.
+
+    A new evaluation axis is its declaration in `intact.axes` (with its config key) and a
+    field here of the same name: `from_config` reads every axis of the evaluate kind."""
+
+    planner: str
+    planner_params: dict[str, Any] | None = None
+    protocol: str = "official"
+    eval_seed: int = 0
+    episodes: int | None = None
+    pair_source: str = "all"
+    history: int | None = None
+
+    @classmethod
+    def from_config(cls, config: Mapping[str, Any]) -> EvalSettings:
+        """The settings a job's canonical config stands for (an omitted axis key is the
+        axis's default). A named setting goes as its name plus its class under the entry's
+        `planner` key, so the records carry the setting's name."""
+        planner, params = config["planner"], config.get("planner_params")
+        if "setting" in config:
+            planner, params = config["setting"], {CLASS_KEY: config["planner"], **(params or {})}
+        return cls(
+            planner=planner,
+            planner_params=params,
+            episodes=config["episodes"],
+            **axes.from_config(config, "evaluate"),
+        )
+
+    def check(self) -> None:
+        """Refuses a protocol or pair source that no evaluator knows."""
+        if self.protocol not in EVALUATOR_VERSIONS:
+            raise ValueError(
+                f"unknown protocol {self.protocol!r}; allowed: {sorted(EVALUATOR_VERSIONS)}"
+            )
+        if self.pair_source not in PAIR_SOURCES:
+            raise ValueError(
+                f"unknown pair source {self.pair_source!r}; allowed: {list(PAIR_SOURCES)}"
+            )
+
+
+def evaluate(
+    settings: EvalSettings,
+    *,
+    checkpoint: str | Path,
+    dataset: str | Path,
+    manifest: str | Path,
+    device: str = "cpu",
+    threads: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Runs the manifest's pairs of `settings.protocol` for `settings.eval_seed` and returns
+    one record each (see `EvalSettings` for what each setting means).
 
     Every episode's planner trace must match the planner's declared budget per solve times
     its planner calls; a mismatch raises InferenceIdentityError before any record exists."""
     if threads:
         torch.set_num_threads(threads)
-    if protocol not in EVALUATOR_VERSIONS:
-        raise ValueError(f"unknown protocol {protocol!r}; allowed: {sorted(EVALUATOR_VERSIONS)}")
-    if pair_source not in PAIR_SOURCES:
-        raise ValueError(f"unknown pair source {pair_source!r}; allowed: {list(PAIR_SOURCES)}")
+    settings.check()
     ckpt_path, manifest_path = Path(checkpoint), Path(manifest)
     man = load_manifest(manifest_path)
-    stored = "all" if pair_source == "validation" else pair_source
+    pairs, budget = _pairs(settings, man, dataset, manifest_path)
+    model, meta, hist = _load_model(ckpt_path, device, man.task, settings.history)
+    plan_obj = make_planner(settings.planner, **(settings.planner_params or {}))
+    planner_class, _ = resolve_setting(settings.planner, settings.planner_params)
+    env_cls = TASKS[man.task]
+    hold = int(getattr(env_cls, "HOLDS", {}).get(settings.protocol, 1))
+    run = _start_episodes(
+        model, env_cls, settings, pairs, EpisodeDataset(dataset)["state"], hold, plan_obj.seed,
+        device,
+    )  # fmt: skip
+    _lockstep(run, model, plan_obj, hist, budget, hold, device, progress)
+    for t in run.traces:
+        plan_obj.check_trace(t)
+    common = {
+        "task": man.task,
+        "objective": meta["objective"]["name"],
+        # the cell's weights and intent kind: an overridden cell keeps its name
+        "objective_config": json.dumps(meta["objective"], sort_keys=True),
+        "train_seed": int(meta["seed"]),
+        "epoch": int(meta["epoch"]),
+        "planner": settings.planner,
+        "planner_class": planner_class,
+        "planner_params": json.dumps(plan_obj.params(), sort_keys=True),
+        "protocol": settings.protocol,
+        "evaluator_version": EVALUATOR_VERSIONS[settings.protocol],
+        "pair_source": settings.pair_source,
+        "history": hist,
+        "hold": hold,
+        "eval_seed": int(settings.eval_seed),
+        "budget": budget,
+        "checkpoint_sha256": sha256_file(ckpt_path),
+        "dataset_sha256": man.dataset_sha256,
+        "manifest_sha256": sha256_file(manifest_path),
+        "code_version": code_version(),
+        "preset": meta.get("preset", ""),
+        "device": device,
+        "torch_version": torch.__version__,
+        "train_code_version": meta.get("code_version", ""),
+    }
+    return _records(common, pairs, run)
+
+
+def _pairs(
+    settings: EvalSettings, man: Manifest, dataset: str | Path, manifest_path: Path
+) -> tuple[list[tuple[int, int]], int]:
+    """The (start, goal) rows the job runs, in manifest order, and their step budget."""
+    stored = "all" if settings.pair_source == "validation" else settings.pair_source
     try:
-        pairs = [(int(s), int(g)) for s, g in man.pairs(protocol, int(eval_seed), stored)]
+        pairs = [
+            (int(s), int(g))
+            for s, g in man.pairs(settings.protocol, int(settings.eval_seed), stored)
+        ]
     except KeyError as exc:
         raise ValueError(str(exc.args[0])) from None
-    if pair_source == "validation":
+    if settings.pair_source == "validation":
         pairs = validation_pairs(pairs, EpisodeDataset(dataset).ep_offset, man.split["test"])
+    episodes = settings.episodes
     if episodes is not None:
         if episodes > len(pairs):
             raise ValueError(
                 f"{manifest_path}: asked {episodes} episodes, manifest has {len(pairs)}"
             )
         pairs = pairs[:episodes]
-    budget = man.eval_pairs[pair_set_name(protocol, stored)].budget
+    return pairs, man.eval_pairs[pair_set_name(settings.protocol, stored)].budget
 
-    task = man.task
+
+def _load_model(
+    ckpt_path: Path, device: str, task: str, history: int | None
+) -> tuple[WorldModel, dict[str, Any], int]:
+    """The checkpoint's model (the task's head), its metadata and the planning history."""
     model, meta = load_checkpoint(ckpt_path, device, task=task)
     hist = model.cfg.history if history is None else history
     if isinstance(hist, bool) or not isinstance(hist, int) or not 1 <= hist <= model.cfg.history:
@@ -118,14 +211,46 @@ def evaluate(
             f"history must be an integer in [1, {model.cfg.history}] (the model's history), "
             f"got {history!r}"
         )
-    plan_obj = make_planner(planner, **(planner_params or {}))
-    planner_class, _ = resolve_setting(planner, planner_params)
-    env_cls = TASKS[task]
-    hold = int(getattr(env_cls, "HOLDS", {}).get(protocol, 1))
-    states = EpisodeDataset(dataset)["state"]
+    return model, meta, hist
 
+
+@dataclass
+class _Episodes:
+    """The episodes of one call, advanced in lockstep: their envs, planning inputs and
+    running outcomes (index i is the i-th pair)."""
+
+    envs: list[Any]
+    obs: list[np.ndarray]
+    low: torch.Tensor
+    high: torch.Tensor
+    gens: list[torch.Generator]
+    z_goal: torch.Tensor
+    z_hist: list[list[torch.Tensor]]
+    a_hist: list[list[torch.Tensor]]
+    a_prev: list[torch.Tensor]
+    traces: list[PlanTrace]
+    steps: np.ndarray
+    streak: np.ndarray
+    success: np.ndarray
+    distance: np.ndarray
+    active: np.ndarray
+    pending: dict[int, list[torch.Tensor]] = field(default_factory=dict)
+
+
+def _start_episodes(
+    model: WorldModel,
+    env_cls: Any,
+    settings: EvalSettings,
+    pairs: list[tuple[int, int]],
+    states: Any,
+    hold: int,
+    planner_seed: int,
+    device: str,
+) -> _Episodes:
+    """One env per pair reset to its start (goal given), the goals encoded, and the
+    outcomes at the start."""
     n = len(pairs)
-    envs = [env_cls(resolution=model.cfg.image_size, protocol=protocol) for _ in range(n)]
+    envs = [env_cls(resolution=model.cfg.image_size, protocol=settings.protocol) for _ in range(n)]
     obs, start_info = [], []
     for env, (s, g) in zip(envs, pairs, strict=True):
         o, info = env.reset(options={"state": states[s], "goal_state": states[g]})
@@ -139,131 +264,145 @@ def evaluate(
     # One sampling stream per episode, keyed by (eval seed, episode index in the pair list,
     # planner seed) and kept across its planning calls: what an episode draws does not
     # depend on the other episodes of the job (their number or which share a batch).
-    gens = [episode_generator(int(eval_seed), i, plan_obj.seed, device) for i in range(n)]
-
-    cfg = model.cfg
+    gens = [episode_generator(int(settings.eval_seed), i, planner_seed, device) for i in range(n)]
     with torch.no_grad():
         z_goal = model.encode(torch.from_numpy(goal_px).to(device))
-    z_hist: list[list[torch.Tensor]] = [[] for _ in range(n)]
-    a_hist: list[list[torch.Tensor]] = [[] for _ in range(n)]
     zero_block = model.zero_action_block(1)[0]
-    a_prev = [zero_block for _ in range(n)]
-    traces = [PlanTrace() for _ in range(n)]
-    steps = np.zeros(n, dtype=np.int64)
     # First hit at any step, the start included: the official protocol keeps pairs that are
     # solved before acting (a known defect the corrected protocols remove). A protocol with
     # a hold asks for that many consecutive successful steps: the env counts them
     # (`info["hold"]`, `intact.tasks.base.TaskEnv`), the evaluator reads its count.
     streak = np.array([int(i["hold"]) for i in start_info], dtype=np.int64)
     success = streak >= hold
-    distance = np.array([float(i["distance"]) for i in start_info])
-    active = ~success
-    pending: dict[int, list[torch.Tensor]] = {}
+    return _Episodes(
+        envs=envs,
+        obs=obs,
+        low=low,
+        high=high,
+        gens=gens,
+        z_goal=z_goal,
+        z_hist=[[] for _ in range(n)],
+        a_hist=[[] for _ in range(n)],
+        a_prev=[zero_block for _ in range(n)],
+        traces=[PlanTrace() for _ in range(n)],
+        steps=np.zeros(n, dtype=np.int64),
+        streak=streak,
+        success=success,
+        distance=np.array([float(i["distance"]) for i in start_info]),
+        active=~success,
+    )
 
-    def encode_current(ids: list[int]) -> None:
-        with torch.no_grad():
-            z = model.encode(torch.from_numpy(np.stack([obs[i] for i in ids])).to(device))
-        for j, i in enumerate(ids):
-            z_hist[i] = (z_hist[i] + [z[j]])[-hist:]
 
-    if active.any():
-        encode_current(list(range(n)))
-    while active.any():
-        ids = [i for i in np.flatnonzero(active) if not pending.get(i)]
+def _encode_current(
+    run: _Episodes, model: WorldModel, ids: list[int], hist: int, device: str
+) -> None:
+    """Appends the current frame's latent of episodes `ids` to their histories."""
+    with torch.no_grad():
+        z = model.encode(torch.from_numpy(np.stack([run.obs[i] for i in ids])).to(device))
+    for j, i in enumerate(ids):
+        run.z_hist[i] = (run.z_hist[i] + [z[j]])[-hist:]
+
+
+def _lockstep(
+    run: _Episodes,
+    model: WorldModel,
+    plan_obj: Any,
+    hist: int,
+    budget: int,
+    hold: int,
+    device: str,
+    progress: Callable[[int, int], None] | None,
+) -> None:
+    """Plans for the active episodes that have no block left, then executes one block of
+    every active episode, until each has succeeded or spent its budget."""
+    n = len(run.envs)
+    if run.active.any():
+        _encode_current(run, model, list(range(n)), hist, device)
+    while run.active.any():
+        ids = [i for i in np.flatnonzero(run.active) if not run.pending.get(i)]
         if ids:
-            ctx = PlanningContext(
-                model=model,
-                z_hist=torch.stack([torch.stack(z_hist[i]) for i in ids]),
-                a_hist=_stack_actions(
-                    [a_hist[i] for i in ids], len(z_hist[ids[0]]) - 1, cfg.block_dim, device
-                ),
-                a_prev=torch.stack([a_prev[i] for i in ids]),
-                z_goal=z_goal[ids],
-                generators=[gens[i] for i in ids],
-                action_low=low,
-                action_high=high,
-            )
-            plan = plan_obj.plan(ctx)
-            # the counters are per episode already (K candidates each); the time is shared
-            share = PlanTrace(
-                planner_calls=ctx.trace.planner_calls,
-                candidates=ctx.trace.candidates,
-                cost_calls=ctx.trace.cost_calls,
-                sampled=ctx.trace.sampled,
-                ms=ctx.trace.ms / len(ids),
-            )
-            for j, i in enumerate(ids):
-                traces[i].add(share)
-                pending[i] = list(plan[j, : plan_obj.execute_blocks])
-        # Execute one block for every active episode.
-        run = [int(i) for i in np.flatnonzero(active)]
-        for i in run:
-            block = pending[i].pop(0)
-            raw = model.denormalize_block(block).clamp(low, high)
-            for u in raw.cpu().numpy():
-                o, _, _, _, info = envs[i].step(u)
-                obs[i] = o["pixels"]
-                steps[i] += 1
-                distance[i] = info["distance"]
-                streak[i] = int(info["hold"])
-                if streak[i] >= hold:
-                    success[i] = True
-                    break
-                if steps[i] >= budget:
-                    break
-            executed = model.normalize_block(raw)
-            a_prev[i] = executed
-            a_hist[i] = (a_hist[i] + [executed])[-(hist - 1) :] if hist > 1 else []
-            if success[i] or steps[i] >= budget:
-                active[i] = False
-        still = [i for i in run if active[i]]
+            _plan_batch(run, model, plan_obj, ids, device)
+        active = [int(i) for i in np.flatnonzero(run.active)]
+        for i in active:
+            _execute_block(run, model, i, hist, budget, hold)
+        still = [i for i in active if run.active[i]]
         if still:
-            encode_current(still)
+            _encode_current(run, model, still, hist, device)
         if progress:
-            progress(int((~active).sum()), n)
+            progress(int((~run.active).sum()), n)
 
-    for t in traces:
-        plan_obj.check_trace(t)
-    ckpt_sha = sha256_file(ckpt_path)
-    man_sha = sha256_file(manifest_path)
-    common = {
-        "task": task,
-        "objective": meta["objective"]["name"],
-        # the cell's weights and intent kind: an overridden cell keeps its name
-        "objective_config": json.dumps(meta["objective"], sort_keys=True),
-        "train_seed": int(meta["seed"]),
-        "epoch": int(meta["epoch"]),
-        "planner": planner,
-        "planner_class": planner_class,
-        "planner_params": json.dumps(plan_obj.params(), sort_keys=True),
-        "protocol": protocol,
-        "evaluator_version": EVALUATOR_VERSIONS[protocol],
-        "pair_source": pair_source,
-        "history": hist,
-        "hold": hold,
-        "eval_seed": int(eval_seed),
-        "budget": budget,
-        "checkpoint_sha256": ckpt_sha,
-        "dataset_sha256": man.dataset_sha256,
-        "manifest_sha256": man_sha,
-        "code_version": code_version(),
-        "preset": meta.get("preset", ""),
-        "device": device,
-        "torch_version": torch.__version__,
-        "train_code_version": meta.get("code_version", ""),
-    }
+
+def _plan_batch(
+    run: _Episodes, model: WorldModel, plan_obj: Any, ids: list[int], device: str
+) -> None:
+    """One planner call batched over episodes `ids`; each keeps its first blocks to run."""
+    ctx = PlanningContext(
+        model=model,
+        z_hist=torch.stack([torch.stack(run.z_hist[i]) for i in ids]),
+        a_hist=_stack_actions(
+            [run.a_hist[i] for i in ids], len(run.z_hist[ids[0]]) - 1, model.cfg.block_dim, device
+        ),
+        a_prev=torch.stack([run.a_prev[i] for i in ids]),
+        z_goal=run.z_goal[ids],
+        generators=[run.gens[i] for i in ids],
+        action_low=run.low,
+        action_high=run.high,
+    )
+    plan = plan_obj.plan(ctx)
+    # the counters are per episode already (K candidates each); the time is shared
+    share = PlanTrace(
+        planner_calls=ctx.trace.planner_calls,
+        candidates=ctx.trace.candidates,
+        cost_calls=ctx.trace.cost_calls,
+        sampled=ctx.trace.sampled,
+        ms=ctx.trace.ms / len(ids),
+    )
+    for j, i in enumerate(ids):
+        run.traces[i].add(share)
+        run.pending[i] = list(plan[j, : plan_obj.execute_blocks])
+
+
+def _execute_block(
+    run: _Episodes, model: WorldModel, i: int, hist: int, budget: int, hold: int
+) -> None:
+    """Steps episode i through its next planned block, stopping at its first success or at
+    the end of its budget."""
+    block = run.pending[i].pop(0)
+    raw = model.denormalize_block(block).clamp(run.low, run.high)
+    for u in raw.cpu().numpy():
+        o, _, _, _, info = run.envs[i].step(u)
+        run.obs[i] = o["pixels"]
+        run.steps[i] += 1
+        run.distance[i] = info["distance"]
+        run.streak[i] = int(info["hold"])
+        if run.streak[i] >= hold:
+            run.success[i] = True
+            break
+        if run.steps[i] >= budget:
+            break
+    executed = model.normalize_block(raw)
+    run.a_prev[i] = executed
+    run.a_hist[i] = (run.a_hist[i] + [executed])[-(hist - 1) :] if hist > 1 else []
+    if run.success[i] or run.steps[i] >= budget:
+        run.active[i] = False
+
+
+def _records(
+    common: dict[str, Any], pairs: list[tuple[int, int]], run: _Episodes
+) -> list[dict[str, Any]]:
+    """One record per episode: the job's common fields and the episode's outcome."""
     records = []
     for i, (s, g) in enumerate(pairs):
-        t = traces[i]
+        t = run.traces[i]
         records.append(
             {
                 **common,
                 "episode": i,
                 "start_id": int(s),
                 "goal_id": int(g),
-                "success": bool(success[i]),
-                "steps": int(steps[i]),
-                "final_distance": float(distance[i]),
+                "success": bool(run.success[i]),
+                "steps": int(run.steps[i]),
+                "final_distance": float(run.distance[i]),
                 "planning_ms": float(t.ms),
                 "planner_calls": int(t.planner_calls),
                 "candidates": int(t.candidates),

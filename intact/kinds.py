@@ -32,7 +32,8 @@ This module is an interface module: it changes no artefact (`INTERFACE_MODULES`)
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import importlib
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -121,7 +122,61 @@ RESERVED_KEYS: tuple[str, ...] = (
     "include", "search",
 )  # fmt: skip
 
-CHECKPOINT_KINDS: dict[str, CheckpointKind] = {}
+# The modules of the kinds the science ships: each registers its kind when imported.
+SHIPPED: tuple[str, ...] = ("intact.analysis.kind",)
+
+
+class _Registry(dict[str, CheckpointKind]):
+    """Name -> kind. The shipped kinds' modules are imported on the first read, not when
+    this module is: they import this one (for `register`) and the models, so importing the
+    interface neither closes a cycle nor loads torch. A Ray worker unpickling a kind
+    imports its module first, which registers it; reading the registry then adds the
+    rest."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.loaded = False
+
+    def load(self) -> None:
+        if not self.loaded:
+            self.loaded = True
+            for module in SHIPPED:
+                importlib.import_module(module)
+
+    def __getitem__(self, name: str) -> CheckpointKind:
+        self.load()
+        return super().__getitem__(name)
+
+    def __contains__(self, name: object) -> bool:
+        self.load()
+        return super().__contains__(name)
+
+    def __iter__(self) -> Iterator[str]:
+        self.load()
+        return super().__iter__()
+
+    def __len__(self) -> int:
+        self.load()
+        return super().__len__()
+
+    def get(self, name: str, default: Any = None) -> Any:  # type: ignore[override]
+        self.load()
+        return super().get(name, default)
+
+    def keys(self) -> Any:
+        self.load()
+        return super().keys()
+
+    def values(self) -> Any:
+        self.load()
+        return super().values()
+
+    def items(self) -> Any:
+        self.load()
+        return super().items()
+
+
+CHECKPOINT_KINDS: dict[str, CheckpointKind] = _Registry()
 
 
 def register(kind: CheckpointKind) -> CheckpointKind:
@@ -143,9 +198,3 @@ def unregister(name: str) -> None:
 def by_key() -> dict[str, CheckpointKind]:
     """Matrix key -> kind."""
     return {k.key: k for k in CHECKPOINT_KINDS.values()}
-
-
-# The kinds the science ships register themselves when their module is imported (at its end,
-# after the class exists), in whichever order a process meets the two modules: a Ray worker
-# unpickling a kind imports its module first, a driver imports this one first.
-import intact.analysis.kind  # noqa: E402, F401

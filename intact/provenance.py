@@ -62,7 +62,6 @@ KIND_ORDER: tuple[str, ...] = tuple(KIND_ENTRIES)
 INTERFACE_MODULES: tuple[str, ...] = (
     "commands.py",
     "contract.py",
-    "axes.py",
     "costs.py",
     "provenance.py",
     "presets.py",
@@ -114,7 +113,7 @@ def _is_type_checking(test: ast.expr) -> bool:
     )
 
 
-def _imported(path: Path, module: str) -> set[str]:
+def imported_modules(path: Path, module: str) -> set[str]:
     """Every module name `path` (the module `module`) may import at run time."""
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     found: set[str] = set()
@@ -157,7 +156,7 @@ def import_closure(entries: tuple[str, ...] | list[str]) -> list[Path]:
             if path is None or path in seen or path in interface:
                 continue
             seen.add(path)
-            todo.extend(_imported(path, mod))
+            todo.extend(imported_modules(path, mod))
     return sorted(seen)
 
 

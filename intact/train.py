@@ -26,7 +26,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import IO, Any, TypedDict, Unpack
 
 import numpy as np
 import torch
@@ -391,6 +391,34 @@ class TaskData:
     provenance: dict[str, Any] = field(default_factory=dict)
 
 
+class _TrainInputs(TypedDict):
+    model_cfg: ModelConfig
+    train_cfg: TrainConfig
+    objective: Objective
+    seed: int
+    out_dir: str | Path
+
+
+class TrainArgs(_TrainInputs, total=False):
+    """The keywords `train` and `train_multitask` share: the model, schedule and objective,
+    the seed and where the checkpoints go (required), the provenance they record, who hears
+    of metrics and checkpoints, the device and the CPU threads."""
+
+    provenance: dict[str, Any] | None
+    on_metrics: MetricsCallback | None
+    on_checkpoint: Callable[[Checkpoint], None] | None
+    device: str
+    threads: int | None
+
+
+def _check_args(args: TrainArgs) -> None:
+    """A missing or unknown keyword is refused, as a spelled-out signature would."""
+    missing = sorted(TrainArgs.__required_keys__ - set(args))
+    unknown = sorted(set(args) - TrainArgs.__required_keys__ - TrainArgs.__optional_keys__)
+    if missing or unknown:
+        raise TypeError(f"training keywords: missing {missing}, unknown {unknown}")
+
+
 def train(
     *,
     pixels: np.ndarray,
@@ -398,16 +426,7 @@ def train(
     ep_len: np.ndarray,
     ep_offset: np.ndarray,
     train_episodes: np.ndarray,
-    model_cfg: ModelConfig,
-    train_cfg: TrainConfig,
-    objective: Objective,
-    seed: int,
-    out_dir: str | Path,
-    provenance: dict[str, Any] | None = None,
-    on_metrics: MetricsCallback | None = None,
-    on_checkpoint: Callable[[Checkpoint], None] | None = None,
-    device: str = "cpu",
-    threads: int | None = None,
+    **args: Unpack[TrainArgs],
 ) -> TrainResult:
     """Trains one single-task cell and writes `epoch_{e}.pt` (+ `.sha256`, + `.state.pt`)
     for every epoch.
@@ -418,36 +437,11 @@ def train(
     done are returned too, but `on_checkpoint` hears only of new ones. The result is the
     same, byte for byte, as one uninterrupted run."""
     data = TaskData("", pixels, actions, ep_len, ep_offset, train_episodes)
-    return _train(
-        [data],
-        False,
-        model_cfg,
-        train_cfg,
-        objective,
-        seed,
-        out_dir,
-        provenance,
-        on_metrics,
-        on_checkpoint,
-        device,
-        threads,
-    )
+    return _train([data], False, args)
 
 
 def train_multitask(
-    *,
-    tasks: list[TaskData],
-    model_cfg: ModelConfig,
-    train_cfg: TrainConfig,
-    objective: Objective,
-    seed: int,
-    out_dir: str | Path,
-    provenance: dict[str, Any] | None = None,
-    on_metrics: MetricsCallback | None = None,
-    on_checkpoint: Callable[[Checkpoint], None] | None = None,
-    device: str = "cpu",
-    threads: int | None = None,
-    ranks: TaskRanks | None = None,
+    *, tasks: list[TaskData], ranks: TaskRanks | None = None, **args: Unpack[TrainArgs]
 ) -> TrainResult:
     """Trains one shared-encoder cell over several tasks (see `MultiTaskWorldModel`).
 
@@ -465,21 +459,7 @@ def train_multitask(
         raise ValueError(f"multitask training needs distinct task names, got {names}")
     if ranks is not None:
         ranks.check(len(tasks))
-    return _train(
-        sorted(tasks, key=lambda t: t.name),
-        True,
-        model_cfg,
-        train_cfg,
-        objective,
-        seed,
-        out_dir,
-        provenance,
-        on_metrics,
-        on_checkpoint,
-        device,
-        threads,
-        ranks,
-    )
+    return _train(sorted(tasks, key=lambda t: t.name), True, args, ranks)
 
 
 def _agree_start(
@@ -541,30 +521,105 @@ def _diag_windows(n: int, count: int, seed: int) -> np.ndarray:
     return np.sort(np.random.default_rng(seed).choice(n, size=min(n, count), replace=False))
 
 
+@dataclass(frozen=True)
+class _Run:
+    """What stays fixed over one run: its inputs, each task's windows and action statistics,
+    the model configs (each task keeps its own action dimension) and the schedule."""
+
+    datas: list[TaskData]
+    multitask: bool
+    model_cfg: ModelConfig
+    cfgs: dict[str, ModelConfig]
+    train_cfg: TrainConfig
+    objective: Objective
+    seed: int
+    out: Path
+    device: str
+    ranks: TaskRanks | None
+    indexes: list[Any]
+    stats: list[tuple[np.ndarray, np.ndarray]]
+    n_windows: list[int]
+    steps_per_epoch: int
+    total: int
+    warmup: int
+
+    @property
+    def writer(self) -> bool:
+        """Whether this process writes (the only one, or rank 0 of a group)."""
+        return self.ranks is None or self.ranks.writer
+
+    def mine(self, k: int) -> bool:
+        """Whether this process trains task k (every task, unless one rank of a group)."""
+        return self.ranks is None or self.ranks.owns(k)
+
+
+@dataclass
+class _Loop:
+    """What the loop advances: the model, optimizer and generators, the logging layout, and
+    the checkpoints, step and last logged row so far."""
+
+    model: torch.nn.Module
+    opt: torch.optim.Optimizer
+    rng: np.random.Generator
+    sig_gen: torch.Generator
+    heads: list[WorldModel]
+    groups: list[list[torch.nn.Parameter]]
+    prefixes: list[str]
+    diag_rows: list[np.ndarray]
+    digests: dict[int, str]
+    checkpoints: list[Checkpoint]
+    step: int
+    last: dict[str, float]
+    resumed_from: int
+
+
 def _train(
-    datas: list[TaskData],
-    multitask: bool,
-    model_cfg: ModelConfig,
-    train_cfg: TrainConfig,
-    objective: Objective,
-    seed: int,
-    out_dir: str | Path,
-    provenance: dict[str, Any] | None,
-    on_metrics: MetricsCallback | None,
-    on_checkpoint: Callable[[Checkpoint], None] | None,
-    device: str,
-    threads: int | None,
-    ranks: TaskRanks | None = None,
+    datas: list[TaskData], multitask: bool, args: TrainArgs, ranks: TaskRanks | None = None
 ) -> TrainResult:
+    """The loop of `train` and `train_multitask`: set up, resume, then one epoch and one
+    commit (checkpoint and state) per epoch still to run."""
+    _check_args(args)
     t0 = time.perf_counter()
+    threads = args.get("threads")
     if threads:
         torch.set_num_threads(threads)
+    run = _set_up(datas, multitask, args, ranks)
+    meta_base = _meta_base(run, args.get("provenance"))
+    fingerprint = run_fingerprint(meta_base)
+    loop = _start(run, fingerprint)
+    run.out.mkdir(parents=True, exist_ok=True)
+    metrics_path = run.out / METRICS_FILE
+    if run.writer:
+        trim_metrics(metrics_path, loop.step)
+    if loop.resumed_from >= run.train_cfg.epochs:
+        return TrainResult(
+            loop.checkpoints, time.perf_counter() - t0, loop.step, loop.last, loop.resumed_from
+        )
+    on_metrics, on_checkpoint = args.get("on_metrics"), args.get("on_checkpoint")
+    with open(metrics_path if run.writer else os.devnull, "a", encoding="utf-8") as metrics_file:
+        for epoch in range(loop.resumed_from + 1, run.train_cfg.epochs + 1):
+            _epoch(run, loop, epoch, metrics_file, on_metrics)
+            if run.writer:
+                _commit(run, loop, epoch, meta_base, fingerprint, on_checkpoint)
+    return TrainResult(
+        loop.checkpoints, time.perf_counter() - t0, loop.step, loop.last, loop.resumed_from
+    )
+
+
+def _set_up(
+    datas: list[TaskData], multitask: bool, args: TrainArgs, ranks: TaskRanks | None
+) -> _Run:
+    """Each task's training windows and action statistics, the model configs and the
+    schedule's length."""
+    train_cfg, objective = args["train_cfg"], args["objective"]
     # the objective fixes whether there is an actor, and the actor's ablation options
     model_cfg = ModelConfig.from_dict(
-        {**model_cfg.to_dict(), "has_actor": objective.has_actor, **objective.model_options()}
+        {
+            **args["model_cfg"].to_dict(),
+            "has_actor": objective.has_actor,
+            **objective.model_options(),
+        }
     )
-    out = Path(out_dir)
-    block = model_cfg.action_block
     cfgs: dict[str, ModelConfig] = {}
     indexes, stats = [], []
     for d in datas:
@@ -574,7 +629,7 @@ def _train(
                 d.ep_offset,
                 d.train_episodes,
                 train_cfg.frames,
-                block,
+                model_cfg.action_block,
                 train_cfg.window_stride,
             )
         )
@@ -585,39 +640,58 @@ def _train(
         cfgs[d.name] = replace(model_cfg, action_dim=int(d.actions.shape[1]))
     if not multitask:  # each task keeps its own action dimension
         model_cfg = cfgs[datas[0].name]
-
-    def fresh() -> _Parts:
-        """A from-scratch start; reseeds first, so a failed restore leaves no trace."""
-        seed_everything(seed)
-        model: torch.nn.Module
-        if multitask:
-            model = MultiTaskWorldModel(cfgs)
-            heads = [model.head(d.name) for d in datas]
-        else:
-            model = WorldModel(model_cfg)
-            heads = [model]
-        model = model.to(device)
-        for head, (mean, std) in zip(heads, stats, strict=True):
-            head.set_action_stats(torch.from_numpy(mean), torch.from_numpy(std))
-        model.train()
-        opt = torch.optim.AdamW(
-            model.parameters(), lr=train_cfg.lr, weight_decay=train_cfg.weight_decay
-        )
-        sig_gen = torch.Generator(device=device).manual_seed(seed + 1)
-        return model, opt, np.random.default_rng(seed), sig_gen
-
     n_windows = [len(ix.starts) for ix in indexes]
     steps_per_epoch = max(1, max(n // train_cfg.batch_size for n in n_windows))
     if train_cfg.max_steps_per_epoch:
         steps_per_epoch = min(steps_per_epoch, train_cfg.max_steps_per_epoch)
     total = steps_per_epoch * train_cfg.epochs
-    warmup = max(1, math.ceil(train_cfg.warmup_frac * total))
-    autocast = train_cfg.precision == "bf16"
+    return _Run(
+        datas=datas,
+        multitask=multitask,
+        model_cfg=model_cfg,
+        cfgs=cfgs,
+        train_cfg=train_cfg,
+        objective=objective,
+        seed=args["seed"],
+        out=Path(args["out_dir"]),
+        device=args.get("device", "cpu"),
+        ranks=ranks,
+        indexes=indexes,
+        stats=stats,
+        n_windows=n_windows,
+        steps_per_epoch=steps_per_epoch,
+        total=total,
+        warmup=max(1, math.ceil(train_cfg.warmup_frac * total)),
+    )
 
+
+def _fresh(run: _Run) -> _Parts:
+    """A from-scratch start; reseeds first, so a failed restore leaves no trace."""
+    seed_everything(run.seed)
+    model: torch.nn.Module
+    if run.multitask:
+        model = MultiTaskWorldModel(run.cfgs)
+        heads = [model.head(d.name) for d in run.datas]
+    else:
+        model = WorldModel(run.model_cfg)
+        heads = [model]
+    model = model.to(run.device)
+    for head, (mean, std) in zip(heads, run.stats, strict=True):
+        head.set_action_stats(torch.from_numpy(mean), torch.from_numpy(std))
+    model.train()
+    opt = torch.optim.AdamW(
+        model.parameters(), lr=run.train_cfg.lr, weight_decay=run.train_cfg.weight_decay
+    )
+    sig_gen = torch.Generator(device=run.device).manual_seed(run.seed + 1)
+    return model, opt, np.random.default_rng(run.seed), sig_gen
+
+
+def _meta_base(run: _Run, provenance: dict[str, Any] | None) -> dict[str, Any]:
+    """Everything a checkpoint's metadata holds besides epoch and step."""
     meta_base: dict[str, Any] = {
-        "train": train_cfg.to_dict(),
-        "objective": objective.to_dict(),
-        "seed": seed,
+        "train": run.train_cfg.to_dict(),
+        "objective": run.objective.to_dict(),
+        "seed": run.seed,
         # the identity of the science code the checkpoint rests on (the job id hashes the
         # same), not the commit: a docs or orchestrator commit must not change the bytes
         # of a checkpoint whose id it leaves unchanged
@@ -625,181 +699,248 @@ def _train(
         "torch": torch.__version__,
         "deterministic": True,
         "attention": "math",
-        "device": device,
-        "steps_per_epoch": steps_per_epoch,
+        "device": run.device,
+        "steps_per_epoch": run.steps_per_epoch,
     }
-    if multitask:
+    if run.multitask:
         meta_base |= {
             "multitask": True,
             "tasks": {
                 d.name: {
-                    "model": cfgs[d.name].to_dict(),
+                    "model": run.cfgs[d.name].to_dict(),
                     "action_mean": st[0].tolist(),
                     "action_std": st[1].tolist(),
                     "windows": n,
                     **d.provenance,
                 }
-                for d, st, n in zip(datas, stats, n_windows, strict=True)
+                for d, st, n in zip(run.datas, run.stats, run.n_windows, strict=True)
             },
         }
     else:
         meta_base |= {
-            "model": model_cfg.to_dict(),
-            "action_mean": stats[0][0].tolist(),
-            "action_std": stats[0][1].tolist(),
-            "windows": n_windows[0],
+            "model": run.model_cfg.to_dict(),
+            "action_mean": run.stats[0][0].tolist(),
+            "action_std": run.stats[0][1].tolist(),
+            "windows": run.n_windows[0],
         }
     meta_base |= provenance or {}
-    fingerprint = run_fingerprint(meta_base)
-    point, (model, opt, rng, sig_gen) = _resume(out, fingerprint, train_cfg.epochs, fresh, device)
-    writer = ranks is None or ranks.writer
-    mine = [ranks is None or ranks.owns(k) for k in range(len(datas))]
-    if ranks is not None:  # every rank continues from rank 0's start, fresh or resumed
-        point = _agree_start(ranks, point, model, opt, rng, sig_gen)
-    digests = dict(point.checkpoints) if point else {}
-    checkpoints = [Checkpoint(out / checkpoint_name(e), d, e) for e, d in sorted(digests.items())]
-    step = point.step if point else 0
-    last: dict[str, float] = dict(point.final_metrics) if point else {}
-    resumed_from = point.epoch if point else 0
+    return meta_base
 
+
+def _start(run: _Run, fingerprint: str) -> _Loop:
+    """The loop's start: resumed from the newest usable epoch or fresh (on every rank of a
+    group, rank 0's), with the heads deploying what the checkpoints will."""
+    point, (model, opt, rng, sig_gen) = _resume(
+        run.out, fingerprint, run.train_cfg.epochs, lambda: _fresh(run), run.device
+    )
+    if run.ranks is not None:  # every rank continues from rank 0's start, fresh or resumed
+        point = _agree_start(run.ranks, point, model, opt, rng, sig_gen)
+    digests = dict(point.checkpoints) if point else {}
+    datas = run.datas
     heads: list[WorldModel] = (
-        [model.head(d.name) for d in datas] if multitask else [model]  # type: ignore[attr-defined]
+        [model.head(d.name) for d in datas] if run.multitask else [model]  # type: ignore[attr-defined,list-item]
     )
     for head in heads:  # the in-memory model deploys what the checkpoint will
-        head.set_goal_intent(objective.goal_intent, train_cfg.frames - 1)
+        head.set_goal_intent(run.objective.goal_intent, run.train_cfg.frames - 1)
     groups = (
         [model.shared_parameters(), *(model.task_parameters(d.name) for d in datas)]  # type: ignore[attr-defined]
-        if multitask
+        if run.multitask
         else [list(model.parameters())]
     )
-    prefixes = [f"{d.name}/" for d in datas] if multitask else [""]
-    diag_rows = [
-        _diag_windows(n, train_cfg.diag_windows, seed + 7919 * (k + 1))
-        for k, n in enumerate(n_windows)
+    return _Loop(
+        model=model,
+        opt=opt,
+        rng=rng,
+        sig_gen=sig_gen,
+        heads=heads,
+        groups=groups,
+        prefixes=[f"{d.name}/" for d in datas] if run.multitask else [""],
+        diag_rows=[
+            _diag_windows(n, run.train_cfg.diag_windows, run.seed + 7919 * (k + 1))
+            for k, n in enumerate(run.n_windows)
+        ],
+        digests=digests,
+        checkpoints=[
+            Checkpoint(run.out / checkpoint_name(e), d, e) for e, d in sorted(digests.items())
+        ],
+        step=point.step if point else 0,
+        last=dict(point.final_metrics) if point else {},
+        resumed_from=point.epoch if point else 0,
+    )
+
+
+def _epoch(
+    run: _Run,
+    loop: _Loop,
+    epoch: int,
+    metrics_file: IO[str],
+    on_metrics: MetricsCallback | None,
+) -> None:
+    """One epoch's optimiser steps, logging every `log_every` steps and at its end (with
+    the diagnostics); a group's ranks agree on the shared weights at its end."""
+    train_cfg = run.train_cfg
+    shared = [loop.model.encoder, loop.model.projector] if run.ranks is not None else []  # type: ignore[union-attr]
+    streams = [
+        _Stream(ix, n, loop.rng.permutation(n))
+        for ix, n in zip(run.indexes, run.n_windows, strict=True)
     ]
+    for i in range(run.steps_per_epoch):
+        terms, norms = _step(run, loop, streams)
+        end = i == run.steps_per_epoch - 1
+        if run.ranks is not None and end:
+            run.ranks.check_shared(shared, epoch)
+            run.ranks.average_buffers(shared)
+            run.ranks.share_heads(loop.heads, loop.opt)
+        if loop.step % train_cfg.log_every == 0 or end:
+            loop.last = _logged(run, loop, terms, norms, end)
+            row = {**loop.last, "step": loop.step, "epoch": epoch, "total_steps": run.total}
+            metrics_file.write(json.dumps(row, sort_keys=True) + "\n")
+            metrics_file.flush()
+            if on_metrics and run.writer:
+                on_metrics(loop.step, epoch, loop.last)
 
-    def diagnostics() -> dict[str, float]:
-        """The sharing diagnostics of every task head on its fixed windows."""
-        out_d: dict[str, float] = {}
-        if not (train_cfg.diagnostics and objective.has_actor):
-            return out_d
-        model.eval()
-        for d, ix, head, rows_, pre in zip(datas, indexes, heads, diag_rows, prefixes, strict=True):
-            frames, acts, prev = gather_window(
-                d.pixels, d.actions, ix, rows_, train_cfg.frames, block
+
+def _step(
+    run: _Run, loop: _Loop, streams: list[_Stream]
+) -> tuple[dict[str, torch.Tensor], list[torch.Tensor]]:
+    """One optimiser step on one batch of every task; returns the loss terms and the
+    gradient norms of the parameter groups (before clipping)."""
+    train_cfg, opt = run.train_cfg, loop.opt
+    for g in opt.param_groups:
+        g["lr"] = train_cfg.lr * lr_factor(loop.step, run.total, run.warmup, train_cfg.schedule)
+    loss, terms = _batch_loss(run, loop, streams)
+    if run.multitask:
+        terms["total"] = loss
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    if run.ranks is not None:
+        run.ranks.sum_grads(loop.groups[0])
+    norms = [torch.nn.utils.clip_grad_norm_(ps, train_cfg.grad_clip) for ps in loop.groups]
+    opt.step()
+    loop.step += 1
+    return terms, norms
+
+
+def _batch_loss(
+    run: _Run, loop: _Loop, streams: list[_Stream]
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """The mean of the tasks' objectives on their next batch, and every task's terms; a task
+    another rank trains only makes its draws."""
+    train_cfg, device = run.train_cfg, run.device
+    terms: dict[str, torch.Tensor] = {}
+    loss = torch.zeros((), device=device)
+    for k, (d, stream, head, pre) in enumerate(
+        zip(run.datas, streams, loop.heads, loop.prefixes, strict=True)
+    ):
+        which = stream.take(train_cfg.batch_size, loop.rng)
+        if not run.mine(k):  # another rank's task: its draws, none of its work
+            shape = (len(which), train_cfg.frames, run.cfgs[d.name].latent_dim)
+            skip_draws(run.objective, shape, loop.sig_gen, train_cfg.sigreg_projections, device)
+            continue
+        frames, acts, prev = gather_window(
+            d.pixels, d.actions, stream.index, which, train_cfg.frames, run.model_cfg.action_block
+        )
+        px = torch.from_numpy(frames).to(device)
+        a = head.normalize_block(torch.from_numpy(acts).to(device))
+        a_prev = head.normalize_block(torch.from_numpy(prev).to(device))
+        with torch.autocast(
+            device_type=device.split(":")[0],
+            dtype=torch.bfloat16,
+            enabled=train_cfg.precision == "bf16",
+        ):
+            z = head.encode(px)
+            losses = compute_losses(
+                head,
+                run.objective,
+                z.float(),
+                a,
+                a_prev,
+                loop.sig_gen,
+                train_cfg.sigreg_projections,
             )
-            with torch.no_grad():
-                z = head.encode(torch.from_numpy(frames).to(device)).float()
-            a = head.normalize_block(torch.from_numpy(acts).to(device))
-            a_prev = head.normalize_block(torch.from_numpy(prev).to(device))
-            for k, v in actor_diagnostics(head, objective, z, a, a_prev).items():
-                out_d[f"{DIAG_PREFIX}{pre}{k}"] = v
-        model.train()
+        loss = loss + losses.total / len(run.datas)
+        terms |= {pre + k: v for k, v in losses.terms.items()}
+    return loss, terms
+
+
+def _logged(
+    run: _Run,
+    loop: _Loop,
+    terms: dict[str, torch.Tensor],
+    norms: list[torch.Tensor],
+    end: bool,
+) -> dict[str, float]:
+    """The row a step logs: its terms, gradient norms and learning rate (a group's merged
+    over its ranks), with the diagnostics at an epoch's end."""
+    last = {k: float(v.detach()) for k, v in terms.items()}
+    last["grad_norm"] = float(norms[0])
+    multitask = run.multitask
+    mine = [run.mine(k) for k in range(len(run.datas))]
+    for pre, n_, m in zip(
+        loop.prefixes if multitask else [], norms[1:], mine if multitask else [], strict=True
+    ):
+        if m:
+            last[f"{pre}grad_norm"] = float(n_)
+    if run.ranks is not None:
+        last = _merged(run.ranks, last)
+    last["lr"] = loop.opt.param_groups[0]["lr"]
+    if end and run.writer:
+        last |= _diagnostics(run, loop)
+    return last
+
+
+def _diagnostics(run: _Run, loop: _Loop) -> dict[str, float]:
+    """The sharing diagnostics of every task head on its fixed windows."""
+    out_d: dict[str, float] = {}
+    train_cfg, objective, device = run.train_cfg, run.objective, run.device
+    if not (train_cfg.diagnostics and objective.has_actor):
         return out_d
+    loop.model.eval()
+    for d, ix, head, rows_, pre in zip(
+        run.datas, run.indexes, loop.heads, loop.diag_rows, loop.prefixes, strict=True
+    ):
+        frames, acts, prev = gather_window(
+            d.pixels, d.actions, ix, rows_, train_cfg.frames, run.model_cfg.action_block
+        )
+        with torch.no_grad():
+            z = head.encode(torch.from_numpy(frames).to(device)).float()
+        a = head.normalize_block(torch.from_numpy(acts).to(device))
+        a_prev = head.normalize_block(torch.from_numpy(prev).to(device))
+        for k, v in actor_diagnostics(head, objective, z, a, a_prev).items():
+            out_d[f"{DIAG_PREFIX}{pre}{k}"] = v
+    loop.model.train()
+    return out_d
 
-    out.mkdir(parents=True, exist_ok=True)
-    metrics_path = out / METRICS_FILE
-    if writer:
-        trim_metrics(metrics_path, step)
-    if resumed_from >= train_cfg.epochs:
-        return TrainResult(checkpoints, time.perf_counter() - t0, step, last, resumed_from)
-    shared = [model.encoder, model.projector] if ranks is not None else []  # type: ignore[union-attr]
-    with open(metrics_path if writer else os.devnull, "a", encoding="utf-8") as metrics_file:
-        for epoch in range(resumed_from + 1, train_cfg.epochs + 1):
-            streams = [
-                _Stream(ix, n, rng.permutation(n)) for ix, n in zip(indexes, n_windows, strict=True)
-            ]
-            for i in range(steps_per_epoch):
-                for g in opt.param_groups:
-                    g["lr"] = train_cfg.lr * lr_factor(step, total, warmup, train_cfg.schedule)
-                terms: dict[str, torch.Tensor] = {}
-                loss = torch.zeros((), device=device)
-                for k, (d, stream, head, pre) in enumerate(
-                    zip(datas, streams, heads, prefixes, strict=True)
-                ):
-                    which = stream.take(train_cfg.batch_size, rng)
-                    if not mine[k]:  # another rank's task: its draws, none of its work
-                        shape = (len(which), train_cfg.frames, cfgs[d.name].latent_dim)
-                        skip_draws(objective, shape, sig_gen, train_cfg.sigreg_projections, device)
-                        continue
-                    frames, acts, prev = gather_window(
-                        d.pixels, d.actions, stream.index, which, train_cfg.frames, block
-                    )
-                    px = torch.from_numpy(frames).to(device)
-                    a = head.normalize_block(torch.from_numpy(acts).to(device))
-                    a_prev = head.normalize_block(torch.from_numpy(prev).to(device))
-                    with torch.autocast(
-                        device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=autocast
-                    ):
-                        z = head.encode(px)
-                        losses = compute_losses(
-                            head,
-                            objective,
-                            z.float(),
-                            a,
-                            a_prev,
-                            sig_gen,
-                            train_cfg.sigreg_projections,
-                        )
-                    loss = loss + losses.total / len(datas)
-                    terms |= {pre + k: v for k, v in losses.terms.items()}
-                if multitask:
-                    terms["total"] = loss
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                if ranks is not None:
-                    ranks.sum_grads(groups[0])
-                norms = [torch.nn.utils.clip_grad_norm_(ps, train_cfg.grad_clip) for ps in groups]
-                opt.step()
-                step += 1
-                end = i == steps_per_epoch - 1
-                if ranks is not None and end:
-                    ranks.check_shared(shared, epoch)
-                    ranks.average_buffers(shared)
-                    ranks.share_heads(heads, opt)
-                if step % train_cfg.log_every == 0 or end:
-                    last = {k: float(v.detach()) for k, v in terms.items()}
-                    last["grad_norm"] = float(norms[0])
-                    for pre, n_, m in zip(
-                        prefixes if multitask else [],
-                        norms[1:],
-                        mine if multitask else [],
-                        strict=True,
-                    ):
-                        if m:
-                            last[f"{pre}grad_norm"] = float(n_)
-                    if ranks is not None:
-                        last = _merged(ranks, last)
-                    last["lr"] = opt.param_groups[0]["lr"]
-                    if end and writer:
-                        last |= diagnostics()
-                    row = {**last, "step": step, "epoch": epoch, "total_steps": total}
-                    metrics_file.write(json.dumps(row, sort_keys=True) + "\n")
-                    metrics_file.flush()
-                    if on_metrics and writer:
-                        on_metrics(step, epoch, last)
-            if not writer:
-                continue
-            model.eval()
-            path = out / checkpoint_name(epoch)
-            data = checkpoint_bytes(model, {**meta_base, "epoch": epoch, "step": step})
-            model.train()
-            digests[epoch] = sha256_bytes(data)
-            # State first: a checkpoint on disk then always has its state beside it.
-            save_train_state(
-                state_path(out, epoch),
-                epoch=epoch,
-                step=step,
-                fingerprint=fingerprint,
-                checkpoints=digests,
-                final_metrics=last,
-                opt=opt,
-                rng=rng,
-                sig_gen=sig_gen,
-                device=device,
-            )
-            ckpt = Checkpoint(path=path, sha256=write_checkpoint_bytes(path, data), epoch=epoch)
-            checkpoints.append(ckpt)
-            if on_checkpoint:
-                on_checkpoint(ckpt)
-    return TrainResult(checkpoints, time.perf_counter() - t0, step, last, resumed_from)
+
+def _commit(
+    run: _Run,
+    loop: _Loop,
+    epoch: int,
+    meta_base: dict[str, Any],
+    fingerprint: str,
+    on_checkpoint: Callable[[Checkpoint], None] | None,
+) -> None:
+    """Writes the epoch's state, then its checkpoint (so a checkpoint on disk always has
+    its state beside it), and tells `on_checkpoint`."""
+    model = loop.model
+    model.eval()
+    path = run.out / checkpoint_name(epoch)
+    data = checkpoint_bytes(model, {**meta_base, "epoch": epoch, "step": loop.step})  # type: ignore[arg-type]
+    model.train()
+    loop.digests[epoch] = sha256_bytes(data)
+    save_train_state(
+        state_path(run.out, epoch),
+        epoch=epoch,
+        step=loop.step,
+        fingerprint=fingerprint,
+        checkpoints=loop.digests,
+        final_metrics=loop.last,
+        opt=loop.opt,
+        rng=loop.rng,
+        sig_gen=loop.sig_gen,
+        device=run.device,
+    )
+    ckpt = Checkpoint(path=path, sha256=write_checkpoint_bytes(path, data), epoch=epoch)
+    loop.checkpoints.append(ckpt)
+    if on_checkpoint:
+        on_checkpoint(ckpt)

@@ -1,12 +1,14 @@
-"""The matrix commands of `intact`: run, plan and status, and the matrix source the results
-commands read a matrix's records and training cells through.
+"""The matrix commands of `intact`: run, plan, status and search, and the matrix source the
+results commands read a matrix's records and training cells through. Each command is a
+function of this module (`register` only adds them to an application), so a test can
+import and invoke one alone; the executor a run uses is chosen in one place,
+`choose_executor`, through the executors' registry.
 
 Bad input raises `MatrixError` or `typer.BadParameter`; the console script turns either into
 lines on stderr and exit code 2, so no command here prints an error of its own."""
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -18,11 +20,16 @@ from rich.console import Console
 from rich.table import Table
 
 from intact.contract import REPORT_DIR
+from orchestrator.executors import matrix_executor, matrix_options
+from orchestrator.executors.base import CheckpointLookup, Executor, NodeLost, matrix_eval_ids
 from orchestrator.matrix.graph import JobGraph, expand_matrix, steps_per_epoch
+from orchestrator.matrix.load import load_matrix
 from orchestrator.matrix.resolve import ResolvedMatrix
-from orchestrator.matrix.spec import LoadedMatrix, load_matrix
+from orchestrator.matrix.spec import LoadedMatrix, MatrixError
+from orchestrator.monitor import RunProgress
 from orchestrator.status import MatrixState, matrix_state
 from orchestrator.store import Store
+from orchestrator.tracking import Tracker
 
 MatrixArg = Annotated[Path, typer.Argument(help="The matrix YAML file.")]
 # Text, not a Path: a store may be a URI (`s3://bucket/prefix`), which a Path would mangle.
@@ -37,6 +44,9 @@ AddressOpt = Annotated[
     str | None, typer.Option(help="Ray cluster address (default: the matrix's executor).")
 ]
 LocalOpt = Annotated[bool, typer.Option(help="Serial in-process executor, no Ray.")]
+ExecutorOpt = Annotated[
+    str | None, typer.Option(help="A registered executor by name (default: the matrix's).")
+]
 # (confirmation matrix, store, candidate names best first, planner setting) -> paired tests
 AfterConfirm = Callable[[Path, str | None, list[str], str], None]
 
@@ -73,8 +83,10 @@ class Opened:
 
 
 def open_matrix(matrix: Path, store: str | Path | None) -> Opened:
-    """A matrix with its store opened for reading: nothing is written."""
+    """A matrix with its store opened for reading: nothing is written. Its `executor:`
+    block is checked too (a matrix is valid or not as written)."""
     loaded = load_matrix(matrix)
+    matrix_options(loaded)
     return Opened(loaded, Store(store or loaded.spec.store_path, create=False), _code())
 
 
@@ -96,7 +108,6 @@ class StoreMatrices:
 
     def rows(self, matrix: Path, store: str | None, kind: str) -> Any:
         from intact.kinds import CHECKPOINT_KINDS
-        from orchestrator.executors.serial import CheckpointLookup
 
         if kind not in CHECKPOINT_KINDS:
             raise typer.BadParameter(
@@ -128,8 +139,6 @@ class StoreMatrices:
 def matrix_records(o: Opened) -> MatrixRecords:
     """This matrix's records only (a store may hold several matrices' and code versions')."""
     import pyarrow.fs as pafs
-
-    from orchestrator.executors.serial import matrix_eval_ids
 
     st = o.store
     about = [f"matrix `{o.loaded.spec.name}` ({o.loaded.path})", f"store `{st.root}`"]
@@ -226,245 +235,260 @@ def _kinds_table(title: str, state: MatrixState, hours: dict[str, float | None])
     return table
 
 
-def _executor(loaded: LoadedMatrix, address: str | None, local: bool, prog: Any, log: Any) -> Any:
-    """The executor a run uses (Ray unless --local), tracking into MLflow as a run does."""
-    from orchestrator.tracking import Tracker
+@dataclass(frozen=True)
+class Hooks:
+    """What the commands print to and call when they end, from the composition root
+    (`cli.main`): the console, the table a run ends with (`after_run`), the paired tests
+    of a search's confirmation (`after_confirm`). It travels in typer's `ctx.obj`; a
+    command invoked without one (a test's app) prints to a console of its own."""
 
-    if local:
-        from orchestrator.executors.serial import run_matrix
-    else:
-        addr = address or loaded.spec.executor.ray.address
-        if addr:
-            os.environ["RAY_ADDRESS"] = (
-                addr  # read by orchestrator.executors.ray_executor at import
-            )
-        from orchestrator.executors.ray_executor import run_matrix_ray as run_matrix
+    console: Console = field(default_factory=Console)
+    after_run: AfterRun | None = None
+    after_confirm: AfterConfirm | None = None
 
-    def run(ld: LoadedMatrix, st: Store, code: str, **kw: Any) -> Any:
-        spec = ld.spec
-        tracker = Tracker(st.root, spec.name, uri=spec.tracking.uri, log=log,
-                          enabled=spec.tracking.enabled)  # fmt: skip
-        return run_matrix(ld, st, code, progress=prog, tracker=tracker, **kw)
-
-    return run
+    @staticmethod
+    def of(ctx: typer.Context) -> Hooks:
+        found = ctx.find_object(Hooks)
+        return found if found is not None else Hooks()
 
 
-def register(
-    app: typer.Typer, console: Console, after_run: AfterRun,
-    after_confirm: AfterConfirm | None = None,
+def choose_executor(
+    loaded: LoadedMatrix, executor: str | None, local: bool, address: str | None
+) -> Executor:
+    """The executor a run uses: the matrix's `executor:` block (checked against the
+    executors' registry, a `MatrixError` at its line), or the one a command line names
+    (`--executor NAME`, `--local` for `serial`), with `--address` over its address."""
+    if local and executor not in (None, "serial"):
+        raise typer.BadParameter(f"--local runs the serial executor, not --executor {executor}")
+    try:
+        return matrix_executor(loaded, "serial" if local else executor, {"address": address})
+    except MatrixError:
+        raise  # the matrix's own block, at its line
+    except ValueError as exc:
+        option = "--address" if address and "address" in str(exc) else "--executor"
+        raise typer.BadParameter(f"{option}: {exc}") from None
+
+
+def _tracker(loaded: LoadedMatrix, store: Store, log: Any) -> Tracker:
+    """The MLflow tracker of a run, as the matrix's `tracking:` block sets it."""
+    t = loaded.spec.tracking
+    return Tracker(store.root, loaded.spec.name, uri=t.uri, log=log, enabled=t.enabled)
+
+
+def search(
+    ctx: typer.Context,
+    matrix: MatrixArg,
+    store: StoreOpt = None,
+    address: AddressOpt = None,
+    local: LocalOpt = False,
+    executor: ExecutorOpt = None,
+    status: Annotated[bool, typer.Option(help="Show the study's trials; run nothing.")] = False,
+    confirm: Annotated[
+        bool, typer.Option(help="Run the confirmation matrix the search writes.")
+    ] = True,
+) -> None:
+    """Search the matrix's `search:` space with Optuna (the study in the store's
+    search/ folder; a re-run resumes it), write the best configurations and the default
+    as a confirmation matrix on the test pairs under fresh training seeds, run it and
+    print the paired tests, Holm-adjusted across the candidates."""
+    from orchestrator.search import journal_path, open_study, run_search
+    from orchestrator.store.objstore import is_local
+
+    hooks = Hooks.of(ctx)
+    loaded = load_matrix(matrix)
+    spec = loaded.spec
+    if spec.search is None:
+        raise MatrixError(str(matrix), None, "search", "this matrix declares no search",
+                          "a search: block (README, Searching)")  # fmt: skip
+    chosen = choose_executor(loaded, executor, local, address)
+    st = Store(store or spec.store_path, create=not status)
+    if not is_local(str(st.root)):
+        raise MatrixError(str(matrix), None, "store", "a search keeps its study in a local "
+                          "store", "a directory")  # fmt: skip
+    journal = journal_path(st, spec.name)
+    if status:
+        _search_status(hooks.console, open_study(loaded, st, create=False), spec.search.trials,
+                       journal)  # fmt: skip
+        return
+    prog = RunProgress(hooks.console, enabled=False)
+    t0 = time.perf_counter()
+    rep = run_search(loaded, st, _code(), chosen, log=hooks.console.print, progress=prog,
+                     tracker=lambda ld: _tracker(ld, st, hooks.console.print))  # fmt: skip
+    hooks.console.print(
+        f"search: {rep.trials} trials scored, {rep.pruned} pruned, {rep.failed} failed this "
+        f"call; jobs run {dict(rep.ran)} in {time.perf_counter() - t0:.1f} s"
+    )
+    _search_status(hooks.console, open_study(loaded, st), spec.search.trials, journal)
+    if confirm:
+        _confirm(hooks, loaded, st, chosen, prog, rep.confirm)
+
+
+def _confirm(
+    hooks: Hooks, loaded: LoadedMatrix, st: Store, chosen: Executor, prog: RunProgress,
+    written: Path | None,
 ) -> None:  # fmt: skip
-    """Adds run, plan, status and search to `app`; `after_run` prints the table a run ends
-    with, `after_confirm` the paired tests of a search's confirmation."""
+    """Runs a search's confirmation matrix and prints its paired tests."""
+    from orchestrator.search import candidates, confirmation_path
 
-    @app.command()
-    def search(
-        matrix: MatrixArg,
-        store: StoreOpt = None,
-        address: AddressOpt = None,
-        local: LocalOpt = False,
-        status: Annotated[bool, typer.Option(help="Show the study's trials; run nothing.")] = False,
-        confirm: Annotated[
-            bool, typer.Option(help="Run the confirmation matrix the search writes.")
-        ] = True,
-    ) -> None:
-        """Search the matrix's `search:` space with Optuna (the study in the store's
-        search/ folder; a re-run resumes it), write the best configurations and the default
-        as a confirmation matrix on the test pairs under fresh training seeds, run it and
-        print the paired tests, Holm-adjusted across the candidates."""
-        from orchestrator.matrix.spec import MatrixError
-        from orchestrator.monitor import RunProgress
-        from orchestrator.search import (
-            candidates,
-            confirmation_path,
-            journal_path,
-            open_study,
-            run_search,
-        )
+    search = loaded.spec.search
+    assert search is not None
+    path = written or confirmation_path(st, loaded.spec.name)
+    if not path.exists():
+        hooks.console.print("no trial finished: nothing to confirm")
+        raise typer.Exit(1)
+    hooks.console.print(f"confirmation matrix: {path}")
+    t1 = time.perf_counter()
+    conf = load_matrix(path)
+    tracker = _tracker(conf, st, hooks.console.print)
+    report = chosen.run(conf, st, _code(), progress=prog, tracker=tracker)
+    hooks.console.print(
+        f"confirmation: ran {dict(report.ran)}, already done {dict(report.skipped)}, "
+        f"failed {len(report.failed)} in {time.perf_counter() - t1:.1f} s"
+    )
+    if hooks.after_confirm is not None:
+        hooks.after_confirm(path, None, candidates(path), search.objective.planner)
+    if report.failed:
+        raise typer.Exit(1)
 
-        loaded = load_matrix(matrix)
-        spec = loaded.spec
-        if spec.search is None:
-            raise MatrixError(str(matrix), None, "search", "this matrix declares no search",
-                              "a search: block (README, Searching)")  # fmt: skip
-        st = Store(store or spec.store_path, create=not status)
-        if "://" in str(st.root):
-            raise MatrixError(str(matrix), None, "store", "a search keeps its study in a local "
-                              "store", "a directory")  # fmt: skip
-        if status:
-            study = open_study(loaded, st, create=False)
-            _search_status(console, study, spec.search.trials, journal_path(st, spec.name))
-            return
-        prog = RunProgress(console, enabled=False)
-        run = _executor(loaded, address, local, prog, console.print)
-        t0 = time.perf_counter()
-        rep = run_search(loaded, st, _code(), run, log=console.print, ray=not local)
-        console.print(
-            f"search: {rep.trials} trials scored, {rep.pruned} pruned, {rep.failed} failed this "
-            f"call; jobs run {dict(rep.ran)} in {time.perf_counter() - t0:.1f} s"
-        )
-        _search_status(console, open_study(loaded, st), spec.search.trials,
-                       journal_path(st, spec.name))  # fmt: skip
-        path = rep.confirm or confirmation_path(st, spec.name)
-        if not path.exists():
-            console.print("no trial finished: nothing to confirm")
-            raise typer.Exit(1)
-        console.print(f"confirmation matrix: {path}")
-        if not confirm:
-            return
-        t1 = time.perf_counter()
-        report = run(load_matrix(path), st, _code())
-        console.print(
-            f"confirmation: ran {dict(report.ran)}, already done {dict(report.skipped)}, "
-            f"failed {len(report.failed)} in {time.perf_counter() - t1:.1f} s"
-        )
-        if after_confirm is not None:
-            after_confirm(path, None, candidates(path),
-                          spec.search.objective.planner)  # fmt: skip
-        if report.failed:
-            raise typer.Exit(1)
 
-    @app.command()
-    def run(
-        matrix: MatrixArg,
-        store: StoreOpt = None,
-        address: AddressOpt = None,
-        local: LocalOpt = False,
-        progress: Annotated[bool, typer.Option(help="Progress bars per stage with an ETA.")] = True,
-        wait_for_store: Annotated[
-            float,
-            typer.Option(help="Seconds to wait for another run to release the store."),
-        ] = 0.0,
-    ) -> None:
-        """Run what the store does not hold yet: on Ray (a local one on 127.0.0.1 unless an
-        address is given), or serially in-process with --local. Interrupt at any time: what
-        finished is kept and a re-run resumes."""
-        from orchestrator.monitor import RunProgress
-        from orchestrator.tracking import Tracker
-
-        loaded = load_matrix(matrix)
-        spec = loaded.spec
-        st = Store(store or spec.store_path)
-        lost: tuple[type[Exception], ...] = ()  # the executor's "gave up on its nodes"
-        if local:
-            from orchestrator.executors.serial import run_matrix
-        else:
-            addr = address or spec.executor.ray.address
-            if addr:
-                os.environ["RAY_ADDRESS"] = (
-                    addr  # read by orchestrator.executors.ray_executor at import
-                )
-            from orchestrator.executors.ray_executor import NodeLost
-            from orchestrator.executors.ray_executor import run_matrix_ray as run_matrix
-
-            lost = (NodeLost,)
-        prog = RunProgress(console, enabled=progress)
-        tracker = Tracker(
-            st.root, spec.name, uri=spec.tracking.uri, log=prog.log, enabled=spec.tracking.enabled
-        )
-        t0 = time.perf_counter()
-        st.clean_temporaries()
-        st.clean_folded()  # what a compaction stopped before its deletions left
-        try:
-            with prog.running():
-                rep = run_matrix(
-                    loaded, st, _code(), progress=prog, tracker=tracker, lock_wait_s=wait_for_store
-                )
-        except KeyboardInterrupt:
-            console.print(
-                "[yellow]interrupted[/]: finished jobs are in the store; run the same command "
-                "again to resume"
+def run(
+    ctx: typer.Context,
+    matrix: MatrixArg,
+    store: StoreOpt = None,
+    address: AddressOpt = None,
+    local: LocalOpt = False,
+    executor: ExecutorOpt = None,
+    progress: Annotated[bool, typer.Option(help="Progress bars per stage with an ETA.")] = True,
+    wait_for_store: Annotated[
+        float,
+        typer.Option(help="Seconds to wait for another run to release the store."),
+    ] = 0.0,
+) -> None:
+    """Run what the store does not hold yet: on the matrix's executor (Ray, a local one on
+    127.0.0.1 unless an address is given), or serially in-process with --local. Interrupt
+    at any time: what finished is kept and a re-run resumes."""
+    hooks = Hooks.of(ctx)
+    console = hooks.console
+    loaded = load_matrix(matrix)
+    chosen = choose_executor(loaded, executor, local, address)
+    st = Store(store or loaded.spec.store_path)
+    prog = RunProgress(console, enabled=progress)
+    tracker = _tracker(loaded, st, prog.log)
+    t0 = time.perf_counter()
+    st.clean_temporaries()
+    st.clean_folded()  # what a compaction stopped before its deletions left
+    try:
+        with prog.running():
+            rep = chosen.run(
+                loaded, st, _code(), progress=prog, tracker=tracker, lock_wait_s=wait_for_store
             )
-            raise typer.Exit(130) from None
-        except lost as exc:
-            console.print(f"[red]stopped[/]: {exc}", highlight=False)
-            raise typer.Exit(1) from None
+    except KeyboardInterrupt:
         console.print(
-            f"ran {dict(rep.ran)}, already done {dict(rep.skipped)}, failed {len(rep.failed)}"
-            f"{f', blocked {rep.blocked}' if rep.blocked else ''} "
-            f"in {time.perf_counter() - t0:.1f} s"
+            "[yellow]interrupted[/]: finished jobs are in the store; run the same command "
+            "again to resume"
         )
-        after_run(matrix, store)
-        if rep.failed:
-            console.print(f"failures are listed by `intact status {matrix}`")
-            raise typer.Exit(1)
+        raise typer.Exit(130) from None
+    except NodeLost as exc:  # the executor gave up on its nodes
+        console.print(f"[red]stopped[/]: {exc}", highlight=False)
+        raise typer.Exit(1) from None
+    console.print(
+        f"ran {dict(rep.ran)}, already done {dict(rep.skipped)}, failed {len(rep.failed)}"
+        f"{f', blocked {rep.blocked}' if rep.blocked else ''} "
+        f"in {time.perf_counter() - t0:.1f} s"
+    )
+    if hooks.after_run is not None:
+        hooks.after_run(matrix, store)
+    if rep.failed:
+        console.print(f"failures are listed by `intact status {matrix}`")
+        raise typer.Exit(1)
 
-    @app.command()
-    def plan(
-        matrix: MatrixArg,
-        store: StoreOpt = None,
-        explain: Annotated[
-            str | None,
-            typer.Option(help="Where jobs come from: a job id (prefix) or KEY=VALUE[,...]."),
-        ] = None,
-    ) -> None:
-        """Validate a matrix and show the jobs it expands to per kind: done, failed, to run."""
-        o = open_matrix(matrix, store)
-        if explain is not None:
-            from orchestrator.matrix.explain import explain as why
 
-            typer.echo(why(o.loaded, o.graph, o.store, o.code, explain), nl=False)
-            return
-        state = _state(o)
-        title = f"{matrix}: matrix {o.loaded.spec.name!r}, store {o.store.root}"
-        hours = estimates(o, state)
-        console.print(_kinds_table(title, state, hours))
-        known = [h for h in hours.values() if h is not None]
-        gpus = any(j.resources.gpus > 0 for j in (*o.graph.datasets, *o.graph.trains))
+def plan(
+    ctx: typer.Context,
+    matrix: MatrixArg,
+    store: StoreOpt = None,
+    explain: Annotated[
+        str | None,
+        typer.Option(help="Where jobs come from: a job id (prefix) or KEY=VALUE[,...]."),
+    ] = None,
+) -> None:
+    """Validate a matrix and show the jobs it expands to per kind: done, failed, to run."""
+    console = Hooks.of(ctx).console
+    o = open_matrix(matrix, store)
+    if explain is not None:
+        from orchestrator.matrix.explain import explain as why
+
+        typer.echo(why(o.loaded, o.graph, o.store, o.code, explain), nl=False)
+        return
+    state = _state(o)
+    title = f"{matrix}: matrix {o.loaded.spec.name!r}, store {o.store.root}"
+    hours = estimates(o, state)
+    console.print(_kinds_table(title, state, hours))
+    known = [h for h in hours.values() if h is not None]
+    gpus = any(j.resources.gpus > 0 for j in (*o.graph.datasets, *o.graph.trains))
+    console.print(
+        f"estimated {sum(known):.2f} core-hours to run"
+        f"{'' if len(known) == len(hours) else ' (plus the kinds not measured)'}; "
+        f"{'GPU-hours: not measured on this machine' if gpus else 'no GPU requested'} "
+        "(per-unit costs measured on a 2-core CPU: intact/costs.py)",
+        highlight=False,
+    )
+    console.print(_data_table(o.loaded.blocks))
+    if state.waiting:
         console.print(
-            f"estimated {sum(known):.2f} core-hours to run"
-            f"{'' if len(known) == len(hours) else ' (plus the kinds not measured)'}; "
-            f"{'GPU-hours: not measured on this machine' if gpus else 'no GPU requested'} "
-            "(per-unit costs measured on a 2-core CPU: intact/costs.py)",
+            f"{state.waiting} {'jobs' if o.graph.slots else 'evaluations'} wait for "
+            "checkpoints that training will write",
             highlight=False,
         )
-        console.print(_data_table(o.loaded.blocks))
-        if state.waiting:
-            console.print(
-                f"{state.waiting} {'jobs' if o.graph.slots else 'evaluations'} wait for "
-                "checkpoints that training will write",
-                highlight=False,
-            )
 
-    @app.command()
-    def status(matrix: MatrixArg, store: StoreOpt = None) -> None:
-        """Where a matrix stands, from the store: jobs per kind, each training cell's
-        progress, and every failure with its error (the traceback is in the store's
-        ledger)."""
-        o = open_matrix(matrix, store)
-        state = _state(o)
-        title = f"matrix {o.loaded.spec.name!r}, store {o.store.root}"
-        console.print(_kinds_table(title, state, estimates(o, state)))
-        cells = Table(title="training cells", title_justify="left")
-        for col in ("cell", "epochs", "step", "state"):
-            cells.add_column(col)
-        for c in state.cells:
-            step = f"{c.step}/{c.total_steps}" if c.step is not None else "-"
-            cells.add_row(
-                c.name,
-                f"{c.epochs_done}/{c.epochs}",
-                step,
-                "done" if c.done else ("started" if c.step is not None else "not started"),
-            )
-        console.print(cells)
-        for f in state.failures:
-            console.print(
-                f"[red]failed[/] {f.job_id} ({f.attempts} attempt(s)): {f.error}", highlight=False
-            )
-        if state.failures:
-            console.print(f"tracebacks: {o.store.root}/ledger/<job-id>.json", highlight=False)
-        for path, why in sorted(o.store.damaged.items()):
-            console.print(
-                f"[red]damaged[/] {path}: {why} (not counted; the next run moves it aside "
-                "and recomputes it)",
-                highlight=False,
-            )
-        aside = o.store.set_aside()
-        if aside:
-            console.print(
-                f"{len(aside)} damaged files were moved aside by earlier runs: "
-                f"{o.store.root}/damaged/",
-                highlight=False,
-            )
+
+def status(ctx: typer.Context, matrix: MatrixArg, store: StoreOpt = None) -> None:
+    """Where a matrix stands, from the store: jobs per kind, each training cell's
+    progress, and every failure with its error (the traceback is in the store's
+    ledger)."""
+    console = Hooks.of(ctx).console
+    o = open_matrix(matrix, store)
+    state = _state(o)
+    title = f"matrix {o.loaded.spec.name!r}, store {o.store.root}"
+    console.print(_kinds_table(title, state, estimates(o, state)))
+    cells = Table(title="training cells", title_justify="left")
+    for col in ("cell", "epochs", "step", "state"):
+        cells.add_column(col)
+    for c in state.cells:
+        step = f"{c.step}/{c.total_steps}" if c.step is not None else "-"
+        started = "started" if c.step is not None else "not started"
+        cells.add_row(c.name, f"{c.epochs_done}/{c.epochs}", step, "done" if c.done else started)
+    console.print(cells)
+    _failures(console, o, state)
+
+
+def _failures(console: Console, o: Opened, state: MatrixState) -> None:
+    """Every failure with its error, and every damaged file the store met."""
+    for f in state.failures:
+        console.print(
+            f"[red]failed[/] {f.job_id} ({f.attempts} attempt(s)): {f.error}", highlight=False
+        )
+    if state.failures:
+        console.print(f"tracebacks: {o.store.root}/ledger/<job-id>.json", highlight=False)
+    for path, why in sorted(o.store.damaged.items()):
+        console.print(
+            f"[red]damaged[/] {path}: {why} (not counted; the next run moves it aside "
+            "and recomputes it)",
+            highlight=False,
+        )
+    aside = o.store.set_aside()
+    if aside:
+        console.print(
+            f"{len(aside)} damaged files were moved aside by earlier runs: {o.store.root}/damaged/",
+            highlight=False,
+        )
+
+
+def register(app: typer.Typer, hooks: Hooks) -> None:
+    """Adds run, plan, status and search to `app`, each given `hooks` as its `ctx.obj`."""
+    settings = {"obj": hooks}
+    for command in (search, run, plan, status):
+        app.command(command.__name__, context_settings=settings)(command)
 
 
 def _search_status(console: Console, study: Any, budget: int, journal: Path) -> None:

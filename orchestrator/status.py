@@ -10,10 +10,11 @@ from pathlib import Path
 from typing import Any
 
 from intact.contract import CHECKPOINTS_DIR, METRICS_FILE
+from orchestrator.executors.base import train_done, train_name
 from orchestrator.executors.remote import last_metrics
-from orchestrator.executors.serial import CheckpointLookup, train_done, train_name
 from orchestrator.matrix.graph import EvalSlot, Job, JobGraph, KindSlot
 from orchestrator.store import Failure, Store
+from orchestrator.store.lookup import CheckpointLookup
 
 
 @dataclass

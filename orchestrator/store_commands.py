@@ -7,7 +7,6 @@ prints it on stderr and exits 2, having removed nothing."""
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import Annotated
 
@@ -17,6 +16,7 @@ from rich.console import Console
 from intact.contract import RECORDS_DIR
 from orchestrator.store import Store, StoreError
 from orchestrator.store.compact import Collected, Referenced, collect, compact
+from orchestrator.store.objstore import display, local_path
 
 
 def _mb(n: int) -> str:
@@ -34,48 +34,43 @@ def _is_matrix(path: Path) -> bool:
     return path.suffix.lower() in (".yaml", ".yml")
 
 
-_URI = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*:/")
-
-
-def _local_only(root: str) -> None:
-    """Compaction and gc rewrite and delete files in place: local stores only for now."""
-    if _URI.match(root) and not root.startswith("file:"):
-        shown = re.sub(r"^([^:/]+):/(?!/)", r"\1://", root)  # as typed, before Path folds //
+def _local_only(root: str) -> Path:
+    """The directory of a local store. Compaction and gc rewrite and delete files in
+    place, so a store on object storage is refused by name (for now)."""
+    path = local_path(root)
+    if path is None:
         raise StoreError(
-            f"store {shown}: compaction and gc work on a local store only; a store on object "
-            "storage is read and resumed as it is"
+            f"store {display(root)}: compaction and gc work on a local store only; a store "
+            "on object storage is read and resumed as it is"
         )
+    return path
 
 
-def open_store(target: Path) -> Store:
-    """A store to maintain: a matrix's (its `store:`), or a store directory that exists."""
-    if _is_matrix(target):
-        from orchestrator.matrix.spec import load_matrix
+def open_store(target: str) -> Store:
+    """A store to maintain: a matrix's (its `store:`), or a store directory that exists.
+    `target` is a string as typed: a `Path` would fold an `s3://` URI's `//`."""
+    if _is_matrix(Path(target)):
+        from orchestrator.matrix.load import load_matrix
 
-        path = load_matrix(target).spec.store_path
-        _local_only(path)
-        root = Path(path)
+        root = _local_only(load_matrix(Path(target)).spec.store_path)
     else:
-        _local_only(str(target))
-        root = target
+        root = _local_only(target)
     if not (root / RECORDS_DIR).is_dir():
         what = "does not exist" if not root.exists() else f"holds no {RECORDS_DIR}/ folder"
         raise StoreError(f"store {root}: {what}; give a store directory or a matrix YAML")
     return Store(root)
 
 
-def referenced(matrices: list[Path], store: Path | None) -> tuple[Store, Referenced]:
+def referenced(matrices: list[Path], store: str | None) -> tuple[Store, Referenced]:
     """The store the matrices share and the ids they reference: every one must load and
     name the same store."""
     from orchestrator.commands import open_matrix
-    from orchestrator.executors.serial import matrix_eval_ids
+    from orchestrator.executors.base import matrix_eval_ids
 
     if store is not None:
-        _local_only(str(store))
+        _local_only(store)
     opened = [open_matrix(m, store) for m in matrices]
-    for o in opened:
-        _local_only(str(o.store.root))
-    roots = {Path(o.store.root).resolve() for o in opened}
+    roots = {_local_only(o.store.root) for o in opened}
     if len(roots) > 1:
         named = ", ".join(f"{m} -> {o.store.root}" for m, o in zip(matrices, opened, strict=True))
         raise StoreError(f"the matrices use different stores ({named}); gc one store at a time")
@@ -120,7 +115,7 @@ def build(console: Console) -> typer.Typer:
     @app.command("compact")
     def compact_cmd(
         target: Annotated[
-            Path, typer.Argument(metavar="STORE_OR_MATRIX", help="A store, or a matrix YAML.")
+            str, typer.Argument(metavar="STORE_OR_MATRIX", help="A store, or a matrix YAML.")
         ],
     ) -> None:
         """Fold the per-job records files into partitioned parts under records/parts/
@@ -159,7 +154,7 @@ def build(console: Console) -> typer.Typer:
             list[Path], typer.Argument(metavar="MATRIX...", help="Every matrix to keep.")
         ],
         store: Annotated[
-            Path | None, typer.Option(help="Store directory (default: the matrices').")
+            str | None, typer.Option(help="Store directory (default: the matrices').")
         ] = None,
         dry_run: Annotated[
             bool, typer.Option("--dry-run", help="List what would go, with sizes; remove nothing.")

@@ -25,7 +25,8 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 
-from orchestrator.matrix.spec import MatrixError, load_matrix
+from orchestrator.matrix.load import load_matrix
+from orchestrator.matrix.spec import MatrixError
 
 # What never travels to the cluster: stores, environments, caches, the repository itself.
 EXCLUDES = [".git", ".venv", "runs", "docs", "**/__pycache__", "**/.pytest_cache", "mlruns"]
@@ -72,9 +73,11 @@ class Submission:
 def prepare(matrix: Path, store: str | None, cwd: Path) -> Submission:
     """The job for a matrix (validated: a malformed one raises `MatrixError`), which must
     lie under `cwd`, the working directory the job uploads."""
+    from orchestrator.executors import matrix_options
     from orchestrator.store.records import matrix_hash
 
     loaded = load_matrix(matrix)
+    matrix_options(loaded)  # the job runs the matrix's executor: refuse a bad one here
     where = store or loaded.spec.store_path
     try:
         rel = matrix.resolve().relative_to(cwd.resolve())

@@ -41,6 +41,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, TypeVar
 
+from orchestrator.store.objstore import local_path
+
 os.environ.setdefault("MLFLOW_DISABLE_TELEMETRY", "true")
 
 JOB_TAG = "intact.job_id"
@@ -434,19 +436,13 @@ class Tracker:
             have.update(p.key for p in part)
 
 
-def _local_root(store_root: str) -> Path | None:
-    if store_root.startswith("file://"):
-        store_root = store_root[len("file://") :]
-    elif "://" in store_root:
-        return None
-    return Path(store_root).resolve()
-
-
 def _default_uri(store_root: str) -> str:
-    root = _local_root(store_root)
+    """The tracking database beside a local store; none for a store on object storage
+    (it has no disk to keep a database on)."""
+    root = local_path(store_root)
     return f"sqlite:///{root / 'mlflow.db'}" if root is not None else ""
 
 
 def _default_artifacts(store_root: str) -> str | None:
-    root = _local_root(store_root)
+    root = local_path(store_root)
     return (root / "mlflow-artifacts").as_uri() if root is not None else None

@@ -8,11 +8,13 @@
 3. Per group (the axes asked for): the mean and the sample standard deviation (ddof=1) over
    training seeds, so the spread is that of independently trained runs.
 
-A design column (task, objective, planner, protocol, epoch, ...) that is neither an axis nor
-filtered to one value would be averaged silently; instead it is an error naming it, except
-the epoch, which defaults to each training run's latest evaluated epoch. Protocols are
-never pooled unless asked (`pool_protocols=True`). Missing cells stay missing (rendered
-`--`), and groups missing training seeds, evaluation seeds or episodes come back as warnings.
+A design column (task, objective, planner, protocol, epoch, ...: `results.columns.DESIGN`,
+read from `intact.axes`) that is neither an axis nor filtered to one value would be averaged
+silently; instead it is an error naming it, except the epoch, which defaults to each training
+run's latest evaluated epoch. The measurement conditions (protocol, evaluator version, pair
+source, planning history) are never pooled unless asked (`pool_protocols=True`). Missing
+cells stay missing (rendered `--`), and groups missing training seeds, evaluation seeds or
+episodes come back as warnings.
 
 Every float sum is taken in a fixed order (a float metric's episodes sorted by value, the
 evaluation seeds and training seeds by number), so a table is the same to the last bit
@@ -30,27 +32,10 @@ from typing import Any
 import duckdb
 import pyarrow as pa
 
+from results.columns import DESIGN, EVAL, PROTOCOL, RUN, SEED, never_pooled
 from results.errors import ResultsError
-from results.query import Results, quote, text_of, to_arrow
+from results.records import Records, quote, text_of, to_arrow
 
-# Columns that name an evaluation condition: each one is kept apart or refused, never pooled.
-DESIGN = (
-    "task",
-    "cohort",
-    "preset",
-    "objective",
-    "objective_config",
-    "planner",
-    "planner_params",
-    "protocol",
-    "evaluator_version",
-    "pair_source",
-    "epoch",
-)
-PROTOCOL = ("protocol", "evaluator_version", "pair_source")
-# What identifies one training run (its checkpoints differ only by epoch).
-RUN = ("task", "cohort", "preset", "objective", "objective_config")
-SEED, EVAL = "train_seed", "eval_seed"
 # Metrics for which a smaller value is the better one (the bold entry of a LaTeX table).
 LOWER_IS_BETTER = frozenset(
     {"planning_ms", "final_distance", "steps", "candidates", "cost_calls", "planner_calls"}
@@ -128,7 +113,7 @@ def _exact_sum(kind: str) -> bool:
     return kind == "BOOLEAN" or kind.endswith("INT") or kind in ("BIGINT", "INTEGER", "HUGEINT")
 
 
-def _stage1(q: Results, axes: tuple[str, ...], metric: str) -> tuple[pa.Table, list[str]]:
+def _stage1(q: Records, axes: tuple[str, ...], metric: str) -> tuple[pa.Table, list[str]]:
     """Counts and sums per condition x training seed x evaluation seed: the only full scan."""
     q.require(SEED, EVAL, metric, *axes, why="aggregation")
     if q.types[metric].upper() in ("VARCHAR", "BLOB") or q.types[metric].startswith("STRUCT"):
@@ -177,7 +162,7 @@ def _mixed(
 
 
 def aggregate(
-    q: Results, axes: tuple[str, ...], metric: str = "success", *, pool_protocols: bool = False
+    q: Records, axes: tuple[str, ...], metric: str = "success", *, pool_protocols: bool = False
 ) -> Aggregate:
     """Mean and sample std over training seeds of per-checkpoint means over evaluation seeds,
     per combination of `axes` (see the module docstring for the rules)."""
@@ -199,10 +184,9 @@ def aggregate(
         if bad:
             vals = _values(con, "s1", bad[0])
             raise ResultsError(
-                f"{q.source}: the records mix {bad[0]} values {vals}; official and corrected "
-                f"scores are never pooled: filter one ({bad[0]}={vals[0]!r}), put {bad[0]} in "
-                "the rows or columns, or ask for pooling explicitly (pool_protocols=True, "
-                "--pool-protocols)"
+                f"{q.source}: {never_pooled(bad[0], vals)}: filter one ({bad[0]}={vals[0]!r}), "
+                f"put {bad[0]} in the rows or columns, or ask for pooling explicitly "
+                "(pool_protocols=True, --pool-protocols)"
             )
     hidden = [k for k in keys if k not in axes_l]
     warnings: list[str] = []
@@ -309,7 +293,7 @@ def _completeness(
     return out
 
 
-def checkpoint_means(q: Results, metric: str, *, pool_protocols: bool = False) -> pa.Table:
+def checkpoint_means(q: Records, metric: str, *, pool_protocols: bool = False) -> pa.Table:
     """Stage 2 with every design column kept apart: one row per checkpoint and condition
     (all epochs), the mean over evaluation seeds of `metric` (success in percent)."""
     design = tuple(d for d in DESIGN if d in q.types)
@@ -369,7 +353,7 @@ def _sort_key(value: tuple[Any, ...]) -> tuple[Any, ...]:
 
 
 def table(
-    q: Results,
+    q: Records,
     rows: tuple[str, ...],
     columns: tuple[str, ...],
     *,

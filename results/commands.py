@@ -5,7 +5,8 @@ The analysis room knows records, not matrices: when SOURCE is a matrix YAML, the
 and training cells come from a `MatrixSource` the console script hands in (the
 orchestrator's), so this module imports nothing from the other rooms. Bad input raises
 `typer.BadParameter` or `ResultsError`; the console script turns both into one line on stderr
-and exit code 2."""
+and exit code 2. The renderers, plots, report and diagnostics are imported by the commands
+that use them, so rich and matplotlib stay out of every other command's start-up."""
 
 from __future__ import annotations
 
@@ -17,7 +18,10 @@ from typing import Annotated, Any, Protocol
 import typer
 
 from results import ResultsError, load
+from results.columns import OFFICIAL, PAIR_SOURCE_DEFAULT, PROTOCOL
+from results.correlate import per_checkpoint
 from results.query import Results
+from results.stats import holm
 
 MACHINE_FORMATS = ("csv", "json", "latex", "html")
 
@@ -90,7 +94,13 @@ FilterOpt = Annotated[
     typer.Option("--filter", "-f", help="KEY=VALUE[,VALUE...]; repeat for several columns."),
 ]
 FormatOpt = Annotated[str, typer.Option(help="text, markdown, csv, json, latex or html.")]
-PoolOpt = Annotated[bool, typer.Option(help="Pool different protocols (never done unless asked).")]
+PoolOpt = Annotated[
+    bool,
+    typer.Option(
+        help="Pool protocols, evaluator versions, pair sources and histories (never done "
+        "unless asked)."
+    ),
+]
 
 
 def is_matrix(path: Path | str) -> bool:
@@ -190,22 +200,26 @@ def print_tables(
     pooled: bool = False,
     pool_protocols: bool = False,
 ) -> None:
-    """One table per protocol, evaluator version and pair source unless they are axes,
-    filtered or explicitly pooled: official and corrected scores are never pooled."""
-    from results.aggregate import PROTOCOL
+    """One table per protocol, evaluator version, pair source and planning history unless
+    they are axes, filtered or explicitly pooled: scores of different measurement conditions
+    are never pooled."""
     from results.render import render
 
     split = [] if pool_protocols else [c for c in PROTOCOL if c not in (*rows, *columns)]
     parts = q.partitions(*[c for c in split if c not in q.filters])
     for values, part in parts:
         t = part.table(rows, columns, metric=metric, pooled=pooled, pool_protocols=pool_protocols)
-        plain = values.get("protocol") == "official" and values.get("pair_source", "all") in (
-            "all", None
-        )  # fmt: skip
-        if values and (len(parts) > 1 or not plain):
+        if values and (len(parts) > 1 or not _official(values)):
             title = ", ".join(f"{k} {v}" for k, v in values.items())
             typer.echo(title if fmt in ("text", "markdown") else f"# {title}")
         emit(render(t, fmt), t.warnings, fmt)
+
+
+def _official(values: dict[str, Any]) -> bool:
+    """Whether a table's measurement conditions are the paper's (official protocol, pairs
+    from every episode), so that a lone table needs no title saying them."""
+    pair_source = values.get("pair_source", PAIR_SOURCE_DEFAULT)
+    return values.get("protocol") == OFFICIAL and pair_source in (PAIR_SOURCE_DEFAULT, None)
 
 
 def matrix_table(matrices: MatrixSource, matrix: Path, store: str | None) -> None:
@@ -223,8 +237,6 @@ def confirm_table(
     """A search's confirmation: each candidate against `default` on matched test episodes
     (exact McNemar, paired difference with its cluster-bootstrap CI), the p-values adjusted
     across the candidates by Holm's method."""
-    from results.stats import holm
-
     got = load_source(matrix, store, matrices)
     if got.results is None:
         typer.echo(got.empty_reason)
@@ -243,268 +255,289 @@ def confirm_table(
                    f"{f'{p.a_only}/{p.b_only}':>9} {p.p_value:>10.3g} {h:>8.3g}")  # fmt: skip
 
 
+# -- the commands: `build` registers them; each finds the matrices as its context's `obj` --
+
+
+def matrices_of(ctx: typer.Context) -> MatrixSource:
+    """The `MatrixSource` that `build` was given (typer hands it down as `ctx.obj`)."""
+    matrices: MatrixSource = ctx.obj
+    return matrices
+
+
+def loaded_or_exit(ctx: typer.Context, source: str, store: str | None, empty_code: int) -> Loaded:
+    """SOURCE's records, checked; a matrix without records yet says so and exits."""
+    got = load_source(source, store, matrices_of(ctx))
+    if got.results is None:
+        typer.echo(got.empty_reason)
+        raise typer.Exit(empty_code)
+    return got
+
+
+def records_or_exit(ctx: typer.Context, source: str, store: str | None, empty_code: int) -> Results:
+    """SOURCE's records alone (`loaded_or_exit`)."""
+    got = loaded_or_exit(ctx, source, store, empty_code)
+    assert got.results is not None
+    return got.results
+
+
+def table_command(
+    ctx: typer.Context,
+    source: SourceArg,
+    store: StoreOpt = None,
+    format: FormatOpt = "text",
+    protocol: Annotated[
+        str | None, typer.Option(help="Only this protocol (default: one table per protocol).")
+    ] = None,
+    rows: Annotated[str, typer.Option(help="Row axes, comma-separated.")] = "objective,planner",
+    columns: Annotated[str, typer.Option(help="Column axes, comma-separated.")] = "task",
+    metric: Annotated[str, typer.Option(help="A record column: success, planning_ms, ...")] = (
+        "success"
+    ),
+    filter: FilterOpt = None,
+    pooled: Annotated[bool, typer.Option(help="Success pooled over all episodes.")] = False,
+    pool_protocols: PoolOpt = False,
+) -> None:
+    """A table of the reporting contract: per cell the mean ± sample std over training
+    seeds of per-checkpoint means over evaluation seeds; macro and worst over the
+    columns; `--` for a missing cell; warnings for groups missing seeds or episodes."""
+    check_format(format)
+    conds = assignments("--filter", filter)
+    q = records_or_exit(ctx, source, store, empty_code=0).filter(conds)
+    if protocol is not None:
+        q = q.filter(protocol=protocol)
+    print_tables(q, format, axes(rows), axes(columns), metric, pooled, pool_protocols)
+
+
+def compare_command(
+    ctx: typer.Context,
+    source: SourceArg,
+    a: Annotated[list[str], typer.Option("--a", help="Condition a: KEY=VALUE (repeatable).")],
+    b: Annotated[list[str], typer.Option("--b", help="Condition b: KEY=VALUE (repeatable).")],
+    store: StoreOpt = None,
+    filter: FilterOpt = None,
+    format: FormatOpt = "text",
+    within: Annotated[
+        str, typer.Option(help="Pair within these columns and pool over them.")
+    ] = "task",
+    boot: Annotated[int, typer.Option(help="Cluster-bootstrap resamples.")] = 10_000,
+    seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
+    pool_protocols: PoolOpt = False,
+) -> None:
+    """Paired comparison on matched episodes (task, training seed, evaluation seed,
+    episode): exact McNemar with the counts of each flip, and the paired difference in
+    success with a cluster-bootstrap CI over training runs. Example: --a planner=direct
+    --b planner=pure_cem --filter objective=goal_intact."""
+    from results.render import render
+
+    check_format(format)
+    cond_a, cond_b = one_each("--a", a), one_each("--b", b)
+    if boot < 0:
+        raise typer.BadParameter(f"--boot: must be >= 0, got {boot}")
+    conds = assignments("--filter", filter)
+    q = records_or_exit(ctx, source, store, empty_code=1)
+    p = q.filter(conds).compare(
+        cond_a, cond_b, within=axes(within), boot=boot, seed=seed, pool_protocols=pool_protocols
+    )
+    emit(render(p, format), p.warnings, format)
+
+
+def correlate_command(
+    ctx: typer.Context,
+    source: SourceArg,
+    metric: Annotated[
+        str,
+        typer.Option(help="Per-checkpoint metric: a record column, or a column of --metrics."),
+    ],
+    target: Annotated[str, typer.Option(help="What it is correlated with.")] = "success",
+    store: StoreOpt = None,
+    metrics: Annotated[
+        Path | None,
+        typer.Option(
+            help="A per-checkpoint table (Parquet/CSV) holding METRIC, or the name of a "
+            "checkpoint kind whose rows the matrix's store holds (analyze: METRIC is "
+            "family.metric, e.g. geometry.effective_rank)."
+        ),
+    ] = None,
+    center: Annotated[str, typer.Option(help="Centre within these groups.")] = "task",
+    leave_out: Annotated[
+        str | None, typer.Option(help="Also recompute leaving out each value of this column.")
+    ] = None,
+    filter: FilterOpt = None,
+    format: FormatOpt = "text",
+    boot: Annotated[int, typer.Option(help="Bootstrap resamples.")] = 2_000,
+    seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
+    cluster: Annotated[
+        str,
+        typer.Option(
+            help="Resample whole runs named by these columns (objective,train_seed) "
+            "instead of points."
+        ),
+    ] = "",
+    plot: Annotated[Path | None, typer.Option(help="Also write the scatter (PNG + PDF).")] = None,
+) -> None:
+    """Task-centred Pearson and Spearman correlation of a per-checkpoint metric with
+    success, with stratified (or run-cluster) bootstrap CIs, an optional
+    leave-one-group-out, and the partial correlation controlling epoch (and cohort)."""
+    from results.plots import scatter
+    from results.render import render
+
+    check_format(format)
+    conds = assignments("--filter", filter)
+    q = records_or_exit(ctx, source, store, empty_code=1)
+    side: Any = metrics
+    if metrics is not None and not metrics.exists() and is_matrix(source_of(source)):
+        rows = matrices_of(ctx).rows(Path(source), store, str(metrics))
+        side = per_checkpoint(rows, str(metrics))
+    c = q.filter(conds).correlate(
+        metric, target, center=axes(center), leave_out=leave_out,
+        metrics=side, boot=boot, seed=seed, cluster=axes(cluster),
+    )  # fmt: skip
+    emit(render(c, format), [], format)
+    if plot is not None:
+        for path in scatter(c, plot):
+            typer.echo(f"wrote {path}", err=True)
+
+
+def analysis_command(
+    ctx: typer.Context,
+    source: Annotated[Path, typer.Argument(help="A matrix YAML with an `analyze:` block.")],
+    store: StoreOpt = None,
+    metric: Annotated[
+        str | None,
+        typer.Option(help="family.metric names, comma-separated (default: the paper's)."),
+    ] = None,
+    epoch: Annotated[
+        int | None, typer.Option(help="This epoch (default: each cell's last analysed).")
+    ] = None,
+    format: FormatOpt = "text",
+) -> None:
+    """The matrix's mechanism analyses (`analyze` rows) as a table: per objective and
+    metric, per task, mean ± sample std over training seeds."""
+    from results.analysis import DEFAULT_METRICS, analysis_table
+    from results.render import render
+
+    check_format(format)
+    if not is_matrix(source):
+        raise typer.BadParameter(f"SOURCE: {source} is not a matrix YAML")
+    wanted = axes(metric) if metric else DEFAULT_METRICS
+    rows = matrices_of(ctx).rows(source, store, "analyze")
+    if rows.num_rows == 0:
+        typer.echo("no analysis rows for this matrix yet: run it (`intact run`) first")
+        raise typer.Exit(1)
+    emit(render(analysis_table(rows, wanted, epoch), format), [], format)
+
+
+def plot_command(
+    ctx: typer.Context,
+    source: SourceArg,
+    kind: Annotated[str, typer.Argument(help="bars, heatmap, epochs or scatter.")],
+    out: Annotated[Path, typer.Option(help="Output path without suffix (writes .png and .pdf).")],
+    store: StoreOpt = None,
+    rows: Annotated[str, typer.Option(help="Row axes (bars, heatmap); series (epochs).")] = (
+        "objective,planner"
+    ),
+    columns: Annotated[str, typer.Option(help="Column axes; panels for epochs.")] = "task",
+    metric: Annotated[str, typer.Option(help="The metric (scatter: the correlated one).")] = (
+        "success"
+    ),
+    center: Annotated[str, typer.Option(help="scatter: centre within these groups.")] = "task",
+    filter: FilterOpt = None,
+) -> None:
+    """One figure as PNG and PDF: grouped bars with std error bars per task, a row x
+    task heatmap, success against epoch, or a metric against success with its
+    correlation."""
+    from results import plots
+
+    kinds = ("bars", "heatmap", "epochs", "scatter")
+    if kind not in kinds:
+        raise typer.BadParameter(f"KIND: unknown {kind!r}; allowed: {', '.join(kinds)}")
+    conds = assignments("--filter", filter)
+    q = records_or_exit(ctx, source, store, empty_code=1).filter(conds)
+    r, c = axes(rows), axes(columns)
+    if kind == "scatter":
+        files = plots.scatter(q.correlate(metric, center=axes(center)), out)
+    elif kind == "epochs":
+        files = plots.epochs(q, out, series=r, facet=c, metric=metric)
+    else:
+        t = q.table(r, c, metric=metric)
+        files = (plots.bars if kind == "bars" else plots.heatmap)(t, out)
+    for path in files:
+        typer.echo(f"wrote {path}")
+
+
+def report_command(
+    ctx: typer.Context,
+    source: SourceArg,
+    store: StoreOpt = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="Output folder (default: <store>/report; ./report/<matrix> for a bucket)."
+        ),
+    ] = None,
+    title: Annotated[str | None, typer.Option(help="The report's title.")] = None,
+    filter: FilterOpt = None,
+) -> None:
+    """One Markdown and HTML report with every table, paired test and plot of the
+    records, the fingerprints they rest on (code version, checkpoint, dataset and
+    manifest hashes) and the incomplete groups."""
+    from results.report import write_report
+
+    conds = assignments("--filter", filter)
+    got = loaded_or_exit(ctx, source, store, empty_code=1)
+    assert got.results is not None
+    name = source_name(source_of(source))
+    files = write_report(
+        got.results.filter(conds),
+        out or got.report_dir,
+        title=title or f"Results: {name}",
+        about=got.about,
+    )
+    typer.echo(f"wrote {files.markdown}, {files.html} and {len(files.figures)} figure files")
+
+
+def diagnostics_command(
+    ctx: typer.Context,
+    matrix: Annotated[Path, typer.Argument(help="The matrix YAML file.")],
+    store: StoreOpt = None,
+    epoch: Annotated[
+        int | None, typer.Option(help="This epoch (default: each cell's last).")
+    ] = None,
+    format: Annotated[str, typer.Option(help="text, markdown, csv, json or latex.")] = "text",
+) -> None:
+    """The training cells' sharing diagnostics (table `actor_sharing_diagnostics`):
+    shared fraction, gradient cosine, shuffle-goal MAE, consistency MSE and both
+    likelihoods."""
+    from results.training import CellMetrics, render_diagnostics
+
+    check_format(format, ("text", "markdown", "csv", "json", "latex"))
+    found = matrices_of(ctx).cells(matrix, store)
+    cells = [CellMetrics(obj, seed, path) for obj, seed, path in found]
+    text, warnings = render_diagnostics(cells, format, epoch)
+    emit(text, warnings, format)
+    if format in ("text", "markdown"):
+        for w in warnings:
+            typer.echo(f"warning: {w}")
+
+
 def build(matrices: MatrixSource) -> typer.Typer:
-    """The `results` command group, reading matrices through `matrices`."""
+    """The `results` command group, reading matrices through `matrices`: typer gives it to
+    every command as its context's `obj`, so the commands are plain functions."""
     app = typer.Typer(
         no_args_is_help=True,
         help="Tables, paired tests, correlations, plots and reports from per-episode records.",
+        context_settings={"obj": matrices},
     )
-
-    def records_or_exit(source: Path | str, store: str | None, *, empty_code: int) -> Loaded:
-        got = load_source(source, store, matrices)
-        if got.results is None:
-            typer.echo(got.empty_reason)
-            raise typer.Exit(empty_code)
-        return got
-
-    @app.command("table")
-    def table(
-        source: SourceArg,
-        store: StoreOpt = None,
-        format: FormatOpt = "text",
-        protocol: Annotated[
-            str | None, typer.Option(help="Only this protocol (default: one table per protocol).")
-        ] = None,
-        rows: Annotated[str, typer.Option(help="Row axes, comma-separated.")] = "objective,planner",
-        columns: Annotated[str, typer.Option(help="Column axes, comma-separated.")] = "task",
-        metric: Annotated[str, typer.Option(help="A record column: success, planning_ms, ...")] = (
-            "success"
-        ),
-        filter: FilterOpt = None,
-        pooled: Annotated[bool, typer.Option(help="Success pooled over all episodes.")] = False,
-        pool_protocols: PoolOpt = False,
-    ) -> None:
-        """A table of the reporting contract: per cell the mean ± sample std over training
-        seeds of per-checkpoint means over evaluation seeds; macro and worst over the
-        columns; `--` for a missing cell; warnings for groups missing seeds or episodes."""
-        check_format(format)
-        conds = assignments("--filter", filter)
-        q = records_or_exit(source, store, empty_code=0).results
-        assert q is not None
-        q = q.filter(conds)
-        if protocol is not None:
-            q = q.filter(protocol=protocol)
-        print_tables(q, format, axes(rows), axes(columns), metric, pooled, pool_protocols)
-
-    @app.command("compare")
-    def compare(
-        source: SourceArg,
-        a: Annotated[list[str], typer.Option("--a", help="Condition a: KEY=VALUE (repeatable).")],
-        b: Annotated[list[str], typer.Option("--b", help="Condition b: KEY=VALUE (repeatable).")],
-        store: StoreOpt = None,
-        filter: FilterOpt = None,
-        format: FormatOpt = "text",
-        within: Annotated[
-            str, typer.Option(help="Pair within these columns and pool over them.")
-        ] = "task",
-        boot: Annotated[int, typer.Option(help="Cluster-bootstrap resamples.")] = 10_000,
-        seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
-        pool_protocols: PoolOpt = False,
-    ) -> None:
-        """Paired comparison on matched episodes (task, training seed, evaluation seed,
-        episode): exact McNemar with the counts of each flip, and the paired difference in
-        success with a cluster-bootstrap CI over training runs. Example: --a planner=direct
-        --b planner=pure_cem --filter objective=goal_intact."""
-        from results.render import render
-
-        check_format(format)
-        cond_a, cond_b = one_each("--a", a), one_each("--b", b)
-        if boot < 0:
-            raise typer.BadParameter(f"--boot: must be >= 0, got {boot}")
-        conds = assignments("--filter", filter)
-        q = records_or_exit(source, store, empty_code=1).results
-        assert q is not None
-        p = q.filter(conds).compare(
-            cond_a, cond_b, within=axes(within), boot=boot, seed=seed,
-            pool_protocols=pool_protocols,
-        )  # fmt: skip
-        emit(render(p, format), p.warnings, format)
-
-    app.command("mcnemar", help="Same as `compare` (exact McNemar on matched episodes).")(compare)
-
-    @app.command("correlate")
-    def correlate(
-        source: SourceArg,
-        metric: Annotated[
-            str,
-            typer.Option(help="Per-checkpoint metric: a record column, or a column of --metrics."),
-        ],
-        target: Annotated[str, typer.Option(help="What it is correlated with.")] = "success",
-        store: StoreOpt = None,
-        metrics: Annotated[
-            Path | None,
-            typer.Option(
-                help="A per-checkpoint table (Parquet/CSV) holding METRIC, or the name of a "
-                "checkpoint kind whose rows the matrix's store holds (analyze: METRIC is "
-                "family.metric, e.g. geometry.effective_rank)."
-            ),
-        ] = None,
-        center: Annotated[str, typer.Option(help="Centre within these groups.")] = "task",
-        leave_out: Annotated[
-            str | None, typer.Option(help="Also recompute leaving out each value of this column.")
-        ] = None,
-        filter: FilterOpt = None,
-        format: FormatOpt = "text",
-        boot: Annotated[int, typer.Option(help="Bootstrap resamples.")] = 2_000,
-        seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
-        cluster: Annotated[
-            str,
-            typer.Option(
-                help="Resample whole runs named by these columns (objective,train_seed) "
-                "instead of points."
-            ),
-        ] = "",
-        plot: Annotated[
-            Path | None, typer.Option(help="Also write the scatter (PNG + PDF).")
-        ] = None,
-    ) -> None:
-        """Task-centred Pearson and Spearman correlation of a per-checkpoint metric with
-        success, with stratified (or run-cluster) bootstrap CIs, an optional
-        leave-one-group-out, and the partial correlation controlling epoch (and cohort)."""
-        from results.plots import scatter
-        from results.render import render
-
-        check_format(format)
-        conds = assignments("--filter", filter)
-        q = records_or_exit(source, store, empty_code=1).results
-        assert q is not None
-        side: Any = metrics
-        if metrics is not None and not metrics.exists() and is_matrix(source_of(source)):
-            from results.correlate import per_checkpoint
-
-            side = per_checkpoint(matrices.rows(Path(source), store, str(metrics)), str(metrics))
-        c = q.filter(conds).correlate(
-            metric, target, center=axes(center), leave_out=leave_out,
-            metrics=side, boot=boot, seed=seed, cluster=axes(cluster),
-        )  # fmt: skip
-        emit(render(c, format), [], format)
-        if plot is not None:
-            for path in scatter(c, plot):
-                typer.echo(f"wrote {path}", err=True)
-
-    @app.command("analysis")
-    def analysis(
-        source: Annotated[Path, typer.Argument(help="A matrix YAML with an `analyze:` block.")],
-        store: StoreOpt = None,
-        metric: Annotated[
-            str | None,
-            typer.Option(help="family.metric names, comma-separated (default: the paper's)."),
-        ] = None,
-        epoch: Annotated[
-            int | None, typer.Option(help="This epoch (default: each cell's last analysed).")
-        ] = None,
-        format: FormatOpt = "text",
-    ) -> None:
-        """The matrix's mechanism analyses (`analyze` rows) as a table: per objective and
-        metric, per task, mean ± sample std over training seeds."""
-        from results.analysis import DEFAULT_METRICS, analysis_table
-        from results.render import render
-
-        check_format(format)
-        if not is_matrix(source):
-            raise typer.BadParameter(f"SOURCE: {source} is not a matrix YAML")
-        wanted = axes(metric) if metric else DEFAULT_METRICS
-        rows = matrices.rows(source, store, "analyze")
-        if rows.num_rows == 0:
-            typer.echo("no analysis rows for this matrix yet: run it (`intact run`) first")
-            raise typer.Exit(1)
-        emit(render(analysis_table(rows, wanted, epoch), format), [], format)
-
-    @app.command("plot")
-    def plot(
-        source: SourceArg,
-        kind: Annotated[str, typer.Argument(help="bars, heatmap, epochs or scatter.")],
-        out: Annotated[
-            Path, typer.Option(help="Output path without suffix (writes .png and .pdf).")
-        ],
-        store: StoreOpt = None,
-        rows: Annotated[str, typer.Option(help="Row axes (bars, heatmap); series (epochs).")] = (
-            "objective,planner"
-        ),
-        columns: Annotated[str, typer.Option(help="Column axes; panels for epochs.")] = "task",
-        metric: Annotated[str, typer.Option(help="The metric (scatter: the correlated one).")] = (
-            "success"
-        ),
-        center: Annotated[str, typer.Option(help="scatter: centre within these groups.")] = (
-            "task"
-        ),
-        filter: FilterOpt = None,
-    ) -> None:
-        """One figure as PNG and PDF: grouped bars with std error bars per task, a row x
-        task heatmap, success against epoch, or a metric against success with its
-        correlation."""
-        from results import plots
-
-        kinds = ("bars", "heatmap", "epochs", "scatter")
-        if kind not in kinds:
-            raise typer.BadParameter(f"KIND: unknown {kind!r}; allowed: {', '.join(kinds)}")
-        conds = assignments("--filter", filter)
-        q = records_or_exit(source, store, empty_code=1).results
-        assert q is not None
-        q = q.filter(conds)
-        r, c = axes(rows), axes(columns)
-        if kind == "scatter":
-            files = plots.scatter(q.correlate(metric, center=axes(center)), out)
-        elif kind == "epochs":
-            files = plots.epochs(q, out, series=r, facet=c, metric=metric)
-        else:
-            t = q.table(r, c, metric=metric)
-            files = (plots.bars if kind == "bars" else plots.heatmap)(t, out)
-        for path in files:
-            typer.echo(f"wrote {path}")
-
-    @app.command("report")
-    def report(
-        source: SourceArg,
-        store: StoreOpt = None,
-        out: Annotated[
-            Path | None,
-            typer.Option(
-                help="Output folder (default: <store>/report; ./report/<matrix> for a bucket)."
-            ),
-        ] = None,
-        title: Annotated[str | None, typer.Option(help="The report's title.")] = None,
-        filter: FilterOpt = None,
-    ) -> None:
-        """One Markdown and HTML report with every table, paired test and plot of the
-        records, the fingerprints they rest on (code version, checkpoint, dataset and
-        manifest hashes) and the incomplete groups."""
-        from results.report import write_report
-
-        conds = assignments("--filter", filter)
-        got = records_or_exit(source, store, empty_code=1)
-        assert got.results is not None
-        name = source_name(source_of(source))
-        files = write_report(
-            got.results.filter(conds),
-            out or got.report_dir,
-            title=title or f"Results: {name}",
-            about=got.about,
-        )
-        typer.echo(f"wrote {files.markdown}, {files.html} and {len(files.figures)} figure files")
-
-    @app.command("diagnostics")
-    def diagnostics(
-        matrix: Annotated[Path, typer.Argument(help="The matrix YAML file.")],
-        store: StoreOpt = None,
-        epoch: Annotated[
-            int | None, typer.Option(help="This epoch (default: each cell's last).")
-        ] = None,
-        format: Annotated[str, typer.Option(help="text, markdown, csv, json or latex.")] = "text",
-    ) -> None:
-        """The training cells' sharing diagnostics (table `actor_sharing_diagnostics`):
-        shared fraction, gradient cosine, shuffle-goal MAE, consistency MSE and both
-        likelihoods."""
-        from results.training import CellMetrics, render_diagnostics
-
-        check_format(format, ("text", "markdown", "csv", "json", "latex"))
-        cells = [CellMetrics(obj, seed, path) for obj, seed, path in matrices.cells(matrix, store)]
-        text, warnings = render_diagnostics(cells, format, epoch)
-        emit(text, warnings, format)
-        if format in ("text", "markdown"):
-            for w in warnings:
-                typer.echo(f"warning: {w}")
-
+    app.command("table")(table_command)
+    app.command("compare")(compare_command)
+    app.command("mcnemar", help="Same as `compare` (exact McNemar on matched episodes).")(
+        compare_command
+    )
+    app.command("correlate")(correlate_command)
+    app.command("analysis")(analysis_command)
+    app.command("plot")(plot_command)
+    app.command("report")(report_command)
+    app.command("diagnostics")(diagnostics_command)
     return app
 
 
@@ -513,6 +546,8 @@ __all__ = [
     "MatrixSource",
     "ResultsError",
     "build",
+    "confirm_table",
     "load_source",
     "matrix_table",
+    "print_tables",
 ]

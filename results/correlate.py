@@ -27,9 +27,10 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from results.aggregate import DESIGN, PROTOCOL, SEED, aggregate
+from results.aggregate import aggregate
+from results.columns import DESIGN, PROTOCOL, SEED, never_pooled
 from results.errors import ResultsError
-from results.query import Results, load, quote, to_arrow
+from results.records import Records, quote, read, to_arrow
 from results.stats import pearson_rows, percentile_ci, rank_rows
 
 # What the partial correlation holds fixed besides the centring groups: the epoch, and the
@@ -86,7 +87,7 @@ def _both(x: np.ndarray, y: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray,
     return r, rho
 
 
-def _points(q: Results, metric: str, target: str, metrics: Any) -> tuple[pa.Table, list[str]]:
+def _points(q: Records, metric: str, target: str, metrics: Any) -> tuple[pa.Table, list[str]]:
     """One row per checkpoint x condition with columns x and y."""
     design = [d for d in DESIGN if d in q.types]
     key = [*design, SEED]
@@ -97,7 +98,7 @@ def _points(q: Results, metric: str, target: str, metrics: Any) -> tuple[pa.Tabl
         xs = aggregate(q, tuple(design), metric).checkpoints
         shared = key
     else:
-        side = metrics if hasattr(metrics, "types") else load(metrics, name="the metrics table")
+        side = metrics if hasattr(metrics, "types") else read(metrics, name="the metrics table")
         side.require(metric, why="the correlated metric")
         shared = [c for c in key if c in side.types]
         if not shared:
@@ -120,7 +121,7 @@ def _points(q: Results, metric: str, target: str, metrics: Any) -> tuple[pa.Tabl
 
 
 def correlate(
-    q: Results,
+    q: Records,
     metric: str,
     target: str = "success",
     *,
@@ -146,8 +147,9 @@ def correlate(
             vals = sorted(set(map(str, points[col].to_pylist())))
             if len(vals) > 1:
                 raise ResultsError(
-                    f"{q.source}: the checkpoints mix {col} values {vals}; official and "
-                    f"corrected scores are never pooled: filter one ({col}={vals[0]!r})"
+                    f"{q.source}: {never_pooled(col, vals)}: filter one ({col}={vals[0]!r}) "
+                    f"or centre within it (center={(*center, col)}, --center "
+                    f"{','.join((*center, col))})"
                 )
     if points.num_rows < 3:
         raise ResultsError(
@@ -197,7 +199,7 @@ def correlate(
 CHECKPOINT_KEY: tuple[str, ...] = ("task", "objective", "train_seed", "epoch")
 
 
-def per_checkpoint(rows: pa.Table, kind: str) -> Results:
+def per_checkpoint(rows: pa.Table, kind: str) -> Records:
     """A checkpoint kind's long rows (one per checkpoint x task x metric: `family`, `metric`,
     `value`) as one row per checkpoint with a column per `family.metric`, ready to join
     with the records on task, objective, training seed and epoch."""
@@ -216,7 +218,7 @@ def per_checkpoint(rows: pa.Table, kind: str) -> Results:
     # every column of any checkpoint (LeWM's lack the actor metrics: None there)
     names = list(dict.fromkeys(k for r in wide.values() for k in r))
     table = pa.Table.from_pylist([{k: r.get(k) for k in names} for r in wide.values()])
-    return load(table, name=f"the {kind} rows")
+    return read(table, name=f"the {kind} rows")
 
 
 def _labels(points: pa.Table, center: tuple[str, ...]) -> np.ndarray:

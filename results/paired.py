@@ -17,19 +17,20 @@ from __future__ import annotations
 
 import uuid
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from results.aggregate import DESIGN, PROTOCOL, RUN, label_of
+from results.aggregate import label_of
+from results.columns import DESIGN, EVAL, PROTOCOL, RUN, SEED, never_pooled
 from results.errors import ResultsError
-from results.query import Results, distinct_texts, quote, to_arrow
+from results.records import Records, distinct_texts, quote, to_arrow
 from results.stats import mcnemar_exact, percentile_ci
 
-MATCH = ("task", "train_seed", "eval_seed", "episode")
+MATCH = ("task", SEED, EVAL, "episode")
 # Columns that follow from another: comparing planners compares their parameters too.
 DEPENDENT = {
     "planner": ("planner_params",),
@@ -73,15 +74,29 @@ class Paired:
         return label_of(tuple(self.b.values()))
 
 
-def _clause(q: Results, cond: Mapping[str, Any]) -> tuple[str, list[Any]]:
+@dataclass(frozen=True)
+class _Plan:
+    """How a comparison pairs its episodes: on `match` (the episode's key, the `within`
+    groups and every other design column not filtered to one value), counted per `cells`
+    (the match without the episode index), the bootstrap resampling `cluster` (training
+    runs); `latest` when each run is taken at its latest epoch."""
+
+    match: list[str]
+    cells: list[str]
+    cluster: list[str]
+    within: tuple[str, ...]
+    latest: bool
+
+
+def _clause(q: Records, cond: Mapping[str, Any]) -> tuple[str, list[Any]]:
     """The SQL condition (and parameters) of `cond`, values coerced like a filter."""
-    only = Results(q.con, q.source, q.types).filter(dict(cond))
+    only = replace(q, conditions=()).filter(dict(cond))
     sql, params = only.where()
     return sql.removeprefix(" WHERE "), params
 
 
 def compare(
-    q: Results,
+    q: Records,
     a: Mapping[str, Any],
     b: Mapping[str, Any],
     *,
@@ -98,6 +113,24 @@ def compare(
     comparison never mixes conditions silently. Unless the epoch is compared, filtered or in
     `within`, each training run counts at its latest epoch."""
     a, b = dict(a), dict(b)
+    plan = _plan(q, a, b, within)
+    counts, epoch_note = _outcomes(q, a, b, plan)
+    total = _totals(q, a, b, counts, plan, pool_protocols)
+    d, ci = _difference(q, counts, plan.cluster, boot, seed)
+    pairs = total["pairs"]
+    return Paired(
+        a, b, pairs, total["both"], total["a_only"], total["b_only"], total["neither"],
+        mcnemar_exact(total["a_only"], total["b_only"]),
+        100.0 * (total["both"] + total["a_only"]) / pairs,
+        100.0 * (total["both"] + total["b_only"]) / pairs,
+        float(d.mean()), ci, int(d.size), boot, tuple(plan.match),
+        total["lonely_a"], total["lonely_b"], _per_task(q, counts, plan.cluster),
+        _warnings(total, a, b), epoch_note,
+    )  # fmt: skip
+
+
+def _plan(q: Records, a: dict[str, Any], b: dict[str, Any], within: tuple[str, ...]) -> _Plan:
+    """What the episodes pair up on, after refusing sides that cannot be compared."""
     if not a or set(a) != set(b):
         raise ResultsError(
             f"a paired comparison names the same columns on both sides; got {sorted(a)} and "
@@ -120,28 +153,53 @@ def compare(
     match = list(dict.fromkeys(match))
     cells = [c for c in match if c != "episode"]
     # The bootstrap's clusters: training runs (a run's epochs and evaluations share its fate).
-    cluster = [c for c in match if c in (*RUN, "train_seed")]
+    cluster = [c for c in match if c in (*RUN, SEED)]
+    latest = "epoch" in q.types and "epoch" not in (*compared, *within, *constant)
+    return _Plan(match, cells, cluster, within, latest)
 
+
+def _outcomes(
+    q: Records, a: dict[str, Any], b: dict[str, Any], plan: _Plan
+) -> tuple[pa.Table, str]:
+    """Per cell, how many matched keys fall in each kind of outcome (`_coded`), and the
+    note saying which epoch each run was taken at."""
     sql_a, par_a = _clause(q, a)
     sql_b, par_b = _clause(q, b)
     where, par_w = q.where()
     either = f"(({sql_a}) OR ({sql_b}))"
     base = f"{where} AND {either}" if where else f" WHERE {either}"
     par_base = [*par_w, *par_a, *par_b]
-
     src, last_name, epoch_note = f"(SELECT * FROM records{base})", None, ""
-    if "epoch" in q.types and "epoch" not in (*compared, *within, *constant):
-        src, last_name, epoch_note = _latest_epochs(q, base, par_base, compared, src)
+    if plan.latest:
+        src, last_name, epoch_note = _latest_epochs(q, base, par_base, set(a), src)
+    try:
+        coded = to_arrow(q.con, _coded(q, sql_a, src, plan), [*par_a, *par_base])
+    finally:
+        if last_name:
+            q.con.unregister(last_name)
+    con = q.con.cursor()
+    con.register("coded", coded)
+    kinds = {"pairs": "code % 8 < 4", "both": "code % 8 = 3", "a_only": "code % 8 = 2",
+             "b_only": "code % 8 = 1", "neither": "code % 8 = 0", "duplicated": "code = 4",
+             "lonely_a": "code = 5", "lonely_b": "code = 6", "mismatched": "code >= 8"}  # fmt: skip
+    sums = ", ".join(
+        f"CAST(coalesce(sum(k) FILTER (WHERE {cond}), 0) AS BIGINT) AS {quote(name)}"
+        for name, cond in kinds.items()
+    )
+    cell_cols = ", ".join(quote(c) for c in plan.cells)
+    return to_arrow(con, f"SELECT {cell_cols}, {sums} FROM coded GROUP BY ALL"), epoch_note
 
-    m = ", ".join(quote(c) for c in match)
+
+def _coded(q: Records, sql_a: str, src: str, plan: _Plan) -> str:
+    """One pass: per matched key, how many episodes each side has and whether each side
+    solved it, folded into one small code (0-3: a pair, 2 * a + b; 4: a side occurs twice;
+    5/6: only a / only b; +8: the pair's start/goal ids differ), then counted per cell."""
+    m = ", ".join(quote(c) for c in plan.match)
     same = (
         "min(start_id) = max(start_id) AND min(goal_id) = max(goal_id)"
         if {"start_id", "goal_id"} <= set(q.types)
         else "true"
     )
-    # One pass: per matched key, how many episodes each side has and whether each side
-    # solved it, folded into one small code (0-3: a pair, 2 * a + b; 4: a side occurs twice;
-    # 5/6: only a / only b; +8: the pair's start/goal ids differ), then counted per cell.
     flagged = f"(SELECT *, ({sql_a}) AS _is_a FROM {src})"
     inner = (
         f"SELECT {m}, CAST(sum(CAST(_is_a AS INTEGER)) AS BIGINT) AS na, count(*) AS n, "
@@ -154,31 +212,12 @@ def compare(
         "+ CASE WHEN same THEN 0 ELSE 8 END "
         "WHEN na > 1 OR n - na > 1 THEN 4 WHEN n = na THEN 5 ELSE 6 END"
     )
-    cell_cols = ", ".join(quote(c) for c in cells)
-    coded = f"SELECT {cell_cols}, {code} AS code, count(*) AS k FROM ({inner}) GROUP BY ALL"
-    params = [*par_a, *par_base]
-    try:
-        small = to_arrow(q.con, coded, params)
-    finally:
-        if last_name:
-            q.con.unregister(last_name)
-    con = q.con.cursor()
-    con.register("coded", small)
-    kinds = {"pairs": "code % 8 < 4", "both": "code % 8 = 3", "a_only": "code % 8 = 2",
-             "b_only": "code % 8 = 1", "neither": "code % 8 = 0", "duplicated": "code = 4",
-             "lonely_a": "code = 5", "lonely_b": "code = 6", "mismatched": "code >= 8"}  # fmt: skip
-    sums = ", ".join(
-        f"CAST(coalesce(sum(k) FILTER (WHERE {cond}), 0) AS BIGINT) AS {quote(name)}"
-        for name, cond in kinds.items()
-    )
-    counts = to_arrow(con, f"SELECT {cell_cols}, {sums} FROM coded GROUP BY ALL")
-    return _conclude(
-        q, a, b, counts, match, cells, cluster, within, boot, seed, pool_protocols, epoch_note
-    )
+    cell_cols = ", ".join(quote(c) for c in plan.cells)
+    return f"SELECT {cell_cols}, {code} AS code, count(*) AS k FROM ({inner}) GROUP BY ALL"
 
 
 def _latest_epochs(
-    q: Results, base: str, params: list[Any], compared: set[str], src: str
+    q: Records, base: str, params: list[Any], compared: set[str], src: str
 ) -> tuple[str, str | None, str]:
     """The episodes of each training run's latest epoch (a semi-join with the runs' last
     epochs), unless there is only one epoch anyway."""
@@ -187,7 +226,7 @@ def _latest_epochs(
     ]
     if len(epochs) <= 1:
         return src, None, ""
-    run = [c for c in (*RUN, *PROTOCOL, "train_seed") if c in q.types]
+    run = [c for c in (*RUN, *PROTOCOL, SEED) if c in q.types]
     run += sorted(c for c in compared if c not in run)
     cols = ", ".join(quote(c) for c in run)
     last = to_arrow(
@@ -200,50 +239,50 @@ def _latest_epochs(
     return f"(SELECT e.* FROM {src} e SEMI JOIN {name} l ON {on})", name, note
 
 
-def _conclude(
-    q: Results,
+def _totals(
+    q: Records,
     a: dict[str, Any],
     b: dict[str, Any],
     counts: pa.Table,
-    match: list[str],
-    cells: list[str],
-    cluster: list[str],
-    within: tuple[str, ...],
-    boot: int,
-    seed: int,
+    plan: _Plan,
     pool_protocols: bool,
-    epoch_note: str,
-) -> Paired:
+) -> dict[str, int]:
+    """Each kind of outcome summed over the cells, after refusing a comparison that counts
+    an episode twice, pools different conditions or pairs nothing."""
+    cells = plan.cells
     total = {k: int(pc.sum(counts[k]).as_py() or 0) for k in counts.column_names[len(cells) :]}
     if total["duplicated"]:
         raise ResultsError(
             f"{q.source}: {total['duplicated']} episodes occur more than once under one side at "
-            f"the same {'/'.join(match)}: a column the comparison does not name separates "
+            f"the same {'/'.join(plan.match)}: a column the comparison does not name separates "
             "them (planner_params, objective_config, a repeated evaluation); filter it"
         )
     for col in cells:
-        if col not in DESIGN:
-            continue
-        values = distinct_texts(counts[col])
+        values = distinct_texts(counts[col]) if col in DESIGN else []
         if len(values) <= 1:
             continue
         if col in PROTOCOL and not pool_protocols:
             raise ResultsError(
-                f"{q.source}: the comparison spans {col} values {values}; official and "
-                f"corrected scores are never pooled: filter one ({col}={values[0]!r}) or ask "
-                "explicitly (pool_protocols=True, --pool-protocols)"
+                f"{q.source}: {never_pooled(col, values)}: filter one ({col}={values[0]!r}), "
+                "compare it (name it in both sides) or ask for pooling explicitly "
+                "(pool_protocols=True, --pool-protocols)"
             )
-        if col not in within and col not in PROTOCOL:
+        if col not in plan.within and col not in PROTOCOL:
             raise ResultsError(
                 f"{q.source}: {col!r} has several values {values} in this comparison: filter "
                 f"one ({col}={values[0]!r}), name it in both sides, or pool over it "
-                f"(within={(*within, col)}, --within {','.join((*within, col))})"
+                f"(within={(*plan.within, col)}, --within {','.join((*plan.within, col))})"
             )
     if total["pairs"] == 0:
         raise ResultsError(
-            f"{q.source}: no episodes pair up between {a} and {b} on {'/'.join(match)} "
+            f"{q.source}: no episodes pair up between {a} and {b} on {'/'.join(plan.match)} "
             f"({total['lonely_a']} episodes of a, {total['lonely_b']} of b)"
         )
+    return total
+
+
+def _warnings(total: dict[str, int], a: dict[str, Any], b: dict[str, Any]) -> list[str]:
+    """Episodes left without a partner, and pairs that are not the same start and goal."""
     warnings: list[str] = []
     if total["lonely_a"] or total["lonely_b"]:
         warnings.append(
@@ -255,7 +294,14 @@ def _conclude(
             f"{total['mismatched']} pairs have different start/goal ids: they are not the same "
             "episode (different manifests?)"
         )
+    return warnings
 
+
+def _difference(
+    q: Records, counts: pa.Table, cluster: list[str], boot: int, seed: int
+) -> tuple[np.ndarray, tuple[float, float]]:
+    """The paired difference per training run (percentage points, averaged over its cells)
+    and the cluster-bootstrap CI of their mean: a run's episodes rise and fall together."""
     con = q.con.cursor()
     con.register("c", counts)
     keys = ", ".join(quote(c) for c in cluster)
@@ -267,26 +313,28 @@ def _conclude(
     rng = np.random.default_rng(seed)
     if boot > 0 and d.size > 1:
         weights = rng.multinomial(d.size, np.full(d.size, 1.0 / d.size), size=boot)
-        ci = percentile_ci(weights @ d / d.size)
-    else:
-        ci = (float("nan"), float("nan"))
-    per_task: dict[Any, dict[str, Any]] = {}
-    if "task" in cluster:
-        rows = con.execute(
-            'SELECT task, sum(pairs), sum(a_only), sum(b_only), sum("both"), sum(neither) FROM c '
-            "GROUP BY task ORDER BY task"
-        ).fetchall()
-        for task, n, ao, bo, bt, ne in rows:
-            per_task[task] = {
-                "pairs": int(n), "a_only": int(ao), "b_only": int(bo), "both": int(bt),
-                "neither": int(ne), "p_value": mcnemar_exact(int(ao), int(bo)),
-            }  # fmt: skip
-    pairs = total["pairs"]
-    return Paired(
-        a, b, pairs, total["both"], total["a_only"], total["b_only"], total["neither"],
-        mcnemar_exact(total["a_only"], total["b_only"]),
-        100.0 * (total["both"] + total["a_only"]) / pairs,
-        100.0 * (total["both"] + total["b_only"]) / pairs,
-        float(d.mean()), ci, int(d.size), boot, tuple(match),
-        total["lonely_a"], total["lonely_b"], per_task, warnings, epoch_note,
-    )  # fmt: skip
+        return d, percentile_ci(weights @ d / d.size)
+    return d, (float("nan"), float("nan"))
+
+
+def _per_task(q: Records, counts: pa.Table, cluster: list[str]) -> dict[Any, dict[str, Any]]:
+    """The outcome counts and McNemar p per task, where the comparison keeps tasks apart."""
+    if "task" not in cluster:
+        return {}
+    con = q.con.cursor()
+    con.register("c", counts)
+    rows = con.execute(
+        'SELECT task, sum(pairs), sum(a_only), sum(b_only), sum("both"), sum(neither) FROM c '
+        "GROUP BY task ORDER BY task"
+    ).fetchall()
+    return {
+        task: {
+            "pairs": int(n),
+            "a_only": int(ao),
+            "b_only": int(bo),
+            "both": int(bt),
+            "neither": int(ne),
+            "p_value": mcnemar_exact(int(ao), int(bo)),
+        }  # fmt: skip
+        for task, n, ao, bo, bt, ne in rows
+    }

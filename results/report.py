@@ -3,10 +3,10 @@ they rest on and the groups that are incomplete, as Markdown and as HTML.
 
 The report is written from a `Results` query alone, so the same function serves a matrix's
 store (`intact results report MATRIX`), a Parquet file brought from elsewhere, or synthetic
-records. Each protocol (and evaluator version and pair source) gets its own section: the
-contract never pools them. A question the records cannot answer (a comparison with no
-matched episodes, a correlation over fewer than 3 checkpoints) is named in the report with
-the reason instead of stopping it.
+records. Each protocol (and evaluator version, pair source and planning history:
+`results.columns.PROTOCOL`) gets its own section: the contract never pools them. A question
+the records cannot answer (a comparison with no matched episodes, a correlation over fewer
+than 3 checkpoints) is named in the report with the reason instead of stopping it.
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from results import plots
-from results.aggregate import PROTOCOL, Table
+from results.aggregate import Table
+from results.columns import PROTOCOL
 from results.errors import ResultsError
 from results.query import Results, text_of
 from results.render import (
@@ -121,7 +122,8 @@ def write_report(
         "Every table: per checkpoint the mean over evaluation seeds, then the mean ± sample "
         "standard deviation (ddof=1) over training seeds; macro = the mean over tasks (its "
         "spread over training seeds), worst = the lowest task; `--` = no records. Protocols, "
-        "evaluator versions and pair sources are never pooled: each has its own section."
+        "evaluator versions, pair sources and planning histories are never pooled: each has "
+        "its own section."
     )
     incomplete: list[str] = []
     for values, part in q.partitions(*PROTOCOL):
@@ -274,6 +276,6 @@ def _fingerprints(doc: Doc, q: Results) -> None:
     listing("Training code version", ["train_code_version"])
     listing("Datasets and episode manifests", ["task", "dataset_sha256", "manifest_sha256"])
     listing("Checkpoints", ["task", "objective", "train_seed", "epoch", "checkpoint_sha256"])
-    listing("Evaluators", ["protocol", "evaluator_version", "pair_source"])
+    listing("Evaluators", [c for c in PROTOCOL if c in q.types])
     listing("Planners", ["planner", "planner_params"])
     listing("Runtime", ["preset", "device", "torch_version"])

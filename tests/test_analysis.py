@@ -142,7 +142,7 @@ analyze:
 def test_the_analyze_kind_runs_every_family_on_every_checkpoint(tmp_path):
     from intact.provenance import code_identity
     from orchestrator.executors.serial import run_matrix
-    from orchestrator.matrix.spec import load_matrix
+    from orchestrator.matrix.load import load_matrix
     from orchestrator.store import Store
 
     path = tmp_path / "m.yaml"
@@ -196,7 +196,8 @@ def test_the_analyze_kind_runs_every_family_on_every_checkpoint(tmp_path):
 
 
 def test_a_bad_analyze_block_is_refused_with_its_lines(tmp_path):
-    from orchestrator.matrix.spec import MatrixError, load_matrix
+    from orchestrator.matrix.load import load_matrix
+    from orchestrator.matrix.spec import MatrixError
 
     bad = MATRIX.split("analyze:")[0] + textwrap.dedent("""\
         analyze:
@@ -234,7 +235,7 @@ def test_a_multitask_checkpoint_gets_each_tasks_purity_among_all_its_tasks(tmp_p
     other datasets, pools the same conditions, and writes its own task's row."""
     from intact.provenance import code_identity
     from orchestrator.executors.serial import run_matrix
-    from orchestrator.matrix.spec import load_matrix
+    from orchestrator.matrix.load import load_matrix
     from orchestrator.store import Store
 
     text = (

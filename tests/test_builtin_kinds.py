@@ -12,7 +12,7 @@ import pytest
 
 from intact.builtin_kinds import DATASET, EVALUATE, TRAIN
 from orchestrator.matrix.graph import expand_matrix
-from orchestrator.matrix.spec import load_matrix
+from orchestrator.matrix.load import load_matrix
 
 ROOT = Path(__file__).resolve().parent.parent
 MATRICES = sorted((ROOT / "matrices").glob("*.yaml"))
@@ -23,6 +23,7 @@ INTERFACE = {
     "intact.kinds",
     "intact.builtin_kinds",
     "intact.contract",
+    "intact.axes",
     "intact.provenance",
     "intact.data.manifest",
 }

@@ -16,7 +16,7 @@ from intact.jobs import dataset_job, evaluate_job, train_job
 from intact.models.world import WorldModel
 from intact.planners import PlanningContext, episode_generator, episode_seed, make_planner
 from orchestrator.matrix.graph import expand
-from orchestrator.matrix.spec import load_matrix
+from orchestrator.matrix.load import load_matrix
 
 ROOT = Path(__file__).resolve().parent.parent
 FEW, MANY = 6, 15  # episodes of the small and the large job (MANY pairs in the manifest)

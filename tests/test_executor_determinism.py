@@ -20,7 +20,7 @@ torch = pytest.importorskip("torch")
 from orchestrator.executors.ray_executor import run_matrix_ray  # noqa: E402
 from orchestrator.executors.serial import run_matrix  # noqa: E402
 from orchestrator.matrix.graph import expand  # noqa: E402
-from orchestrator.matrix.spec import load_matrix  # noqa: E402
+from orchestrator.matrix.load import load_matrix  # noqa: E402
 from orchestrator.store import Store  # noqa: E402
 
 MATRIX = """\

@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from orchestrator.matrix.graph import expand
-from orchestrator.matrix.spec import load_matrix
+from orchestrator.matrix.load import load_matrix
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -88,7 +88,7 @@ def test_training_cells_start_longest_first():
     from pathlib import Path
 
     from orchestrator.matrix.graph import expand_matrix, longest_first
-    from orchestrator.matrix.spec import load_matrix
+    from orchestrator.matrix.load import load_matrix
 
     loaded = load_matrix(Path(__file__).parent.parent / "matrices" / "laptop-4task.yaml")
     graph = expand_matrix(loaded, "c0")

@@ -31,7 +31,7 @@ def jobset(path: Path) -> dict[str, Any]:
     """Counts, a digest of every job's axes, and digests of the ids, configs and inputs of
     each kind, under a fixed code string."""
     from orchestrator.matrix.graph import expand_matrix
-    from orchestrator.matrix.spec import load_matrix
+    from orchestrator.matrix.load import load_matrix
 
     g = expand_matrix(load_matrix(path), "c0")  # every block's jobs
     return {

@@ -15,7 +15,8 @@ import torch
 from intact.kinds import CheckpointKind, KindContext, KindJob, register, unregister
 from orchestrator.executors.serial import run_matrix
 from orchestrator.matrix.graph import expand_matrix
-from orchestrator.matrix.spec import MatrixError, load_matrix
+from orchestrator.matrix.load import load_matrix
+from orchestrator.matrix.spec import MatrixError
 from orchestrator.store import Store
 
 

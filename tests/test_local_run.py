@@ -7,7 +7,7 @@ import pytest
 
 from intact.presets import PRESETS
 from orchestrator.executors.serial import run_matrix
-from orchestrator.matrix.spec import load_matrix
+from orchestrator.matrix.load import load_matrix
 from orchestrator.store import Store
 from results.table import success_table
 
@@ -63,10 +63,10 @@ def test_a_failing_job_is_recorded_and_the_rest_goes_on(toy_matrix, monkeypatch)
     loaded, store = toy_matrix
     real = intact.jobs.evaluate.run
 
-    def flaky(**kw):
-        if kw["planner"] == "random" and kw["eval_seed"] == 1:
+    def flaky(settings, **kw):
+        if settings.planner == "random" and settings.eval_seed == 1:
             raise RuntimeError("simulated evaluator bug")
-        return real(**kw)
+        return real(settings, **kw)
 
     monkeypatch.setattr(intact.jobs.evaluate, "run", flaky)
     rep = run_matrix(loaded, store, code="c0")

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from orchestrator.matrix.graph import expand, expand_matrix
-from orchestrator.matrix.spec import load_matrix
+from orchestrator.matrix.load import load_matrix
 
 MATRICES = Path(__file__).resolve().parent.parent / "matrices"
 

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from orchestrator.matrix.graph import expand
-from orchestrator.matrix.spec import MatrixError, load_matrix
+from orchestrator.matrix.load import load_matrix
+from orchestrator.matrix.spec import MatrixError
 
 BODY = """\
 name: lang

@@ -10,7 +10,8 @@ import pytest
 
 from orchestrator.executors.serial import run_matrix
 from orchestrator.matrix.graph import dataset_inputs, expand
-from orchestrator.matrix.spec import MatrixError, load_matrix
+from orchestrator.matrix.load import load_matrix
+from orchestrator.matrix.spec import MatrixError
 from orchestrator.store import Store
 
 MULTI = """\

@@ -9,7 +9,8 @@ import pytest
 
 from intact.planners import InferenceIdentityError, make_planner
 from orchestrator.matrix.graph import expand
-from orchestrator.matrix.spec import MatrixError, load_matrix
+from orchestrator.matrix.load import load_matrix
+from orchestrator.matrix.spec import MatrixError
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "matrices" / "planner-matrix.yaml"

@@ -10,7 +10,7 @@ import pytest
 ray = pytest.importorskip("ray")
 
 from orchestrator.executors.ray_executor import run_matrix_ray  # noqa: E402
-from orchestrator.matrix.spec import load_matrix  # noqa: E402
+from orchestrator.matrix.load import load_matrix  # noqa: E402
 from orchestrator.store import Store  # noqa: E402
 
 MATRIX = """\

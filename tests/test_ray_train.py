@@ -14,7 +14,7 @@ import ray.train.torch  # noqa: F401  (a dependency: its absence fails, never sk
 from intact.builtin_kinds import TRAIN
 from orchestrator.executors.ray_executor import run_matrix_ray
 from orchestrator.matrix.graph import dataset_inputs, expand_matrix
-from orchestrator.matrix.spec import load_matrix
+from orchestrator.matrix.load import load_matrix
 from orchestrator.store import Store
 
 MATRIX = """\

@@ -87,6 +87,17 @@ def test_protocols_are_never_pooled_unless_asked():
     assert q.table(pool_protocols=True).cell(("g", "direct"), ("a",)).mean == 50.0
 
 
+def test_two_planning_histories_are_refused_when_mixed_unless_pooled():
+    recs = [dict(rec("a", "g", 0, 0, True), history=1), dict(rec("a", "g", 0, 0, False), history=3)]
+    q = load(recs)
+    with pytest.raises(ResultsError, match=r"mix history values \[1, 3\].*--pool-protocols"):
+        q.table()
+    assert q.filter(history=3).table().cell(("g", "direct"), ("a",)).mean == 0.0
+    apart = q.table(rows=("history",), columns=("task",))
+    assert apart.cell((1,), ("a",)).mean == 100.0 and apart.cell((3,), ("a",)).mean == 0.0
+    assert q.table(pool_protocols=True).cell(("g", "direct"), ("a",)).mean == 50.0
+
+
 def test_an_axis_left_out_is_refused_and_epochs_default_to_the_latest():
     recs = [rec("a", "g", 0, 0, True), rec("a", "g", 0, 0, False, planner="random")]
     with pytest.raises(ResultsError, match="'planner' has several values"):

@@ -105,3 +105,9 @@ def test_protocols_are_not_pooled_and_epochs_default_to_the_latest():
         mixed.compare({"planner": "direct"}, {"planner": "cem"})
     both = mixed.compare({"planner": "direct"}, {"planner": "cem"}, pool_protocols=True)
     assert both.pairs == 2
+    longer = [dict(r, history=3) for r in flips("x", 0, 1, 0, 0, 0)]
+    histories = load([dict(r, history=1) for r in flips("x", 0, 1, 0, 0, 0)] + longer)
+    with pytest.raises(ResultsError, match="mix history values"):
+        histories.compare({"planner": "direct"}, {"planner": "cem"})
+    by_history = histories.compare({"history": 1}, {"history": 3}, within=("task", "planner"))
+    assert by_history.pairs == 2

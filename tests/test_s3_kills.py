@@ -19,7 +19,7 @@ ray = pytest.importorskip("ray")
 psutil = pytest.importorskip("psutil")
 
 from orchestrator.executors.ray_executor import run_matrix_ray  # noqa: E402
-from orchestrator.matrix.spec import load_matrix  # noqa: E402
+from orchestrator.matrix.load import load_matrix  # noqa: E402
 from orchestrator.store import Store  # noqa: E402
 from orchestrator.store.staging import COMMIT_FILE  # noqa: E402
 

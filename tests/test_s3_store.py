@@ -17,7 +17,8 @@ from cli.main import app
 from intact.presets import PRESETS
 from orchestrator.executors.serial import run_matrix
 from orchestrator.matrix.graph import expand_matrix
-from orchestrator.matrix.spec import LoadedMatrix, load_matrix
+from orchestrator.matrix.load import load_matrix
+from orchestrator.matrix.spec import LoadedMatrix
 from orchestrator.store import DAMAGED_DIR, Store
 from orchestrator.store.staging import ATTEMPTS_DIR, COMMIT_FILE, read_commit
 

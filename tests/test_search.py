@@ -15,8 +15,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from orchestrator.executors.serial import run_matrix
-from orchestrator.matrix.spec import MatrixError, load_matrix
+from orchestrator.executors.serial import SerialExecutor, run_matrix
+from orchestrator.matrix.load import load_matrix
+from orchestrator.matrix.spec import MatrixError
 from orchestrator.search import open_study, run_search
 from orchestrator.store import Store
 
@@ -62,7 +63,7 @@ def _states(loaded, store) -> list[tuple[str, dict]]:
 def test_a_grid_visits_each_point_once_and_confirms_on_the_test_pairs(tmp_path):
     loaded = load_matrix(_matrix(tmp_path, GRID))
     store = Store(tmp_path / "store")
-    rep = run_search(loaded, store, "c0", run_matrix, log=lambda _: None, ray=False)
+    rep = run_search(loaded, store, "c0", SerialExecutor(), log=lambda _: None)
     got = _states(loaded, store)
     points = sorted((p["objective.goal_weight"], p["train.lr"]) for _, p in got)
     assert points == [(0.05, 0.001), (0.05, 0.002), (0.1, 0.001), (0.1, 0.002)]
@@ -71,7 +72,7 @@ def test_a_grid_visits_each_point_once_and_confirms_on_the_test_pairs(tmp_path):
     records = store.read_records().to_pylist()
     assert {r["pair_source"] for r in records} == {"validation"}
     # a second call: the grid is visited, nothing runs
-    again = run_search(loaded, store, "c0", run_matrix, log=lambda _: None, ray=False)
+    again = run_search(loaded, store, "c0", SerialExecutor(), log=lambda _: None)
     assert again.trials == 0 and not again.ran and len(_states(loaded, store)) == 4
     confirm = yaml.safe_load(rep.confirm.read_text())
     names = [b["train"]["axes"]["objective"][0] for b in confirm["blocks"]]
@@ -155,7 +156,7 @@ def test_a_killed_driver_resumes_its_study_without_rerunning_finished_trials(tmp
 
 def test_a_pruner_stops_a_trial_on_its_first_epoch(tmp_path):
     ray = pytest.importorskip("ray")
-    from orchestrator.executors.ray_executor import run_matrix_ray
+    from orchestrator.executors import matrix_executor
 
     search = """\
   space:
@@ -166,7 +167,7 @@ def test_a_pruner_stops_a_trial_on_its_first_epoch(tmp_path):
     loaded = load_matrix(_matrix(tmp_path, search, epochs=30, steps=30))
     store = Store(tmp_path / "store")
     try:
-        rep = run_search(loaded, store, "c0", run_matrix_ray, log=lambda _: None)
+        rep = run_search(loaded, store, "c0", matrix_executor(loaded), log=lambda _: None)
     finally:
         ray.shutdown()
     assert rep.pruned == 1 and _states(loaded, store)[0][0] == "PRUNED"

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator.matrix.spec import MatrixError, keep, load_matrix
+from orchestrator.matrix.load import load_matrix
+from orchestrator.matrix.spec import MatrixError, keep
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -46,7 +47,8 @@ def test_the_shipped_laptop_matrix_loads():
     m = load_matrix(ROOT / "matrices" / "laptop.yaml").spec
     assert m.train.axes.objective == ["lewm", "goal_intact"]
     assert set(m.eval.planners) == {"direct", "pure_cem", "random"}
-    assert m.executor.ray.address is None and m.store_path == "runs/laptop"
+    assert m.executor.name == "ray" and m.executor.options.get("address") is None
+    assert m.store_path == "runs/laptop"
 
 
 def test_a_good_matrix_and_its_rules(tmp_path):

@@ -79,3 +79,19 @@ def test_ledger_counts_attempts_across_restarts(tmp_path):
     assert (f.attempts, f.error, f.traceback) == (2, "ValueError: y", "Traceback 2")
     store.clear_failure("evaluate-a")
     assert store.failure("evaluate-a") is None
+
+
+def test_objstore_alone_tells_a_local_root_from_a_bucket(tmp_path, monkeypatch):
+    from orchestrator.store import objstore
+
+    monkeypatch.chdir(tmp_path)
+    for root in ("s", str(tmp_path / "s"), f"file://{tmp_path}/s", f"local://{tmp_path}/s"):
+        assert objstore.is_local(root) and objstore.local_path(root) == tmp_path / "s"
+    for root in ("s3://bucket/prefix?scheme=http", "gs://bucket"):
+        assert not objstore.is_local(root) and objstore.local_path(root) is None
+        assert objstore.canonical(root) == root
+    assert objstore.is_uri(f"file://{tmp_path}/s") and not objstore.is_uri("s")
+    assert objstore.canonical("s") == str(tmp_path / "s")
+    store = Store(f"file://{tmp_path}/s")  # a file:// root is kept as written, read locally
+    assert store.local and store.root == f"file://{tmp_path}/s"
+    assert store.base == str(tmp_path / "s")

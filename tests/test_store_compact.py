@@ -331,12 +331,12 @@ def test_done_evals_is_warm_after_compaction(tmp_path, monkeypatch):
     for p in parts:
         os.utime(store.parts_dir() / p.path, ns=(old, old))
     assert Store(tmp_path).done_evals() == set(ids)  # cold: hashes, fills the index
-    import orchestrator.store.store as store_module
 
     def no_hashing(path):
         raise AssertionError(f"hashed {path} again")
 
-    monkeypatch.setattr(store_module, "sha256_file", no_hashing)
+    for module in ("index", "parts", "verify"):  # every module of the store that hashes
+        monkeypatch.setattr(f"orchestrator.store.{module}.sha256_file", no_hashing)
     assert Store(tmp_path).done_evals() == set(ids)  # warm: by the index alone
 
 
@@ -517,7 +517,7 @@ def test_a_file_that_does_not_fit_the_schema_stops_compaction_before_the_commit(
 
 def test_the_executors_record_the_matrix_name_and_a_hash_of_its_spec(tmp_path):
     from orchestrator.commands import open_matrix
-    from orchestrator.executors.serial import records_meta
+    from orchestrator.executors.base import records_meta
     from orchestrator.store.records import matrix_identity
 
     a = open_matrix(matrix_file(tmp_path, "a", 0, tmp_path / "s"), None)

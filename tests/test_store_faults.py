@@ -108,14 +108,14 @@ def test_a_failed_write_leaves_no_temporary_and_no_record(tmp_path, monkeypatch)
 
 
 def test_a_full_disk_does_not_crash_the_ledger(tmp_path, monkeypatch, capsys):
-    import orchestrator.store.store as S
+    import orchestrator.store.ledger as ledger
 
     store = Store(tmp_path)
 
     def full_disk(*args, **kwargs):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(S, "write_text_atomic", full_disk)
+    monkeypatch.setattr(ledger, "write_text_atomic", full_disk)
     f = store.record_failure("evaluate-a", "ValueError: x", "tb")
     assert f.attempts == 1
     assert "cannot record the failure of evaluate-a" in capsys.readouterr().err

@@ -32,6 +32,7 @@ from intact.data.hdf5 import LAYOUT, DatasetWriter, canonical_names, pixel_chunk
 from intact.data.manifest import (
     SPLIT_FRACTIONS,
     ContentHasher,
+    PairFilter,
     build_manifest,
     manifest_text,
     sha256_file,
@@ -179,88 +180,12 @@ def generate_dataset(
     with _Pool(factory, workers) as pool:
         source = pool.source  # the parent's own (config and pair filters are decided here)
         task = source.task
-        data_config: dict[str, Any] = {
-            "generator": "intact.data.collect.generate_dataset",
-            "generator_version": 2,
-            "task": task,
-            "episodes": int(episodes),
-            "resolution": int(resolution),
-            "seed": int(seed),
-            "max_steps": int(max_steps),
-            **source.config(),
-        }
-
-        # Pass 1: rollouts, in chunks of episodes.
-        per_job = max(1, min(64, episodes // (4 * pool.workers) or 1))
-        jobs = [
-            (int(seed), list(range(lo, min(episodes, lo + per_job))), int(max_steps))
-            for lo in range(0, episodes, per_job)
-        ]
-        rolled: list[Episode] = []
-        for chunk in pool.imap(_rollouts, jobs):
-            rolled.extend(chunk)
-            if progress is not None:
-                progress(len(rolled), episodes)
-        lengths = [ep.states.shape[0] for ep in rolled]
-        ep_len = np.asarray(lengths, dtype=np.int64)
-        ep_offset = np.concatenate([[0], np.cumsum(ep_len)[:-1]]).astype(np.int64)
-        state = np.concatenate([ep.states for ep in rolled]).astype(np.float32)
-        action_dim = next((ep.actions.shape[1] for ep in rolled if ep.actions.size), None)
-        if action_dim is None:
-            raise ValueError(f"{task}: every episode is empty (the start already solved the goal)")
-        columns: dict[str, np.ndarray] = {
-            "action": np.concatenate(
-                [
-                    np.concatenate([ep.actions, np.full((1, action_dim), np.nan)]).astype(
-                        np.float32
-                    )
-                    for ep in rolled
-                ]
-            ),
-            "state": state,
-            "proprio": state.copy(),
-            "goal": np.concatenate(
-                [
-                    np.broadcast_to(ep.goal.astype(np.float32), (n, ep.goal.size))
-                    for ep, n in zip(rolled, lengths, strict=True)
-                ]
-            ),
-            "episode_idx": np.repeat(np.arange(episodes, dtype=np.int64), ep_len),
-            "step_idx": np.concatenate([np.arange(n, dtype=np.int64) for n in lengths]),
-            "ep_len": ep_len,
-            "ep_offset": ep_offset,
-        }
-        for name in rolled[0].columns:
-            columns[name] = np.concatenate([ep.columns[name] for ep in rolled])
+        data_config = _data_config(source, episodes, resolution, seed, max_steps)
+        rolled = _roll_out(pool, episodes, seed, max_steps, progress)
+        columns = _columns(task, rolled, episodes)
         expert_success = float(np.mean([ep.success for ep in rolled]))
-
-        # Pass 2: frames, rendered in row batches straight into the file and hashed in order.
-        num_rows = int(ep_len.sum())
-        frame_shape = (resolution, resolution, 3)
-        batch = pixel_chunk_rows(frame_shape) * 8
-        hasher = ContentHasher()
-        hasher.column("pixels", np.uint8, (num_rows, *frame_shape))
         dataset_path = out / (dataset_file or f"{task}.h5")
-        attrs: dict[str, Any] = {
-            "task": task,
-            "resolution": int(resolution),
-            "layout": LAYOUT,
-            "generator_config": json.dumps(data_config, sort_keys=True),
-        }
-        with DatasetWriter(dataset_path, attrs) as writer:
-            pix = writer.create("pixels", (num_rows, *frame_shape), np.uint8)
-            bounds = [(lo, min(num_rows, lo + batch)) for lo in range(0, num_rows, batch)]
-            render_jobs = [(state[lo:hi], int(resolution)) for lo, hi in bounds]
-            for (lo, hi), frames in zip(bounds, pool.imap(_frames, render_jobs), strict=True):
-                pix[lo:hi] = frames
-                hasher.update(frames)
-            for name in canonical_names(columns):
-                writer.write(name, columns[name])
-                hasher.column(name, columns[name].dtype, columns[name].shape)
-                hasher.update(columns[name])
-            digest = hasher.hexdigest()
-            writer.set_attr("content_sha256", digest)
-
+        digest = _write_hdf5(pool, dataset_path, columns, resolution, data_config)
         manifest = build_manifest(
             task=task,
             dataset_file=dataset_path.name,
@@ -275,32 +200,151 @@ def generate_dataset(
                 "budget": int(budget),
                 "expert_success": expert_success,
             },
-            ep_len=ep_len,
-            ep_offset=ep_offset,
+            ep_len=columns["ep_len"],
+            ep_offset=columns["ep_offset"],
             split_fractions=split_fractions,
             split_seed=(int(seed), SPLIT_STREAM),
             eval_seeds=eval_seeds,
             pairs_per_seed=pairs_per_seed,
             goal_offset=goal_offset,
             budget=budget,
-            pair_filters={
-                protocol: (
-                    lambda s, g, p=protocol: source.pair_ok(state[s].copy(), state[g].copy(), p)
-                )
-                for protocol in source.protocols
-                if protocol != "official"
-            },
+            pair_filters=_pair_filters(source, columns["state"]),
         )
-        manifest_path = out / MANIFEST_FILE
-        write_text_atomic(manifest_path, manifest_text(manifest))
-        sums_path = out / SUMS_FILE
-        write_sha256sums(sums_path, [dataset_path, manifest_path])
-        return GeneratedDataset(
-            dataset_path=dataset_path,
-            manifest_path=manifest_path,
-            sums_path=sums_path,
-            dataset_sha256=manifest["dataset"]["sha256"],
-            manifest_sha256=sha256_file(manifest_path),
-            content_sha256=digest,
-            expert_success=expert_success,
-        )
+        return _write_manifest(out, dataset_path, manifest, digest, expert_success)
+
+
+def _data_config(
+    source: DataSource, episodes: int, resolution: int, seed: int, max_steps: int
+) -> dict[str, Any]:
+    """The settings that make the rows, recorded in the file (and extended in the manifest)."""
+    return {
+        "generator": "intact.data.collect.generate_dataset",
+        "generator_version": 2,
+        "task": source.task,
+        "episodes": int(episodes),
+        "resolution": int(resolution),
+        "seed": int(seed),
+        "max_steps": int(max_steps),
+        **source.config(),
+    }
+
+
+def _roll_out(
+    pool: _Pool,
+    episodes: int,
+    seed: int,
+    max_steps: int,
+    progress: Callable[[int, int], None] | None,
+) -> list[Episode]:
+    """Pass 1: the expert's rollouts (states only), in chunks of episodes, in order."""
+    per_job = max(1, min(64, episodes // (4 * pool.workers) or 1))
+    jobs = [
+        (int(seed), list(range(lo, min(episodes, lo + per_job))), int(max_steps))
+        for lo in range(0, episodes, per_job)
+    ]
+    rolled: list[Episode] = []
+    for chunk in pool.imap(_rollouts, jobs):
+        rolled.extend(chunk)
+        if progress is not None:
+            progress(len(rolled), episodes)
+    return rolled
+
+
+def _columns(task: str, rolled: list[Episode], episodes: int) -> dict[str, np.ndarray]:
+    """Every per-row and per-episode column of the file but the frames; an episode's last
+    row holds its final state and a NaN action."""
+    lengths = [ep.states.shape[0] for ep in rolled]
+    ep_len = np.asarray(lengths, dtype=np.int64)
+    ep_offset = np.concatenate([[0], np.cumsum(ep_len)[:-1]]).astype(np.int64)
+    state = np.concatenate([ep.states for ep in rolled]).astype(np.float32)
+    action_dim = next((ep.actions.shape[1] for ep in rolled if ep.actions.size), None)
+    if action_dim is None:
+        raise ValueError(f"{task}: every episode is empty (the start already solved the goal)")
+    columns: dict[str, np.ndarray] = {
+        "action": np.concatenate(
+            [
+                np.concatenate([ep.actions, np.full((1, action_dim), np.nan)]).astype(np.float32)
+                for ep in rolled
+            ]
+        ),
+        "state": state,
+        "proprio": state.copy(),
+        "goal": np.concatenate(
+            [
+                np.broadcast_to(ep.goal.astype(np.float32), (n, ep.goal.size))
+                for ep, n in zip(rolled, lengths, strict=True)
+            ]
+        ),
+        "episode_idx": np.repeat(np.arange(episodes, dtype=np.int64), ep_len),
+        "step_idx": np.concatenate([np.arange(n, dtype=np.int64) for n in lengths]),
+        "ep_len": ep_len,
+        "ep_offset": ep_offset,
+    }
+    for name in rolled[0].columns:
+        columns[name] = np.concatenate([ep.columns[name] for ep in rolled])
+    return columns
+
+
+def _write_hdf5(
+    pool: _Pool,
+    dataset_path: Path,
+    columns: dict[str, np.ndarray],
+    resolution: int,
+    data_config: dict[str, Any],
+) -> str:
+    """Pass 2: frames rendered in row batches straight into the file, then the columns,
+    everything hashed in order; returns the content digest (also a file attribute)."""
+    state = columns["state"]
+    num_rows = int(columns["ep_len"].sum())
+    frame_shape = (resolution, resolution, 3)
+    batch = pixel_chunk_rows(frame_shape) * 8
+    hasher = ContentHasher()
+    hasher.column("pixels", np.uint8, (num_rows, *frame_shape))
+    attrs: dict[str, Any] = {
+        "task": data_config["task"],
+        "resolution": int(resolution),
+        "layout": LAYOUT,
+        "generator_config": json.dumps(data_config, sort_keys=True),
+    }
+    with DatasetWriter(dataset_path, attrs) as writer:
+        pix = writer.create("pixels", (num_rows, *frame_shape), np.uint8)
+        bounds = [(lo, min(num_rows, lo + batch)) for lo in range(0, num_rows, batch)]
+        render_jobs = [(state[lo:hi], int(resolution)) for lo, hi in bounds]
+        for (lo, hi), frames in zip(bounds, pool.imap(_frames, render_jobs), strict=True):
+            pix[lo:hi] = frames
+            hasher.update(frames)
+        for name in canonical_names(columns):
+            writer.write(name, columns[name])
+            hasher.column(name, columns[name].dtype, columns[name].shape)
+            hasher.update(columns[name])
+        digest = hasher.hexdigest()
+        writer.set_attr("content_sha256", digest)
+    return digest
+
+
+def _pair_filters(source: DataSource, state: np.ndarray) -> dict[str, PairFilter]:
+    """Each corrected protocol's test of a (start row, goal row) pair (the task decides)."""
+    return {
+        protocol: (lambda s, g, p=protocol: source.pair_ok(state[s].copy(), state[g].copy(), p))
+        for protocol in source.protocols
+        if protocol != "official"
+    }
+
+
+def _write_manifest(
+    out: Path, dataset_path: Path, manifest: dict[str, Any], digest: str, expert_success: float
+) -> GeneratedDataset:
+    """manifest.json, then SHA256SUMS over the file and the manifest."""
+    manifest_path = out / MANIFEST_FILE
+    write_text_atomic(manifest_path, manifest_text(manifest))
+    sums_path = out / SUMS_FILE
+    write_sha256sums(sums_path, [dataset_path, manifest_path])
+    return GeneratedDataset(
+        dataset_path=dataset_path,
+        manifest_path=manifest_path,
+        sums_path=sums_path,
+        dataset_sha256=manifest["dataset"]["sha256"],
+        manifest_sha256=sha256_file(manifest_path),
+        content_sha256=digest,
+        expert_success=expert_success,
+    )

@@ -18,6 +18,7 @@ from typing import Any
 
 from intact.data.collect import GeneratedDataset
 from intact.distributed import TaskRanks
+from intact.evaluation import EvalSettings
 from intact.jobs import dataset as _dataset
 from intact.jobs import evaluate as _evaluate
 from intact.jobs import train as _train
@@ -25,7 +26,22 @@ from intact.objectives import Objective, resolve_objective
 from intact.presets import Preset, get_preset
 from intact.train import MetricsCallback, TrainResult
 
-evaluate_job = _evaluate.run
+
+def evaluate_job(
+    *,
+    checkpoint: str | Path,
+    dataset_dir: str | Path,
+    device: str = "cpu",
+    threads: int | None = None,
+    **settings: Any,
+) -> list[dict[str, Any]]:
+    """Evaluates a checkpoint on a dataset folder's pairs; `settings` are the fields of
+    `intact.evaluation.EvalSettings` as keywords (planner, protocol, eval_seed, ...), so a
+    new evaluation axis reaches this function without it changing."""
+    return _evaluate.run(
+        EvalSettings(**settings), checkpoint=checkpoint, dataset_dir=dataset_dir, device=device,
+        threads=threads,
+    )  # fmt: skip
 
 
 def dataset_job(

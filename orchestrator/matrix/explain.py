@@ -8,10 +8,11 @@ import json
 from dataclasses import dataclass
 from typing import Any
 
-from orchestrator.executors.serial import CheckpointLookup
+import intact.axes as axis_table
 from orchestrator.matrix.graph import EvalSlot, Job, JobGraph
-from orchestrator.matrix.spec import LoadedMatrix, _dotted, _file_of, _line_of
+from orchestrator.matrix.spec import LoadedMatrix, _dotted, _file_of, _line_of, axis_values
 from orchestrator.store import Store
+from orchestrator.store.lookup import CheckpointLookup
 
 SHOWN = 20  # jobs printed at most; the rest are counted
 
@@ -30,33 +31,23 @@ class Found:
 def axis_path(
     loaded: LoadedMatrix, axis: str, value: Any, block: int = 0
 ) -> tuple[str | int, ...] | None:
-    """The path inside block `block` that declares `value` on `axis`."""
+    """The path inside block `block` that declares `value` on `axis` (`intact.axes`)."""
+    if axis not in axis_table.BY_NAME:
+        return None
+    declared = axis_table.axis(axis)
     spec = loaded.blocks[block].spec
-    lists = {
-        "task": ("tasks",),
-        "seed": ("train", "axes", "seed"),
-        "objective": ("train", "axes", "objective"),
-        "protocol": ("eval", "protocol"),
-        "eval_seed": ("eval", "eval_seed"),
-        "pair_source": ("eval", "pair_source"),
-    }
-    if axis == "planner":
-        return ("eval", "planners", str(value))
-    if axis == "epoch":
+    if declared.source == "planners":
+        return (*declared.path, str(value))
+    if declared.source == "epochs":
         e = spec.eval.epochs
-        return ("eval", "epochs", e.index(value)) if isinstance(e, list) else ("eval", "epochs")
-    if axis in lists:
-        values = {
-            "task": spec.tasks,
-            "seed": spec.train.axes.seed,
-            "objective": spec.train.axes.objective,
-            "protocol": spec.eval.protocol,
-            "eval_seed": spec.eval.eval_seed,
-            "pair_source": list(spec.eval.pair_source),
-        }[axis]
-        if value in values:
-            return (*lists[axis], values.index(value))
-    return None
+        return (*declared.path, e.index(value)) if isinstance(e, list) else declared.path
+    values = axis_values(spec, axis)
+    if value not in values:
+        return None
+    node: Any = spec
+    for key in declared.path:
+        node = getattr(node, key)
+    return (*declared.path, values.index(value)) if isinstance(node, list) else declared.path
 
 
 def where(loaded: LoadedMatrix, path: tuple[str | int, ...], block: int = 0) -> str:
@@ -120,7 +111,7 @@ def explain(loaded: LoadedMatrix, graph: JobGraph, store: Store, code: str, quer
     if not found:
         return (
             f"no job of this matrix matches {query!r} (a job id, or KEY=VALUE over kind, "
-            "task, seed, objective, planner, protocol, pair_source, eval_seed, epoch)\n"
+            f"{', '.join(axis_table.NAMES)})\n"
         )
     lines = []
     for f in found[:SHOWN]:

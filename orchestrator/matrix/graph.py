@@ -16,6 +16,7 @@ from functools import cached_property
 from itertools import product
 from typing import Any
 
+import intact.axes as axis_table
 from intact.builtin_kinds import DATASET, EVALUATE, TRAIN
 from intact.kinds import CHECKPOINT_KINDS
 from intact.provenance import CodeIdentity, kind_identity, modules_identity
@@ -317,10 +318,7 @@ def combinations(
 
 def _cells(m: ResolvedMatrix) -> list[tuple[str, int]]:
     """(objective, seed) of every training cell, objectives outermost."""
-    axes = [
-        ("objective", list(m.spec.train.axes.objective)),
-        ("seed", list(m.spec.train.axes.seed)),
-    ]
+    axes = [("objective", m.values("objective")), ("seed", m.values("seed"))]
     return [(c["objective"], c["seed"]) for c in combinations(axes, m.spec.train.axes.zip)]
 
 
@@ -338,28 +336,14 @@ def _eval_slots(
     """The evaluation slots of one trained cell (for one task of a multitask cell)."""
     spec = m.spec
     evals: list[EvalSlot] = []
-    eval_axes = [
-        ("epoch", list(m.epochs)),
-        ("planner", list(m.planners)),
-        ("protocol", list(spec.eval.protocol)),
-        ("pair_source", list(spec.eval.pair_source)),
-        ("eval_seed", list(spec.eval.eval_seed)),
-    ]
+    eval_axes = [(a.name, m.values(a.name)) for a in axis_table.of_kind("evaluate")]
+    device = held_device(spec.eval.resources.gpus) if spec.eval.resources.gpus > 0 else None
     for c in combinations(eval_axes, spec.eval.zip):
         setting = m.planners[c["planner"]]
-        combo = {**axes, **c}
+        combo = axis_table.job_axes({**axes, **c})
         if not keep(spec, combo):
             continue
-        e_cfg = EVALUATE.config(
-            setting,
-            protocol=c["protocol"],
-            eval_seed=c["eval_seed"],
-            episodes=spec.eval.episodes,
-            pair_source=c["pair_source"],
-            history=spec.eval.history,
-            device=held_device(spec.eval.resources.gpus) if spec.eval.resources.gpus > 0 else None,
-            extra=extra,
-        )
+        e_cfg = EVALUATE.config(setting, c, episodes=spec.eval.episodes, device=device, extra=extra)
         cost = setting.model_calls * spec.eval.episodes
         evals.append(
             EvalSlot(tr.id, c["epoch"], e_cfg, spec.eval.resources, combo, cost=cost, block=block)

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+import intact.axes as axis_table
 from intact.builtin_kinds import (
     DATASET,
     EVALUATE,
@@ -24,6 +25,7 @@ from intact.builtin_kinds import (
     Training,
 )
 from intact.kinds import COMMON_KEYS, KindContext, by_key, each_once
+from orchestrator.matrix.search_space import check as check_search
 from orchestrator.matrix.spec import (
     AXES,
     Lines,
@@ -31,6 +33,7 @@ from orchestrator.matrix.spec import (
     MatrixSpec,
     Origins,
     Resources,
+    axis_values,
     problem_at,
     raise_all,
 )
@@ -84,6 +87,16 @@ class ResolvedMatrix:
     def multitask(self) -> bool:
         return self.training.multitask
 
+    def values(self, name: str) -> list[Any]:
+        """The resolved values of axis `name` (`intact.axes`): planner settings by name,
+        the epochs evaluated, or the block's list (its default where it gives none)."""
+        source = axis_table.axis(name).source
+        if source == "planners":
+            return list(self.planners)
+        if source == "epochs":
+            return list(self.epochs)
+        return axis_values(self.spec, name)
+
 
 Fail = Callable[..., None]  # fail(path, problem, allowed="")
 
@@ -132,21 +145,11 @@ def resolve(
     )
     epochs = named_epochs(("eval", "epochs"), spec.eval.epochs, training.train.epochs, ck)
     planners = EVALUATE.planners(spec.eval.planners, ck.fail)
-    e = spec.eval
-    EVALUATE.validate(
-        preset,
-        spec.tasks,
-        eval_seeds=e.eval_seed,
-        episodes=e.episodes,
-        history=e.history,
-        protocols=e.protocol,
-        pair_sources=list(e.pair_source),
-        fail=ck.fail,
-    )
+    values = {a.name: axis_values(spec, a.name) for a in axis_table.of_kind("evaluate")
+              if a.source == "list"}  # fmt: skip
+    EVALUATE.validate(preset, spec.tasks, values, episodes=spec.eval.episodes, fail=ck.fail)
     _workers(spec, training.multitask, ck)
     if spec.search is not None:
-        from orchestrator.search import check as check_search
-
         check_search(spec, planners, training.train.epochs, ck.fail)
     _zips(spec, epochs, ck)
     _rules(spec, ck)
@@ -237,50 +240,48 @@ def named_epochs(path: tuple[str | int, ...], value: Any, trained: int, ck: _Pro
     return sorted(good)
 
 
+def rule_values(spec: MatrixSpec, name: str) -> list[Any]:
+    """The values a rule may name on axis `name`: the block's own (planner settings by
+    name; epochs only where listed, since `last`/`all` resolve from the preset)."""
+    a = axis_table.axis(name)
+    if a.source == "planners":
+        return list(spec.eval.planners)
+    if a.source == "epochs":
+        return spec.eval.epochs if isinstance(spec.eval.epochs, list) else []
+    return axis_values(spec, name)
+
+
 def _rules(spec: MatrixSpec, ck: _Problems) -> None:
     """`except` / `only`: each rule names axes and values that exist."""
-    axis_values: dict[str, list[Any]] = {
-        "task": spec.tasks,
-        "seed": spec.train.axes.seed,
-        "objective": spec.train.axes.objective,
-        "planner": list(spec.eval.planners),
-        "protocol": spec.eval.protocol,
-        "pair_source": list(spec.eval.pair_source),
-        "eval_seed": spec.eval.eval_seed,
-        "epoch": spec.eval.epochs if isinstance(spec.eval.epochs, list) else [],
-    }
     for kind, rules in (("except", spec.eval.except_), ("only", spec.eval.only)):
         for i, rule in enumerate(rules):
             if not rule:
                 ck.fail(("eval", kind, i), "an empty rule would match every combination")
                 continue
-            for axis, value in rule.items():
-                path = ("eval", kind, i, axis)
-                if axis not in AXES:
-                    ck.fail(path, f"no axis named {axis!r}", ", ".join(AXES))
+            for name, value in rule.items():
+                path = ("eval", kind, i, name)
+                if name not in AXES:
+                    ck.fail(path, f"no axis named {name!r}", ", ".join(AXES))
                     continue
-                if axis == "epoch" and not axis_values["epoch"]:
+                known = rule_values(spec, name)
+                if axis_table.axis(name).source == "epochs" and not known:
                     continue  # epochs resolved from the preset ('last'/'all'): any value may match
                 for v in value if isinstance(value, list) else [value]:
-                    if v not in axis_values[axis]:
+                    if v not in known:
                         ck.fail(
                             path,
-                            f"value {v!r} is not on the {axis} axis",
-                            ", ".join(map(str, axis_values[axis])),
+                            f"value {v!r} is not on the {name} axis",
+                            ", ".join(map(str, known)),
                         )
 
 
 def _zips(spec: MatrixSpec, epochs: list[int], ck: _Problems) -> None:
     """Each zipped group: two axes or more, each in one group only, of equal lengths."""
-    lengths = {
-        "seed": len(spec.train.axes.seed),
-        "objective": len(spec.train.axes.objective),
-        "epoch": len(epochs),
-        "planner": len(spec.eval.planners),
-        "protocol": len(spec.eval.protocol),
-        "pair_source": len(spec.eval.pair_source),
-        "eval_seed": len(spec.eval.eval_seed),
-    }
+
+    def length(name: str) -> int:
+        source = axis_table.axis(name).source
+        return len(epochs) if source == "epochs" else len(rule_values(spec, name))
+
     for block, groups in (("train", spec.train.axes.zip), ("eval", spec.eval.zip)):
         base = ("train", "axes", "zip") if block == "train" else ("eval", "zip")
         seen: set[str] = set()
@@ -292,7 +293,7 @@ def _zips(spec: MatrixSpec, epochs: list[int], ck: _Problems) -> None:
             if again := seen & set(group):
                 ck.fail(path, f"axis {sorted(again)[0]!r} is in two zip groups")
             seen |= set(group)
-            sizes = {a: lengths[a] for a in group}
+            sizes = {a: length(a) for a in group}
             if len(set(sizes.values())) > 1:
                 shown = ", ".join(f"{a} has {n}" for a, n in sizes.items())
                 ck.fail(path, f"zipped axes need as many values each: {shown}")

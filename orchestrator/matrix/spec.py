@@ -12,27 +12,28 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    RootModel,
+    ValidationError,
+    create_model,
+    field_validator,
+)
+
+import intact.axes as axis_table
 
 if TYPE_CHECKING:
     from orchestrator.matrix.resolve import ResolvedMatrix
 
 Scalar = int | float | str | bool | None
 
-# The axes a rule may name, and where their values come from.
-AXES: tuple[str, ...] = (
-    "task",
-    "seed",
-    "objective",
-    "planner",
-    "protocol",
-    "pair_source",
-    "eval_seed",
-    "epoch",
-)
+# The axes a rule may name (`intact.axes`: each declared once, with its path and type).
+AXES: tuple[str, ...] = axis_table.NAMES
 
 
 class MatrixError(ValueError):
@@ -90,13 +91,29 @@ class TrainResources(Resources):
     workers: int = Field(1, ge=1)
 
 
-class RayExecutor(_Model):
-    address: str | None = None  # None: a local Ray on 127.0.0.1 with this machine's CPUs
-    num_cpus: int | None = Field(None, ge=1)
+class Executor(RootModel[dict[str, dict[str, Any]]]):
+    """`executor: {NAME: {OPTIONS}}`: the one executor a matrix runs on (default: a local
+    Ray). The language checks the shape only; which names exist and what options each
+    takes is the executors room's registry (`orchestrator.executors`, where a test may add
+    one), which `orchestrator.matrix.load` asks with the matrix's lines."""
 
+    model_config = ConfigDict(strict=True, frozen=True)
+    root: dict[str, dict[str, Any]] = {"ray": {}}
 
-class Executor(_Model):
-    ray: RayExecutor = RayExecutor()
+    @field_validator("root")
+    @classmethod
+    def _one_name(cls, v: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        if len(v) != 1:
+            raise ValueError("names exactly one executor, e.g. {ray: {}} or {serial: {}}")
+        return v
+
+    @property
+    def name(self) -> str:
+        return next(iter(self.root))
+
+    @property
+    def options(self) -> dict[str, Any]:
+        return self.root[self.name]
 
 
 class TrackingSpec(_Model):
@@ -110,12 +127,53 @@ class DataSpec(_Model):
     resources: Resources = Resources()
 
 
-class TrainAxes(_Model):
-    seed: list[int] = Field(min_length=1)
-    objective: list[str] = Field(min_length=1)
+def _item_type(a: axis_table.Axis) -> Any:
+    """The schema type of one value of axis `a`: its type, its allowed values, its least
+    value, null where null is a value."""
+    item: Any = Literal[a.allowed] if a.allowed is not None else a.value  # type: ignore[valid-type]
+    if a.minimum is not None:
+        item = Annotated[item, Field(ge=a.minimum)]
+    return item | None if a.nullable else item
+
+
+def axis_fields(path: tuple[str, ...]) -> dict[str, Any]:
+    """The schema fields of the plain-list axes declared directly under `path` (a list of
+    values, at least one; one bare value where the axis allows it), by key."""
+    out: dict[str, Any] = {}
+    for a in axis_table.AXES:
+        if a.source != "list" or a.path[:-1] != path:
+            continue
+        item = _item_type(a)
+        typ: Any = Annotated[list[item], Field(min_length=1)]  # type: ignore[valid-type]
+        if a.scalar:
+            typ = typ | item
+        if a.default is None:
+            out[a.key] = (typ, ...)
+        else:
+            default = a.default[0] if a.scalar and len(a.default) == 1 else list(a.default)
+            out[a.key] = (typ, default)
+    return out
+
+
+def axis_values(spec: MatrixSpec, name: str) -> list[Any]:
+    """The values a matrix block gives a plain-list axis (its default where it gives
+    none), as a list."""
+    a = axis_table.axis(name)
+    node: Any = spec
+    for key in a.path:
+        node = getattr(node, key)
+    return list(node) if isinstance(node, list) else [node]
+
+
+class _TrainAxes(_Model):
     # groups of axes that vary together ([[seed, objective]]: the i-th seed with the i-th
     # objective) instead of forming a product
-    zip: list[list[Literal["seed", "objective"]]] = []
+    zip: list[list[Literal[axis_table.zippable("train")]]] = []  # type: ignore[valid-type]
+
+
+TrainAxes = create_model(
+    "TrainAxes", __base__=_TrainAxes, __module__=__name__, **axis_fields(("train", "axes"))
+)
 
 
 class TrainSpec(_Model):
@@ -136,24 +194,19 @@ class TrainSpec(_Model):
 Rule = dict[str, Scalar | list[Scalar]]
 
 
-class EvalSpec(_Model):
+class _EvalSpec(_Model):
+    """The evaluation block; its plain-list axes (protocol, pair_source, history,
+    eval_seed, ...) are added from `intact.axes`."""
+
     model_config = ConfigDict(extra="forbid", strict=True, frozen=True, populate_by_name=True)
 
     epochs: list[int] | Literal["last", "all"] = "last"
-    protocol: list[str] = Field(["official"], min_length=1)
-    # "all": pairs from every episode (the paper's default); "test": from the manifest's
-    # test episodes only (the episode-disjoint evaluation)
-    pair_source: list[Literal["all", "test", "validation"]] = Field(["all"], min_length=1)
-    eval_seed: list[int] = Field(min_length=1)
     episodes: int = Field(100, ge=1)
-    # real past latents planning conditions on (1 = the official LeWM evaluation); null =
-    # the model's history (3): what its Forward Predictor was trained on
-    history: int | None = Field(None, ge=1)
     # setting name -> constructor parameters; an optional `planner` key names the class
     # (default: the setting's name), so one class can run under several settings
     planners: dict[str, dict[str, Scalar]] = Field(min_length=1)
     # groups of evaluation axes that vary together instead of forming a product
-    zip: list[list[Literal["epoch", "planner", "protocol", "pair_source", "eval_seed"]]] = []
+    zip: list[list[Literal[axis_table.zippable("eval")]]] = []  # type: ignore[valid-type]
     except_: list[Rule] = Field([], alias="except")
     only: list[Rule] = []
     resources: Resources = Resources()
@@ -164,6 +217,10 @@ class EvalSpec(_Model):
         if isinstance(v, list) and (not v or min(v) < 1):
             raise ValueError("epochs must be a non-empty list of integers >= 1, 'last' or 'all'")
         return v
+
+
+EvalSpec = create_model("EvalSpec", __base__=_EvalSpec, __module__=__name__,
+                        **axis_fields(("eval",)))  # fmt: skip
 
 
 class SearchDim(_Model):
@@ -226,15 +283,16 @@ class SearchSpec(_Model):
     confirm: SearchConfirm
 
 
-class MatrixSpec(_Model):
+class _MatrixSpec(_Model):
+    """One matrix block; the top-level axes (`tasks`) are added from `intact.axes`."""
+
     name: str = Field(min_length=1)
     store: str | None = None
     executor: Executor = Executor()
     tracking: TrackingSpec = TrackingSpec()
-    tasks: list[str] = Field(["tworoom"], min_length=1)
     data: DataSpec = DataSpec()
     train: TrainSpec
-    eval: EvalSpec
+    eval: EvalSpec  # type: ignore[valid-type]
     # the blocks of registered checkpoint kinds (`intact.kinds`), by matrix key: each is
     # written at the top level under its kind's key and checked by the kind itself
     checkpoint_kinds: dict[str, dict[str, Any]] = {}
@@ -243,6 +301,10 @@ class MatrixSpec(_Model):
     @property
     def store_path(self) -> str:
         return self.store or f"runs/{self.name}"
+
+
+MatrixSpec = create_model("MatrixSpec", __base__=_MatrixSpec, __module__=__name__,
+                          **axis_fields(()))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -577,6 +639,29 @@ def _parse(text: str, file: str) -> tuple[yaml.Node | None, Any]:
         loader.dispose()
 
 
+def _one_member(errors: list[Any]) -> list[tuple[tuple[str | int, ...], Any]]:
+    """(location, error) of every schema error, where an axis that takes one bare value or a
+    list (`history: 1`) reports only for the form the file used, at the value's own path
+    (its union's member tag left out)."""
+    scalar = [a.path for a in axis_table.AXES if a.scalar]
+    bare = {
+        tuple(e["loc"][:-1]) for e in errors
+        if e["type"] == "list_type" and tuple(e["loc"][:-1]) in scalar
+    }  # fmt: skip
+    out = []
+    for err in errors:
+        loc = tuple(err["loc"])
+        path = next((p for p in scalar if loc[: len(p)] == p and len(loc) > len(p)
+                     and isinstance(loc[len(p)], str)), None)  # fmt: skip
+        if path is not None:
+            from_list = str(loc[len(path)]).startswith("list[")
+            if from_list == (path in bare):
+                continue  # the other form's complaint
+            loc = path + loc[len(path) + 1 :]
+        out.append((loc, err))
+    return out
+
+
 def _schema_problems(
     exc: ValidationError, file: str, lines: Lines, origins: Origins
 ) -> list[MatrixError]:
@@ -585,8 +670,7 @@ def _schema_problems(
     # value errors by field: a union (`epochs: list | 'last' | 'all'`) reports once per
     # member, tagged with the member's type; they make one problem at the field
     wrong: dict[tuple[str | int, ...], tuple[list[str], Any]] = {}
-    for err in exc.errors():
-        loc = tuple(err["loc"])
+    for loc, err in _one_member(exc.errors()):
         cut = next((i for i, p in enumerate(loc) if isinstance(p, str) and "[" in p), None)
         loc = loc if cut is None else loc[:cut]
         if loc[:1] == ("checkpoint_kinds",):  # a kind's block sits at its own key
@@ -641,36 +725,6 @@ def document(path: str | Path) -> dict[str, Any]:
     """The matrix file's mapping with its includes merged, as written (not validated)."""
     p = Path(path)
     return _document(p, (p.resolve(),))[0]
-
-
-def load_matrix(path: str | Path) -> LoadedMatrix:
-    """Parse and validate; raises MatrixError (never a traceback) listing every problem."""
-    from orchestrator.matrix.resolve import resolve
-
-    p = Path(path)
-    file = str(p)
-    data, lines, origins = _document(p, (p.resolve(),))
-    problems: list[MatrixError] = []
-    resolved: list[ResolvedMatrix] = []
-    parts = _blocks(data, lines, origins, file)
-    for sub, sub_lines, sub_origins in parts:
-        try:
-            spec = MatrixSpec.model_validate(_kind_blocks(sub))
-            resolved.append(resolve(spec, file, sub_lines, sub_origins))
-        except ValidationError as exc:
-            problems += _schema_problems(exc, file, sub_lines, sub_origins)
-        except MatrixProblems as exc:
-            problems += exc.problems
-        except MatrixError as exc:
-            problems.append(exc)
-    unique = {str(e): e for e in problems}  # a shared key's problem, once for all blocks
-    raise_all(list(unique.values()))
-    first = resolved[0]
-    return LoadedMatrix(
-        spec=first.spec, path=p, lines=lines, resolved=first, origins=origins,
-        blocks=tuple(resolved), block_lines=tuple(b[1] for b in parts),
-        block_origins=tuple(b[2] for b in parts),
-    )  # fmt: skip
 
 
 def rule_matches(rule: Rule, combo: dict[str, Any]) -> bool:

@@ -1,5 +1,7 @@
-"""A store root given as a URI: the filesystem it names, opened so that a mistake costs one
-clear line in seconds, and the references a driver hands its workers instead of paths.
+"""Object storage, in one place: whether a store root is a local directory or a bucket
+(`is_local`, `is_uri`, `local_path`, `canonical`: the rest of the orchestrator asks these
+rather than looking for `://`), the filesystem a root names, opened so that a mistake costs
+one clear line in seconds, and the references a driver hands its workers instead of paths.
 
 `s3://bucket/prefix` reads its endpoint, region and credentials from the standard AWS
 environment (`AWS_ENDPOINT_URL_S3` or `AWS_ENDPOINT_URL`, `AWS_REGION` or
@@ -11,13 +13,15 @@ unreachable endpoint for many seconds, so both are set here: a short connect tim
 
 A path in a store on object storage means nothing to another machine, so the driver hands
 workers a `Destination` (where a job publishes) or a `Published` artefact (what a job
-reads: the store's URI, the artefact's folder and its commit); `orchestrator.executors.remote` turns
-them into node-local files. Both pickle (Ray sends them to workers)."""
+reads: the store's URI, the artefact's folder and its commit);
+`orchestrator.executors.remote` turns them into node-local files. Both pickle (Ray sends
+them to workers)."""
 
 from __future__ import annotations
 
 import functools
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from urllib.parse import parse_qsl, urlsplit
@@ -42,6 +46,8 @@ S3_OPTIONS: dict[str, type] = {
 }
 CONNECT_TIMEOUT_S = 3.0
 RETRIES = 3
+LOCAL_SCHEMES = ("file", "local")  # what pyarrow's `from_uri` opens as the local disk
+_URI = re.compile(r"^([A-Za-z][A-Za-z0-9+.-]*)://")
 
 
 class StoreURIError(ValueError):
@@ -107,8 +113,38 @@ def _open(uri: str, _env: tuple[str, ...]) -> tuple[pafs.FileSystem, str]:
         raise StoreURIError(f"{uri}: {exc}") from None
 
 
-def is_local(uri: str) -> bool:
-    return "://" not in uri or uri.startswith("file://")
+def _scheme(root: str) -> str | None:
+    """The scheme of a root written as a URI (`s3`, `file`), lower-cased; None for a path."""
+    found = _URI.match(root)
+    return found.group(1).lower() if found else None
+
+
+def is_uri(root: str) -> bool:
+    """Whether a root is written as a URI (`scheme://...`, `file://` too) rather than as a
+    path: a URI is kept as written, a path is made absolute."""
+    return _scheme(root) is not None
+
+
+def is_local(root: str) -> bool:
+    """Whether a root names the local disk (a path, or a URI pyarrow opens as the local
+    filesystem) rather than object storage: the one test of local-or-bucket."""
+    scheme = _scheme(root)
+    return scheme is None or scheme in LOCAL_SCHEMES
+
+
+def local_path(root: str) -> Path | None:
+    """The absolute directory a local root names; None for a store on object storage,
+    which has no directory on this machine."""
+    if not is_local(root):
+        return None
+    return Path(root.split("://", 1)[1] if is_uri(root) else root).resolve()
+
+
+def canonical(root: str | os.PathLike[str]) -> str:
+    """A store root as a store keeps it: a path made absolute, so that every process of a
+    run names the same folder; a URI as written (its query may carry options)."""
+    text = str(root)
+    return text if is_uri(text) else str(Path(text).resolve())
 
 
 def display(uri: str) -> str:

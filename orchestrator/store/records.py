@@ -160,7 +160,20 @@ def records_schema() -> pa.Schema:
     structs = {"objective_config": objective_struct(), "planner_params": planner_struct()}
     identity = [pa.field(n, pa.string()) for n in IDENTITY]
     rest = [pa.field(n, t if t is not None else structs[n]) for n, t in _COLUMNS]
-    return pa.schema(identity + rest)
+    return pa.schema(identity + rest + axis_columns({n for n, _ in _COLUMNS}))
+
+
+def axis_columns(declared: set[str]) -> list[pa.Field]:
+    """The record column of every axis (`intact.axes`) not declared above, typed by the
+    axis's value type: a new axis's column is in every file's schema without an edit
+    here."""
+    import intact.axes as axis_table
+
+    return [
+        pa.field(a.record, arrow_type(a.value, f"axis {a.name}"))
+        for a in axis_table.AXES
+        if a.record is not None and a.record not in declared
+    ]
 
 
 def _params(value: Any, kind: pa.StructType, column: str) -> dict[str, Any] | None:

@@ -1,0 +1,518 @@
+"""The driver of a Ray run: the Ray tasks and actors, and the passes over a graph that send
+them out (`orchestrator.executors.ray_executor.RayExecutor` is the executor; import this
+module through it, which sets Ray's environment first).
+
+Training cells run as Ray actors (restarted by Ray if their process dies), evaluation jobs
+as coarse Ray tasks submitted as soon as their training cell's checkpoints are in the store
+(retried a bounded number of times if a worker dies). An application error fails that job
+only: it is recorded in the ledger with its traceback and the rest of the matrix goes on.
+The driver resolves names to configs; workers receive resolved objects, never names to
+look up, and set torch's threads to the CPUs their job holds (a training job: to the count
+its config names, which `orchestrator.executors.serial` uses too, so both write the same bytes).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from typing import Any
+
+import ray
+
+from intact.builtin_kinds import EVALUATE, TRAIN
+from intact.contract import DATASETS_DIR
+from intact.kinds import CHECKPOINT_KINDS
+from orchestrator.devices import usable_device
+from orchestrator.executors import remote
+from orchestrator.executors.base import (
+    Log,
+    NodeLost,
+    RunReport,
+    Watcher,
+    dataset_kwargs,
+    eval_dataset_dir,
+    eval_name,
+    eval_params,
+    kind_inputs,
+    observers,
+    ready_evaluation,
+    ready_slot,
+    records_meta,
+    slot_name,
+    train_done,
+    train_kwargs,
+    train_name,
+    train_params,
+    train_tags,
+)
+from orchestrator.matrix.graph import (
+    EvalSlot,
+    Job,
+    JobGraph,
+    KindSlot,
+    dataset_inputs,
+    expand_matrix,
+    longest_first,
+    torch_threads,
+)
+from orchestrator.matrix.spec import LoadedMatrix
+from orchestrator.monitor import RunProgress
+from orchestrator.store import Store
+from orchestrator.store.objstore import Destination
+from orchestrator.store.records import matrix_identity
+from orchestrator.tracking import Tracker
+
+EVAL_RETRIES = 2
+TRAIN_RESTARTS = 2
+NODE_RESTARTS = 2  # restarts of a lost Ray node (or reconnections to a cluster) per run
+NODE_CHECK_S = 30.0  # how long a system error waits for the cluster to report a live node
+
+# What a job raises when the machinery under it failed rather than its own code. Ray has
+# already retried the job (EVAL_RETRIES, TRAIN_RESTARTS); if no node is left, the job is
+# not at fault: the run restarts the node and the job runs again.
+_SYSTEM_ERRORS = (
+    ray.exceptions.LocalRayletDiedError,
+    ray.exceptions.NodeDiedError,
+    ray.exceptions.RaySystemError,
+    ray.exceptions.RayActorError,
+    ray.exceptions.WorkerCrashedError,
+    ray.exceptions.ObjectLostError,
+    ray.exceptions.OwnerDiedError,
+)
+
+
+def _nodes_alive() -> bool:
+    try:
+        return any(n.get("Alive") for n in ray.nodes())
+    except Exception:  # the GCS itself is gone
+        return False
+
+
+def _node_lost(exc: BaseException) -> bool:
+    """Whether a job's error means the node went away: the local raylet died, or no node
+    is alive within NODE_CHECK_S of the error (the cluster marks a dead node only after
+    missed heartbeats, so an error can arrive before the node is known to be dead)."""
+    if isinstance(exc, ray.exceptions.LocalRayletDiedError):
+        return True
+    if not isinstance(exc, _SYSTEM_ERRORS):
+        return False
+    deadline = time.monotonic() + NODE_CHECK_S
+    while time.monotonic() < deadline:
+        if not _nodes_alive():
+            return True
+        time.sleep(1.0)
+    return False
+
+
+def start_ray(address: str | None = None, num_cpus: int | None = None) -> None:
+    """A local Ray on 127.0.0.1 with this machine's CPUs, or the cluster at `address`."""
+    if ray.is_initialized():
+        return
+    address = address or os.environ.get("RAY_ADDRESS")
+    if address:
+        ray.init(address=address, log_to_driver=False)
+    else:
+        # Ray Train's workers rendezvous at the address Ray gives their node; a worker asks
+        # for it without the driver's `_node_ip_address`, and would get this machine's
+        # interface: on one machine Ray's own answer is loopback when this is off
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+        # "local": always a new Ray of this run's own, never one that another process
+        # (a `ray start`, another test's cluster) left registered on this machine
+        ray.init(
+            address="local",
+            num_cpus=num_cpus or os.cpu_count() or 1,
+            _node_ip_address="127.0.0.1",
+            include_dashboard=False,
+            log_to_driver=False,
+        )
+
+
+@ray.remote
+def _dataset_task(threads: int, out_dir: str | Destination, **kwargs: Any) -> str:
+    import torch
+
+    torch.set_num_threads(threads)
+    return remote.dataset_job(out_dir, **kwargs).manifest_sha256
+
+
+@ray.remote(max_restarts=TRAIN_RESTARTS, max_task_retries=TRAIN_RESTARTS)
+class TrainActor:
+    def __init__(self, threads: int, gpus: float = 0.0) -> None:
+        import torch
+
+        torch.set_num_threads(threads)
+        self.threads = threads
+        self.gpus = gpus
+
+    def train(self, **kwargs: Any) -> list[tuple[int, str]]:
+        # kwargs["threads"]: the job's own, as in the serial executor; the device is the one
+        # this actor's GPUs give it (checked here, where CUDA is or is not). On a remote
+        # store the actor resumes from, and publishes each epoch to, the store.
+        res = remote.train_job(device=usable_device(self.gpus), **kwargs)
+        return [(c.epoch, c.sha256) for c in res.checkpoints]
+
+
+@ray.remote(num_cpus=0)
+class GroupTrainActor:
+    """The driver's handle on a cell that spans workers: it holds no CPU of its own and runs
+    Ray Train's `TorchTrainer` over the cell's workers (`orchestrator.executors.train_group`), which
+    restarts the group from the last epoch when a worker dies."""
+
+    def train(self, job_id: str, workers: int, cpus: float, gpus: float, **kw: Any) -> list:
+        from orchestrator.executors.train_group import ray_train_group
+
+        ray_train_group(kw, job_id=job_id, workers=workers, cpus=cpus, gpus=gpus,
+                        restarts=TRAIN_RESTARTS)  # fmt: skip
+        return []
+
+
+@ray.remote(max_retries=EVAL_RETRIES)
+def _eval_task(
+    threads: int, gpus: float, store_root: str, job_id: str, meta: dict, config: dict,
+    **kwargs: Any,
+) -> dict[str, float]:  # fmt: skip
+    import torch
+
+    torch.set_num_threads(threads)
+    recs = remote.evaluate_job(config, threads=threads, device=usable_device(gpus), **kwargs)
+    Store(store_root).write_records(job_id, recs, meta)
+    return EVALUATE.summarize(recs)
+
+
+@ray.remote(max_retries=EVAL_RETRIES)
+def _kind_task(
+    threads: int, gpus: float, store_root: str, kind: Any, name: str, job_id: str, meta: dict,
+    axes: dict, config: dict, checkpoint: Any, inputs: dict[str, Any],
+) -> dict[str, float]:  # fmt: skip
+    """A job of a registered checkpoint kind; the kind object travels with it (a worker has
+    no registry of its own: a kind may be registered by the driver's code only)."""
+    import torch
+
+    torch.set_num_threads(threads)
+    rows = remote.kind_job(
+        kind, config, checkpoint=checkpoint, **inputs, threads=threads, device=usable_device(gpus)
+    )
+    Store(store_root).write_rows(name, job_id, rows, meta, axes)
+    return kind.summarize(rows)
+
+
+TICK_S = 1.0  # how often the driver looks at metrics files and new checkpoints
+
+
+def run_with_restarts(
+    loaded: LoadedMatrix,
+    store: Store,
+    code: str,
+    *,
+    address: str | None = None,
+    num_cpus: int | None = None,
+    node_restarts: int = NODE_RESTARTS,
+    log: Log | None = None,
+    progress: RunProgress | None = None,
+    tracker: Tracker | None = None,
+    watcher: Watcher | None = None,
+) -> RunReport:
+    """Run the matrix on Ray; if the Ray node is lost under it (the OOM killer took the
+    raylet, a cluster head went away), start a local node again (or reconnect to the
+    cluster) up to `node_restarts` times and go on: the store decides what is done, so only
+    the jobs that had not landed run again, and none is recorded as failed for it.
+    `watcher(slot, job, summary)` hears of every evaluation as it lands and names training
+    jobs to stop (a search's pruner): they are killed, and their jobs still to run dropped.
+    The caller holds the store's lock."""
+    prog, say, trk = observers(loaded.spec, store, log, progress, tracker)
+    graph = expand_matrix(loaded, code)
+    total = RunReport()
+    cluster = bool(address or os.environ.get("RAY_ADDRESS"))
+    where = "Ray cluster" if cluster else "local Ray node"
+    try:
+        for attempt in range(node_restarts + 1):
+            start_ray(address, num_cpus)
+            report = RunReport()
+            lost: NodeLost | None = None
+            try:
+                _run_once(loaded, graph, store, code, say, prog, trk, report, watcher)
+            except NodeLost as exc:
+                lost = exc
+                _shutdown()
+            total.ran.update(report.ran)
+            if attempt == 0:
+                total.skipped = report.skipped  # what was done before the run began
+            if lost is None:
+                total.failed, total.blocked = report.failed, report.blocked
+                total.stopped = report.stopped
+                return total
+            if attempt == node_restarts:
+                raise NodeLost(
+                    f"the {where} was lost {attempt + 1} times ({lost}); finished jobs "
+                    "are in the store, run the same command again to resume"
+                ) from None
+            say(
+                f"[yellow]the {where} was lost[/] ({lost}); "
+                f"{'reconnecting' if cluster else 'restarting it'} "
+                f"({attempt + 1} of {node_restarts}) and going on"
+            )
+    finally:
+        trk.close()
+    raise AssertionError("unreachable")
+
+
+def _run_once(
+    loaded: LoadedMatrix,
+    graph: JobGraph,
+    store: Store,
+    code: str,
+    say: Log,
+    prog: RunProgress,
+    trk: Tracker,
+    report: RunReport,
+    watcher: Watcher | None = None,
+) -> None:
+    """One pass over the graph on the Ray session that is up; raises NodeLost (after
+    shutting Ray down) when the node goes away under it."""
+    run = _Pass(loaded, graph, store, code, say, prog, trk, report)
+    run.watcher = watcher
+    run.datasets()  # every later job needs them
+    prog.stage("train", len(graph.trains))
+    prog.stage("evaluate", len(graph.evals))
+    run.start_training()
+    prog.advance("evaluate", report.skipped["evaluate"])
+    try:
+        run.drain()
+    except BaseException:  # Ctrl-C, a driver crash or a lost node: stop the workers
+        # Shutting Ray down ends every worker; what they had finished is already in the store
+        # (atomic renames), what they had not is simply absent and runs again next time.
+        # (Cancelling task by task races with tasks that are finishing and can abort Ray.)
+        for train_id in run.tails:
+            trk.finish_train(train_id, "KILLED")
+        _shutdown(run.actors.values())
+        raise
+
+
+class _Pass:
+    """The state of one pass: the jobs in flight, the training actors and their metrics
+    tails, and which checkpoints' jobs went out. Training cells run as actors; the jobs of
+    an epoch's checkpoint (evaluations, registered kinds) go out as soon as it lands."""
+
+    def __init__(
+        self, loaded: LoadedMatrix, graph: JobGraph, store: Store, code: str, say: Log,
+        prog: RunProgress, trk: Tracker, report: RunReport,
+    ) -> None:  # fmt: skip
+        self.loaded, self.graph, self.store, self.code = loaded, graph, store, code
+        self.say, self.prog, self.trk, self.report = say, prog, trk, report
+        self.pending: dict[ray.ObjectRef, tuple[str, str, Any]] = {}  # ref -> (kind, id, extra)
+        self.actors: dict[str, Any] = {}
+        self.tails: dict[str, tuple[Job, remote.MetricsTail | remote.CommittedMetrics]] = {}
+        self.identity = matrix_identity(loaded)
+        self.ds_dir: dict[str, Any] = {}
+        self.done_evals: set[str] = set()
+        self.done_rows: dict[str, set[str]] = {}
+        self.evals_of: dict[tuple[str, int], list[EvalSlot]] = {}
+        for s in graph.evals:
+            self.evals_of.setdefault((s.train_id, s.epoch), []).append(s)
+        self.kinds_of: dict[tuple[str, int], list[KindSlot]] = {}
+        for k in graph.slots:
+            self.kinds_of.setdefault((k.train_id, k.epoch), []).append(k)
+        self.submitted: set[tuple[str, int]] = set()
+        self.watcher: Watcher | None = None
+
+    def fail(self, kind: str, job_id: str, exc: BaseException) -> None:
+        if _node_lost(exc):
+            raise NodeLost(f"{type(exc).__name__} in {kind} {job_id}")
+        cause = getattr(exc, "cause", None) or exc
+        self.store.record_failure(job_id, f"{type(cause).__name__}: {cause}", str(exc))
+        self.report.failed.append(job_id)
+        self.say(f"[red]failed[/] {kind} {job_id}: {type(cause).__name__}: {cause}")
+
+    def datasets(self) -> None:
+        graph, store, report = self.graph, self.store, self.report
+        outs = {ds.id: store.out_dir(DATASETS_DIR, ds.id) for ds in graph.datasets}
+        todo = [ds for ds in graph.datasets if not store.dataset_done(ds.id)]
+        report.skipped["dataset"] += len(graph.datasets) - len(todo)
+        self.prog.stage("dataset", len(graph.datasets), len(graph.datasets) - len(todo))
+        refs = {
+            _dataset_task.options(num_cpus=ds.resources.cpus).remote(
+                torch_threads(ds.resources),
+                outs[ds.id],
+                **dataset_kwargs(ds),
+            ): ds
+            for ds in todo
+        }
+        for ref, ds in refs.items():
+            try:
+                ray.get(ref)
+                store.clear_failure(ds.id)
+                report.ran["dataset"] += 1
+            except Exception as exc:
+                self.fail("dataset", ds.id, exc)
+            self.prog.advance("dataset")
+        self.ds_dir = {ds.id: store.dataset_input(ds.id) for ds in graph.datasets}
+        self.done_evals = store.done_evals()
+
+    def submit(self, train: Job, epoch: int) -> None:
+        """Every job of one checkpoint still to run: its registered kinds' and evaluations,
+        longest first, so the cheap jobs fill the cores at the end instead of one long CEM
+        job running alone (the classic longest-processing-time rule)."""
+        store, code = self.store, self.code
+        self.submitted.add((train.id, epoch))
+        for slot in sorted(self.kinds_of.get((train.id, epoch), []), key=lambda s: -s.cost):
+            ready = ready_slot(slot, store, code, self.done_rows, self.report)
+            if ready is None:
+                continue
+            job, checkpoint = ready
+            ref = _kind_task.options(
+                num_cpus=slot.resources.cpus, num_gpus=slot.resources.gpus
+            ).remote(
+                torch_threads(slot.resources), slot.resources.gpus, store.root,
+                CHECKPOINT_KINDS[slot.kind], slot.kind, job.id,
+                records_meta(slot, job, self.identity), slot.axes, slot.config,
+                remote.job_arg(checkpoint),
+                kind_inputs(CHECKPOINT_KINDS[slot.kind], slot, train, self.ds_dir),
+            )  # fmt: skip
+            self.pending[ref] = (slot.kind, job.id, (slot, job))
+        evals = sorted(self.evals_of.get((train.id, epoch), []), key=lambda s: -s.cost)
+        for slot in evals:
+            ready_e = ready_evaluation(slot, store, code, self.done_evals, self.report)
+            if ready_e is None:
+                continue
+            job, checkpoint = ready_e
+            ref = _eval_task.options(
+                num_cpus=slot.resources.cpus, num_gpus=slot.resources.gpus
+            ).remote(
+                torch_threads(slot.resources),
+                slot.resources.gpus,
+                store.root,
+                job.id,
+                records_meta(slot, job, self.identity),
+                slot.config,
+                checkpoint=remote.job_arg(checkpoint),
+                dataset_dir=remote.job_arg(eval_dataset_dir(slot, train, self.ds_dir)),
+            )
+            self.pending[ref] = ("evaluate", job.id, (slot, job))
+
+    def start_training(self) -> None:
+        """An actor per cell still to train, longest first; a trained cell's checkpoints
+        release their jobs at once."""
+        graph, store, report = self.graph, self.store, self.report
+        for tr in longest_first(graph, self.loaded.blocks):
+            if any(i in report.failed for i in dataset_inputs(tr).values()):
+                continue
+            if train_done(graph, tr, store):
+                report.skipped["train"] += 1
+                self.prog.cell(tr.id, 1.0)
+                for epoch in graph.epochs_of(tr.id):
+                    self.submit(tr, epoch)
+                continue
+            kw = train_kwargs(tr, self.ds_dir, store)
+            self.trk.start_train(
+                tr.id, train_name(tr), train_params(self.loaded.blocks[tr.block], tr), train_tags()
+            )
+            res, workers = tr.resources, TRAIN.workers(tr.config)
+            if workers > 1:
+                actor = GroupTrainActor.remote()
+                ref = actor.train.remote(tr.id, workers, res.cpus, res.gpus, **kw)
+            else:
+                actor = TrainActor.options(num_cpus=res.cpus, num_gpus=res.gpus).remote(
+                    TRAIN.threads(tr.config), res.gpus
+                )
+                ref = actor.train.remote(**kw)
+            self.pending[ref] = ("train", tr.id, tr)
+            self.actors[tr.id] = actor
+            self.tails[tr.id] = (tr, remote.metrics_tail(store, tr.id))
+
+    def watch(self) -> None:
+        """Metrics to the bar and MLflow; the jobs of every epoch checkpoint that landed."""
+        for train_id, (tr, tail) in list(self.tails.items()):
+            rows = tail.poll()
+            if rows:
+                self.trk.log_metrics(train_id, rows)
+                self.prog.cell(train_id, tail.fraction)
+            for epoch in self.graph.epochs_of(train_id):
+                if (train_id, epoch) in self.submitted:
+                    continue
+                if ck := self.store.checkpoint(train_id, epoch):
+                    self.trk.log_checkpoint(train_id, epoch, ck[1], str(ck[0]))
+                    self.submit(tr, epoch)
+
+    def drain(self) -> None:
+        """As each job lands, count it and release what it unblocks."""
+        while self.pending:
+            ready, _ = ray.wait(list(self.pending), num_returns=1, timeout=TICK_S)
+            self.watch()
+            if not ready:
+                continue
+            kind, job_id, extra = self.pending.pop(ready[0])
+            try:
+                result = ray.get(ready[0])
+            except Exception as exc:
+                self.fail(kind, job_id, exc)
+                self.failed(kind, job_id)
+                continue
+            self.store.clear_failure(job_id)
+            self.report.ran[kind] += 1
+            self.landed(kind, job_id, extra, result)
+
+    def stop(self, train_id: str) -> None:
+        """Stops a training job on a watcher's word: its actor killed, its checkpoints'
+        jobs not sent (those in flight cancelled), counted as stopped, not failed."""
+        if train_id in self.report.stopped:
+            return
+        self.report.stopped.append(train_id)
+        for ref, (kind, job_id, extra) in list(self.pending.items()):
+            if (kind == "train" and job_id == train_id) or (
+                kind != "train" and getattr(extra[0], "train_id", None) == train_id
+            ):
+                self.pending.pop(ref)
+                if kind != "train":
+                    ray.cancel(ref, force=True)
+        if train_id in self.actors:
+            ray.kill(self.actors.pop(train_id))
+            self.trk.finish_train(train_id, "KILLED")
+        self.tails.pop(train_id, None)
+        for epoch in self.graph.epochs_of(train_id):
+            self.submitted.add((train_id, epoch))
+
+    def failed(self, kind: str, job_id: str) -> None:
+        if kind == "train":
+            self.trk.finish_train(job_id, "FAILED")
+            left = [e for e in self.graph.epochs_of(job_id) if (job_id, e) not in self.submitted]
+            self.report.blocked += sum(
+                len(self.evals_of.get((job_id, e), [])) + len(self.kinds_of.get((job_id, e), []))
+                for e in left
+            )
+            self.tails.pop(job_id, None)
+            ray.kill(self.actors.pop(job_id))
+        elif kind == "evaluate":
+            self.prog.advance("evaluate")
+
+    def landed(self, kind: str, job_id: str, extra: Any, result: Any) -> None:
+        trk = self.trk
+        if kind == "train":
+            ray.kill(self.actors.pop(job_id))  # an actor holds its CPUs until it is gone
+            self.watch()  # the last rows and checkpoints before the cell leaves the watch list
+            self.tails.pop(job_id, None)
+            self.prog.cell(job_id, 1.0)
+            for epoch in self.graph.epochs_of(job_id):
+                if (job_id, epoch) not in self.submitted:
+                    self.submit(extra, epoch)
+            trk.finish_train(job_id, "FINISHED")
+        elif kind == "evaluate":
+            slot, job = extra
+            self.prog.advance("evaluate")
+            trk.log_eval(slot.train_id, job_id, eval_name(slot), eval_params(slot, job), result)
+            if self.watcher is not None:
+                for train_id in self.watcher(slot, job, result):
+                    self.stop(train_id)
+        else:  # a registered checkpoint kind's job
+            slot, job = extra
+            trk.log_eval(
+                slot.train_id, job_id, slot_name(slot), eval_params(slot, job), result, kind=kind
+            )
+
+
+def _shutdown(actors: Any = ()) -> None:
+    """End this driver's Ray session, killing its actors first where Ray still can."""
+    for actor in actors:
+        with contextlib.suppress(Exception):  # its node may be gone with it
+            ray.kill(actor)
+    ray.shutdown()
