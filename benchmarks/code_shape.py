@@ -24,13 +24,13 @@ from __future__ import annotations
 import argparse
 import ast
 import hashlib
+import json
 import os
+import subprocess
 import sys
 import tempfile
 from collections import defaultdict
 from pathlib import Path
-
-from intact.provenance import imported_modules
 
 ROOMS = ("intact", "orchestrator", "results", "cli", "benchmarks")
 
@@ -74,6 +74,16 @@ def _module_name(root: Path, path: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+def _imported(path: Path, module: str) -> set[str]:
+    """The project's own import walk (`intact.provenance`), under its older name on a tree
+    from before it was public."""
+    try:
+        from intact.provenance import imported_modules
+    except ImportError:
+        from intact.provenance import _imported as imported_modules  # type: ignore[attr-defined]
+    return imported_modules(path, module)
+
+
 def import_cycles(root: Path) -> dict[str, list[list[str]]]:
     """package -> the strongly connected groups (two modules or more) of its import graph,
     counting only imports between modules of that package (its subpackages' modules are
@@ -83,7 +93,7 @@ def import_cycles(root: Path) -> dict[str, list[list[str]]]:
         modules[_module_name(root, path)] = path
     edges: dict[str, set[str]] = {}
     for name, path in modules.items():
-        targets = imported_modules(path, name)
+        targets = _imported(path, name)
         # a module imports itself through nothing; a package's __init__ is left out as a
         # target (importing `a.b` runs `a` first, which is not a cycle of the code's making)
         edges[name] = {t for t in targets if t in modules and t != name and not _is_parent(t, name)}
@@ -310,6 +320,18 @@ def _serial_run(commands):  # noqa: ANN001, ANN202
     return run
 
 
+def _trace_in(root: Path) -> tuple[list[str], int]:
+    """`trace_matrix` in a fresh interpreter that imports the project from `root` (so an
+    older worktree is measured with its own code)."""
+    env = {**os.environ, "PYTHONPATH": str(root), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
+    done = subprocess.run(
+        [sys.executable, __file__, "--root", str(root), "--trace-only"], cwd=root, env=env,
+        capture_output=True, text=True, timeout=600, check=True,
+    )  # fmt: skip
+    order, returns = json.loads(done.stdout.strip().splitlines()[-1])
+    return order, returns
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--root", type=Path, default=Path(__file__).resolve().parent.parent)
@@ -317,6 +339,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--min-lines", type=int, default=6)
     ap.add_argument("--trace", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--verbose", action="store_true", help="List every long body and copy.")
+    ap.add_argument("--trace-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     root = args.root.resolve()
     print(f"code shape of {root}")
@@ -343,8 +366,15 @@ def main(argv: list[str] | None = None) -> None:
     if args.verbose:
         for a, b, n in copies:
             print(f"  {n:3d}  {a} ~ {b}")
-    if args.trace:
+    if args.trace_only:
+        # the project from `root` alone: an editable install would map its names elsewhere
+        sys.meta_path[:] = [f for f in sys.meta_path
+                            if "__editable__" not in getattr(f, "__module__", "")]  # fmt: skip
         order, returns = trace_matrix(root)
+        print(json.dumps([order, returns]))
+        return
+    if args.trace:
+        order, returns = _trace_in(root)
         print(
             f"\nthe loaded matrix, serial run of a smoke matrix: {len(order)} modules, "
             f"{returns} returns to the orchestrator after a call into the science"

@@ -21,7 +21,7 @@ from rich.table import Table
 
 from intact.contract import REPORT_DIR
 from orchestrator.executors import matrix_executor, matrix_options
-from orchestrator.executors.base import CheckpointLookup, Executor, NodeLost, matrix_eval_ids
+from orchestrator.executors.base import Executor, NodeLost, RunOptions, matrix_eval_ids
 from orchestrator.matrix.graph import JobGraph, expand_matrix, steps_per_epoch
 from orchestrator.matrix.load import load_matrix
 from orchestrator.matrix.resolve import ResolvedMatrix
@@ -29,6 +29,7 @@ from orchestrator.matrix.spec import LoadedMatrix, MatrixError
 from orchestrator.monitor import RunProgress
 from orchestrator.status import MatrixState, matrix_state
 from orchestrator.store import Store
+from orchestrator.store.lookup import CheckpointLookup
 from orchestrator.tracking import Tracker
 
 MatrixArg = Annotated[Path, typer.Argument(help="The matrix YAML file.")]
@@ -340,7 +341,7 @@ def _confirm(
     t1 = time.perf_counter()
     conf = load_matrix(path)
     tracker = _tracker(conf, st, hooks.console.print)
-    report = chosen.run(conf, st, _code(), progress=prog, tracker=tracker)
+    report = chosen.run(conf, st, _code(), RunOptions(progress=prog, tracker=tracker))
     hooks.console.print(
         f"confirmation: ran {dict(report.ran)}, already done {dict(report.skipped)}, "
         f"failed {len(report.failed)} in {time.perf_counter() - t1:.1f} s"
@@ -379,9 +380,8 @@ def run(
     st.clean_folded()  # what a compaction stopped before its deletions left
     try:
         with prog.running():
-            rep = chosen.run(
-                loaded, st, _code(), progress=prog, tracker=tracker, lock_wait_s=wait_for_store
-            )
+            options = RunOptions(progress=prog, tracker=tracker, lock_wait_s=wait_for_store)
+            rep = chosen.run(loaded, st, _code(), options)
     except KeyboardInterrupt:
         console.print(
             "[yellow]interrupted[/]: finished jobs are in the store; run the same command "

@@ -31,13 +31,13 @@ from typing import TYPE_CHECKING, Any
 import yaml
 
 import intact.axes as axis_table
+from orchestrator.executors.base import Executor, RunOptions
 from orchestrator.matrix.load import load_matrix
 from orchestrator.matrix.search_space import VARIANT, Dim, dims
 from orchestrator.matrix.spec import LoadedMatrix, MatrixSpec, SearchSpec
 from orchestrator.store import Store
 
 if TYPE_CHECKING:
-    from orchestrator.executors.base import Executor
     from orchestrator.monitor import RunProgress
     from orchestrator.tracking import Tracker
 
@@ -301,8 +301,9 @@ def run_search(
         per_trial = [_one_block(batch_loaded, i) for i in range(len(batch))]
         watcher = _pruning(batch, per_trial, code) if prune else None
         log(f"trials {first}-{last}: " + "; ".join(params_text(p) for _, p, _ in batch))
-        rep = executor.run(batch_loaded, store, code, progress=progress, watcher=watcher,
-                           tracker=tracker(batch_loaded) if tracker else None)  # fmt: skip
+        options = RunOptions(progress=progress, watcher=watcher,
+                             tracker=tracker(batch_loaded) if tracker else None)  # fmt: skip
+        rep = executor.run(batch_loaded, store, code, options)
         for k, v in rep.ran.items():
             report.ran[k] += v
         for (number, params, _), one in zip(batch, per_trial, strict=True):

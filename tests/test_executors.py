@@ -22,13 +22,11 @@ from orchestrator.executors import (
     register_executor,
 )
 from orchestrator.executors import serial as stages
-from orchestrator.executors.base import Executor, Log, RunReport, Watcher, ready_evaluation
+from orchestrator.executors.base import Executor, RunOptions, RunReport, ready_evaluation
 from orchestrator.matrix.graph import expand_matrix
 from orchestrator.matrix.load import load_matrix
 from orchestrator.matrix.spec import LoadedMatrix
-from orchestrator.monitor import RunProgress
 from orchestrator.store import Store
-from orchestrator.tracking import Tracker
 
 runner = CliRunner()
 
@@ -63,19 +61,11 @@ class ToyExecutor:
         self.reverse = reverse
 
     def run(
-        self,
-        loaded: LoadedMatrix,
-        store: Store,
-        code: str,
-        *,
-        log: Log | None = None,
-        progress: RunProgress | None = None,
-        tracker: Tracker | None = None,
-        lock_wait_s: float = 0.0,
-        watcher: Watcher | None = None,
+        self, loaded: LoadedMatrix, store: Store, code: str, options: RunOptions | None = None
     ) -> RunReport:
-        with store.lock(wait_s=lock_wait_s):
-            run = stages.SerialRun.open(loaded, store, code, log, progress, tracker)
+        opts = options or RunOptions()
+        with store.lock(wait_s=opts.lock_wait_s):
+            run = stages.SerialRun.open(loaded, store, code, opts)
             stages.stage_all(run)
             stages.datasets(run)
             stages.training(run)
@@ -186,4 +176,4 @@ def test_the_serial_executor_refuses_a_watcher(tmp_path):
     executor: Any = matrix_executor(loaded)
     assert executor.name == "serial" and not executor.can_watch
     with pytest.raises(ValueError, match="cannot watch"):
-        executor.run(loaded, Store(tmp_path / "s"), "c0", watcher=lambda *_: [])
+        executor.run(loaded, Store(tmp_path / "s"), "c0", RunOptions(watcher=lambda *_: []))

@@ -63,7 +63,7 @@ class Executor(Protocol):
     - the same job id writes the same bytes on every executor: a job gets only what its id
       hashes (the helpers of this module build its arguments), never the executor's own
       state, thread count or process;
-    - the run holds the store's lock (`store.lock(wait_s=lock_wait_s)`): one driver per
+    - the run holds the store's lock (`store.lock(wait_s=options.lock_wait_s)`): one driver per
       store.
 
     `can_watch` says whether the executor hears of evaluations while training still runs
@@ -74,17 +74,22 @@ class Executor(Protocol):
     can_watch: bool
 
     def run(
-        self,
-        loaded: LoadedMatrix,
-        store: Store,
-        code: str,
-        *,
-        log: Log | None = None,
-        progress: RunProgress | None = None,
-        tracker: Tracker | None = None,
-        lock_wait_s: float = 0.0,
-        watcher: Watcher | None = None,
+        self, loaded: LoadedMatrix, store: Store, code: str, options: RunOptions | None = None
     ) -> RunReport: ...
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """What a caller hands an executor beside the matrix, the store and the code: where it
+    reports (log, progress, MLflow), how long it waits for another run's lock, and who
+    hears of landed evaluations (a search's pruner). None of it changes what a job
+    computes."""
+
+    log: Log | None = None
+    progress: RunProgress | None = None
+    tracker: Tracker | None = None
+    lock_wait_s: float = 0.0
+    watcher: Watcher | None = None
 
 
 DatasetDirs = dict[str, Path | Published | None]  # dataset job id -> what its readers get

@@ -13,11 +13,9 @@ from __future__ import annotations
 import os
 from typing import Any
 
-from orchestrator.executors.base import Log, NodeLost, RunReport, Watcher
+from orchestrator.executors.base import NodeLost, RunOptions, RunReport
 from orchestrator.matrix.spec import LoadedMatrix
-from orchestrator.monitor import RunProgress
 from orchestrator.store import Store
-from orchestrator.tracking import Tracker
 
 __all__ = ["NODE_RESTARTS", "NodeLost", "RayExecutor", "run_matrix_ray", "start_ray"]
 
@@ -53,50 +51,33 @@ class RayExecutor:
         self.node_restarts = node_restarts
 
     def run(
-        self,
-        loaded: LoadedMatrix,
-        store: Store,
-        code: str,
-        *,
-        log: Log | None = None,
-        progress: RunProgress | None = None,
-        tracker: Tracker | None = None,
-        lock_wait_s: float = 0.0,
-        watcher: Watcher | None = None,
+        self, loaded: LoadedMatrix, store: Store, code: str, options: RunOptions | None = None
     ) -> RunReport:
+        opts = options or RunOptions()
         ray_environment(self.address)
         from orchestrator.executors import ray_driver
 
-        with store.lock(wait_s=lock_wait_s):
+        with store.lock(wait_s=opts.lock_wait_s):
             return ray_driver.run_with_restarts(
                 loaded, store, code, address=self.address, num_cpus=self.num_cpus,
-                node_restarts=self.node_restarts, log=log, progress=progress,
-                tracker=tracker, watcher=watcher,
+                node_restarts=self.node_restarts, log=opts.log, progress=opts.progress,
+                tracker=opts.tracker, watcher=opts.watcher,
             )  # fmt: skip
 
 
 def run_matrix_ray(
-    loaded: LoadedMatrix,
-    store: Store,
-    code: str,
-    log: Log | None = None,
-    progress: RunProgress | None = None,
-    tracker: Tracker | None = None,
-    node_restarts: int = NODE_RESTARTS,
-    watcher: Watcher | None = None,
-    lock_wait_s: float = 0.0,
-) -> RunReport:
+    loaded: LoadedMatrix, store: Store, code: str, node_restarts: int = NODE_RESTARTS,
+    **options: Any,
+) -> RunReport:  # fmt: skip
     """The Ray executor with the matrix's own `executor: {ray: {...}}` options (its
-    defaults when the matrix names another executor), the entry point tests call."""
+    defaults when the matrix names another executor) and `RunOptions(**options)`: the
+    entry point tests call."""
     from orchestrator.executors import RayOptions, matrix_options
 
-    _, options = matrix_options(loaded)
-    ray_options = options if isinstance(options, RayOptions) else RayOptions()
+    _, chosen = matrix_options(loaded)
+    ray_options = chosen if isinstance(chosen, RayOptions) else RayOptions()
     executor = RayExecutor(ray_options.address, ray_options.num_cpus, node_restarts)
-    return executor.run(
-        loaded, store, code, log=log, progress=progress, tracker=tracker,
-        lock_wait_s=lock_wait_s, watcher=watcher,
-    )  # fmt: skip
+    return executor.run(loaded, store, code, RunOptions(**options))
 
 
 def start_ray(address: str | None = None, num_cpus: int | None = None) -> None:

@@ -22,28 +22,8 @@ from intact.builtin_kinds import EVALUATE, TRAIN
 from intact.contract import DATASETS_DIR
 from intact.kinds import CHECKPOINT_KINDS
 from orchestrator.devices import usable_device
-from orchestrator.executors import remote
-from orchestrator.executors.base import (
-    DatasetDirs,
-    Log,
-    RunReport,
-    Watcher,
-    dataset_kwargs,
-    eval_dataset_dir,
-    eval_name,
-    eval_params,
-    kind_inputs,
-    observers,
-    ready_evaluation,
-    ready_slot,
-    records_meta,
-    slot_name,
-    train_done,
-    train_kwargs,
-    train_name,
-    train_params,
-    train_tags,
-)
+from orchestrator.executors import base, remote
+from orchestrator.executors.base import DatasetDirs, Log, RunOptions, RunReport
 from orchestrator.matrix.graph import (
     EvalSlot,
     Job,
@@ -85,15 +65,10 @@ class SerialRun:
 
     @classmethod
     def open(
-        cls,
-        loaded: LoadedMatrix,
-        store: Store,
-        code: str,
-        log: Log | None = None,
-        progress: RunProgress | None = None,
-        tracker: Tracker | None = None,
+        cls, loaded: LoadedMatrix, store: Store, code: str, options: RunOptions | None = None
     ) -> SerialRun:
-        prog, say, trk = observers(loaded.spec, store, log, progress, tracker)
+        opts = options or RunOptions()
+        prog, say, trk = base.observers(loaded.spec, store, opts.log, opts.progress, opts.tracker)
         graph = expand_matrix(loaded, code)
         return cls(loaded, store, code, graph, prog, say, trk, matrix_identity(loaded))
 
@@ -119,21 +94,13 @@ class SerialExecutor:
     can_watch = False  # it evaluates after all training: nothing is left to stop
 
     def run(
-        self,
-        loaded: LoadedMatrix,
-        store: Store,
-        code: str,
-        *,
-        log: Log | None = None,
-        progress: RunProgress | None = None,
-        tracker: Tracker | None = None,
-        lock_wait_s: float = 0.0,
-        watcher: Watcher | None = None,
+        self, loaded: LoadedMatrix, store: Store, code: str, options: RunOptions | None = None
     ) -> RunReport:
-        if watcher is not None:
+        opts = options or RunOptions()
+        if opts.watcher is not None:
             raise ValueError("the serial executor cannot watch a run (can_watch is False)")
-        with store.lock(wait_s=lock_wait_s):
-            run = SerialRun.open(loaded, store, code, log, progress, tracker)
+        with store.lock(wait_s=opts.lock_wait_s):
+            run = SerialRun.open(loaded, store, code, opts)
             try:
                 stage_all(run)
                 datasets(run)
@@ -145,19 +112,10 @@ class SerialExecutor:
             return run.report
 
 
-def run_matrix(
-    loaded: LoadedMatrix,
-    store: Store,
-    code: str,
-    log: Log | None = None,
-    progress: RunProgress | None = None,
-    tracker: Tracker | None = None,
-    lock_wait_s: float = 0.0,
-) -> RunReport:
-    """`SerialExecutor().run(...)`, the entry point tests and scripts call."""
-    return SerialExecutor().run(
-        loaded, store, code, log=log, progress=progress, tracker=tracker, lock_wait_s=lock_wait_s
-    )
+def run_matrix(loaded: LoadedMatrix, store: Store, code: str, **options: Any) -> RunReport:
+    """`SerialExecutor().run(...)` with `RunOptions(**options)`: the entry point tests and
+    scripts call."""
+    return SerialExecutor().run(loaded, store, code, RunOptions(**options))
 
 
 def stage_all(run: SerialRun) -> None:
@@ -180,7 +138,7 @@ def datasets(run: SerialRun) -> None:
                 import torch
 
                 torch.set_num_threads(torch_threads(ds.resources))  # as a Ray task does
-                remote.dataset_job(out, **dataset_kwargs(ds))
+                remote.dataset_job(out, **base.dataset_kwargs(ds))
 
             run.attempt(ds.id, "dataset", generate)
         run.ds_dir[ds.id] = store.dataset_input(ds.id)
@@ -191,7 +149,7 @@ def training(run: SerialRun) -> None:
     """Every training cell whose checkpoints are not all in the store and whose datasets
     were made."""
     for tr in run.graph.trains:
-        if train_done(run.graph, tr, run.store):
+        if base.train_done(run.graph, tr, run.store):
             run.report.skipped["train"] += 1
             run.prog.cell(tr.id, 1.0)
         elif not any(i in run.report.failed for i in dataset_inputs(tr).values()):
@@ -201,15 +159,15 @@ def training(run: SerialRun) -> None:
 def train_one(run: SerialRun, tr: Job) -> None:
     """One training cell, its metrics and checkpoints reported to the tracker as they land."""
     store, trk = run.store, run.trk
-    kw = train_kwargs(tr, run.ds_dir, store)
+    kw = base.train_kwargs(tr, run.ds_dir, store)
     tail = remote.metrics_tail(store, tr.id)
 
     def on_metrics(_step: int, _epoch: int, _m: dict) -> None:
         trk.log_metrics(tr.id, tail.poll())
         run.prog.cell(tr.id, tail.fraction)
 
-    params = train_params(run.loaded.blocks[tr.block], tr)
-    trk.start_train(tr.id, train_name(tr), params, train_tags())
+    params = base.train_params(run.loaded.blocks[tr.block], tr)
+    trk.start_train(tr.id, base.train_name(tr), params, base.train_tags())
 
     def fit() -> None:
         device = usable_device(tr.resources.gpus)
@@ -235,7 +193,7 @@ def evaluations(run: SerialRun, slots: Iterable[EvalSlot] | None = None) -> None
     exists and whose records are not in the store."""
     done = run.store.done_evals()
     for slot in run.graph.evals if slots is None else slots:
-        ready = ready_evaluation(slot, run.store, run.code, done, run.report)
+        ready = base.ready_evaluation(slot, run.store, run.code, done, run.report)
         if ready is not None:
             evaluate_one(run, slot, *ready)
         run.prog.advance("evaluate")
@@ -243,7 +201,7 @@ def evaluations(run: SerialRun, slots: Iterable[EvalSlot] | None = None) -> None
 
 def evaluate_one(run: SerialRun, slot: EvalSlot, job: Job, checkpoint: Path | Published) -> None:
     """One evaluation: its records written to the store, its summary to the tracker."""
-    ds = eval_dataset_dir(slot, run.trains[slot.train_id], run.ds_dir)
+    ds = base.eval_dataset_dir(slot, run.trains[slot.train_id], run.ds_dir)
     summary: dict[str, float] = {}
 
     def evaluate() -> None:
@@ -254,12 +212,12 @@ def evaluate_one(run: SerialRun, slot: EvalSlot, job: Job, checkpoint: Path | Pu
             threads=torch_threads(slot.resources),  # as a Ray task does
             device=usable_device(slot.resources.gpus),
         )
-        run.store.write_records(job.id, recs, records_meta(slot, job, run.identity))
+        run.store.write_records(job.id, recs, base.records_meta(slot, job, run.identity))
         summary.update(EVALUATE.summarize(recs))
 
     if run.attempt(job.id, "evaluate", evaluate):
-        params = eval_params(slot, job)
-        run.trk.log_eval(slot.train_id, job.id, eval_name(slot), params, summary)
+        params = base.eval_params(slot, job)
+        run.trk.log_eval(slot.train_id, job.id, base.eval_name(slot), params, summary)
 
 
 def kind_jobs(run: SerialRun, slots: Iterable[KindSlot] | None = None) -> None:
@@ -267,7 +225,7 @@ def kind_jobs(run: SerialRun, slots: Iterable[KindSlot] | None = None) -> None:
     checkpoint exists and whose rows are not in the store."""
     done: dict[str, set[str]] = {}
     for slot in run.graph.slots if slots is None else slots:
-        ready = ready_slot(slot, run.store, run.code, done, run.report)
+        ready = base.ready_slot(slot, run.store, run.code, done, run.report)
         if ready is not None:
             kind_one(run, slot, *ready)
 
@@ -276,7 +234,7 @@ def kind_one(run: SerialRun, slot: KindSlot, job: Job, checkpoint: Path | Publis
     """One job of a registered checkpoint kind: its rows to the store, its summary to the
     tracker."""
     kind = CHECKPOINT_KINDS[slot.kind]
-    inputs = kind_inputs(kind, slot, run.trains[slot.train_id], run.ds_dir)
+    inputs = base.kind_inputs(kind, slot, run.trains[slot.train_id], run.ds_dir)
     summary: dict[str, float] = {}
 
     def compute() -> None:
@@ -284,10 +242,12 @@ def kind_one(run: SerialRun, slot: KindSlot, job: Job, checkpoint: Path | Publis
             kind, slot.config, checkpoint=checkpoint, **inputs,
             threads=torch_threads(slot.resources), device=usable_device(slot.resources.gpus),
         )  # fmt: skip
-        meta = records_meta(slot, job, run.identity)
+        meta = base.records_meta(slot, job, run.identity)
         run.store.write_rows(slot.kind, job.id, rows, meta, slot.axes)
         summary.update(kind.summarize(rows))
 
     if run.attempt(job.id, slot.kind, compute):
-        params = eval_params(slot, job)
-        run.trk.log_eval(slot.train_id, job.id, slot_name(slot), params, summary, kind=slot.kind)
+        params = base.eval_params(slot, job)
+        run.trk.log_eval(
+            slot.train_id, job.id, base.slot_name(slot), params, summary, kind=slot.kind
+        )
