@@ -118,8 +118,8 @@ class CheckpointKind:
 COMMON_KEYS: tuple[str, ...] = ("epochs", "resources")
 # Matrix keys no kind may take (the matrix's own).
 RESERVED_KEYS: tuple[str, ...] = (
-    "name", "store", "executor", "tracking", "tasks", "data", "train", "eval", "blocks",
-    "include", "search",
+    "name", "store", "tables", "executor", "tracking", "tasks", "data", "train", "eval",
+    "blocks", "include", "search",
 )  # fmt: skip
 
 # The modules of the kinds the science ships: each registers its kind when imported.

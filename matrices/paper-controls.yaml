@@ -5,6 +5,8 @@
 # forward-weight sweep around the default 1.0.
 name: paper-controls
 store: runs/paper-controls
+tables:
+  - "app:design_selection controls (goal branch, Bernoulli endpoints, SIGReg and forward-weight sweeps)"
 tasks: [pusht]
 data: {seed: 0, resources: {cpus: 8}}
 train:

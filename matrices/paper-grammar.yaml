@@ -7,6 +7,8 @@
 #   E  z_g - z            z * (z_g - z)    F  z_g - z  omitted
 name: paper-grammar
 store: runs/paper-grammar
+tables:
+  - "tab:intent_grammar (PushT intent-coordinate grammar)"
 tasks: [pusht]
 data: {seed: 0, resources: {cpus: 8}}
 train:

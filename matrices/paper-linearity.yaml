@@ -4,6 +4,8 @@
 # The control is physical-inverse LeWM without the term. Direct and pure CEM 30x10.
 name: paper-linearity
 store: runs/paper-linearity
+tables:
+  - "tab:linearity_control (latent-linearity stress test)"
 tasks: [pusht]
 data: {seed: 0, resources: {cpus: 8}}
 train:

@@ -6,6 +6,9 @@
 # Every training cell also logs the mechanism diagnostics (diag/*) at each epoch end.
 name: paper-sharing
 store: runs/paper-sharing
+tables:
+  - "tab:actor_sharing"
+  - "tab:actor_sharing_diagnostics (with its analyze block)"
 tasks: [pusht]
 data: {seed: 0, resources: {cpus: 8}}
 train:

@@ -5,6 +5,8 @@
 # keep the Direct plan and the best observed sequence across refits. Meant for GPUs.
 name: planner-matrix
 store: runs/planner-matrix
+tables:
+  - "tab:planner_matrix_full (the 576-job planner matrix)"
 executor:
   ray: {address: null}
 tasks: [pusht, cube, reacher, tworoom]

@@ -434,6 +434,8 @@ def plan(
         highlight=False,
     )
     console.print(_data_table(o.loaded.blocks))
+    if o.loaded.spec.tables:
+        console.print("feeds: " + "; ".join(o.loaded.spec.tables), highlight=False)
     if state.waiting:
         console.print(
             f"{state.waiting} {'jobs' if o.graph.slots else 'evaluations'} wait for "

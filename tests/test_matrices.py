@@ -17,11 +17,13 @@ EXPECTED = {
     "laptop-4task": (4, 16, 72),
     # laptop-4task included as it is, plus analyze on each cell's evaluated checkpoint
     "laptop-4task-analysis": (4, 16, 72),
-    # 6 cells x 3 seeds, one shared-encoder cell each; (5 Direct + 6 CEM) x 3 seeds x
-    # 5 epochs x 4 tasks x 3 evaluation seeds
-    "paper-factorial": (4, 18, 1980),
-    # 4 tasks x 2 cells x 3 seeds; x 2 planners x 3 evaluation seeds
-    "paper-goal-vs-waypoint": (4, 24, 144),
+    # 6 cells x 3 seeds, one shared-encoder cell each; official: (5 Direct + 6 CEM + 5
+    # Guarded A) x 3 seeds x 5 epochs x 4 tasks x 3 evaluation seeds = 2,880; CLEAR Moderate
+    # at E5 with each cell's native interface: 6 x 3 seeds x 4 tasks x 3 = 216
+    "paper-factorial": (4, 18, 3096),
+    # 4 tasks x 2 cells x 3 seeds; official: x 4 planners x 3 evaluation seeds = 288; goal
+    # INTACT under CLEAR Moderate: 3 planners x 3 seeds x 4 tasks x 3 = 108
+    "paper-goal-vs-waypoint": (4, 24, 396),
     # 6 designs x 3 seeds, Direct x 3 evaluation seeds
     "paper-sharing": (1, 18, 54),
     # A-G x 3 seeds, Direct x 3 evaluation seeds

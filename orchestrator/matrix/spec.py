@@ -288,6 +288,9 @@ class _MatrixSpec(_Model):
 
     name: str = Field(min_length=1)
     store: str | None = None
+    # the tables and figures of the paper (or of a report) this matrix's records feed, as
+    # labels with a note: `intact plan` lists them
+    tables: list[str] = []
     executor: Executor = Executor()
     tracking: TrackingSpec = TrackingSpec()
     data: DataSpec = DataSpec()
@@ -691,7 +694,7 @@ def _schema_problems(
 
 
 # What every block shares: one matrix, one store, one executor, one tracking store.
-SHARED_KEYS = ("name", "store", "executor", "tracking")
+SHARED_KEYS = ("name", "store", "tables", "executor", "tracking")
 
 
 def _blocks(

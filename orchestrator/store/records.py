@@ -282,8 +282,8 @@ def matrix_hash(loaded: LoadedMatrix) -> str:
     """A short hash of a matrix's loaded spec (every block, after includes and defaults),
     so records tell which version of a matrix file wrote them. Where it ran (`store`,
     `executor`, `tracking`) is left out: the same matrix on a laptop and on a cluster, on a
-    local store or a bucket, is one matrix."""
-    where = {"store", "executor", "tracking"}
+    local store or a bucket, is one matrix; nor are the `tables` it feeds (documentation)."""
+    where = {"store", "executor", "tracking", "tables"}
     specs = [
         {
             k: v
