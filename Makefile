@@ -35,8 +35,10 @@ format: venv
 test: lint
 	MUJOCO_GL=egl $(BIN)/python -m pytest -q
 
+# The planner latencies (every planner, ratios to Direct) and the shape of the code.
 bench: venv
-	$(BIN)/python -m benchmarks.planner_latency --presets laptop,paper
+	MUJOCO_GL=egl $(BIN)/python -m benchmarks.planner_latency --pairs 20 --scaling
+	MUJOCO_GL=egl $(BIN)/python -m benchmarks.code_shape
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache
