@@ -24,7 +24,7 @@ Treatment = Literal["design", "measure", "run", "seed"]
 # design: a condition of the experiment, kept apart as a table axis or refused when it is
 #   mixed and not filtered to one value;
 # measure: a condition of the measurement (protocol, evaluator, pair source, history),
-#   likewise, and pooled only when the user asks (`--pool-protocols`);
+#   likewise, and pooled only when the user asks (`--pool`);
 # run: identifies one independently trained run (a design column too);
 # seed: a replicate: evaluation seeds are averaged within a checkpoint, training seeds
 #   give the mean and sample standard deviation (the reporting contract).
@@ -103,6 +103,7 @@ COLUMNS: tuple[Column, ...] = (
     Column("task", "run"),
     Column("cohort", "run"),
     Column("preset", "run"),
+    Column("architecture", "measure"),
     Column("objective", "run"),
     Column("objective_config", "run"),
     Column("planner", "design"),

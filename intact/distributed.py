@@ -7,6 +7,9 @@ model:
 * every rank draws every task's batch indices and random numbers in the one-process order
   (cheap: indices and small generator draws), so the cell sees the same batches and SIGReg
   projections as one process would;
+* dropout masks come from a generator keyed by (seed, step, task) for each task's forward
+  pass (`intact.models.attention.dropout_keyed`), in one process as on a rank, so a rank
+  that skips the other tasks' forward passes still draws one process's masks for its own;
 * the shared encoder and projector gradients are summed over the ranks (one flat all-reduce,
   in parameter order), so every rank takes the same shared step; a task head gets gradients
   only on its owner, so other ranks never step, average or decay it (AdamW skips a parameter

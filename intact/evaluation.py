@@ -20,7 +20,7 @@ import torch
 from intact import axes
 from intact.data.hdf5 import EpisodeDataset
 from intact.data.manifest import Manifest, load_manifest, pair_set_name, sha256_file
-from intact.models.world import WorldModel
+from intact.models.world import ModelConfig, WorldModel
 from intact.planners import (
     CLASS_KEY,
     PlanningContext,
@@ -169,11 +169,44 @@ def evaluate(
         "manifest_sha256": sha256_file(manifest_path),
         "code_version": code_version(),
         "preset": meta.get("preset", ""),
+        "architecture": architecture(model.cfg),
         "device": device,
         "torch_version": torch.__version__,
         "train_code_version": meta.get("code_version", ""),
     }
     return _records(common, pairs, run)
+
+
+def architecture(cfg: ModelConfig) -> str:
+    """The network a record was measured with, as one short canonical text, so that the
+    results room can refuse to pool scores of different architectures (a preset's name
+    does not say it: a matrix may override the model per task, as the four-task laptop
+    matrix trains PushT on 8 px patches).
+
+    Segments joined by "/", each a letter and the sizes of one part:
+    `p{patch}/i{image_size}/e{enc_width}x{enc_depth}h{enc_heads}/z{latent_dim}m{proj_hidden}/
+    f{pred_depth}h{pred_heads}d{pred_dim_head}m{pred_mlp}/a{actor_width}x{actor_layers}/
+    b{action_block}x{action_dim}/h{history}`: patch and image size; the encoder's width, depth
+    and heads; the latent width and the projectors' hidden width; the Forward Predictor's
+    depth, heads, head width and MLP width (its width is the latent's); the actor's width
+    and layers; the action block (steps x action dimensions); the model's history. The
+    laptop preset is `p16/i32/e48x3h4/z64m256/f2h4d16m256/a256x3/b5x2/h3`.
+
+    Left out: what the objective decides (whether there is an actor, its sharing, condition
+    and interaction: `objective_config` says them, and objectives are compared on purpose),
+    and dropout, which changes training, not the network that plans."""
+    return "/".join(
+        (
+            f"p{cfg.patch}",
+            f"i{cfg.image_size}",
+            f"e{cfg.enc_width}x{cfg.enc_depth}h{cfg.enc_heads}",
+            f"z{cfg.latent_dim}m{cfg.proj_hidden}",
+            f"f{cfg.pred_depth}h{cfg.pred_heads}d{cfg.pred_dim_head}m{cfg.pred_mlp}",
+            f"a{cfg.actor_width}x{cfg.actor_layers}",
+            f"b{cfg.action_block}x{cfg.action_dim}",
+            f"h{cfg.history}",
+        )
+    )
 
 
 def _pairs(

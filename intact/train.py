@@ -38,6 +38,7 @@ from intact.data.manifest import sha256_file, write_text_atomic
 from intact.data.windows import action_stats, build_windows, gather_window
 from intact.diagnostics import actor_diagnostics
 from intact.distributed import TaskRanks
+from intact.models.attention import dropout_keyed
 from intact.models.multitask import MultiTaskWorldModel, head_config, head_state_dict
 from intact.models.world import ModelConfig, WorldModel
 from intact.objectives import Objective, compute_losses, skip_draws
@@ -843,10 +844,14 @@ def _batch_loss(
         px = torch.from_numpy(frames).to(device)
         a = head.normalize_block(torch.from_numpy(acts).to(device))
         a_prev = head.normalize_block(torch.from_numpy(prev).to(device))
-        with torch.autocast(
-            device_type=device.split(":")[0],
-            dtype=torch.bfloat16,
-            enabled=train_cfg.precision == "bf16",
+        with (
+            torch.autocast(
+                device_type=device.split(":")[0],
+                dtype=torch.bfloat16,
+                enabled=train_cfg.precision == "bf16",
+            ),
+            # the task's dropout masks from its own key: the same on whichever rank trains it
+            dropout_keyed(head, (run.seed, loop.step, k), device),
         ):
             z = head.encode(px)
             losses = compute_losses(

@@ -11,10 +11,13 @@
 A design column (task, objective, planner, protocol, epoch, ...: `results.columns.DESIGN`,
 read from `intact.axes`) that is neither an axis nor filtered to one value would be averaged
 silently; instead it is an error naming it, except the epoch, which defaults to each training
-run's latest evaluated epoch. The measurement conditions (protocol, evaluator version, pair
-source, planning history) are never pooled unless asked (`pool_protocols=True`). Missing
-cells stay missing (rendered `--`), and groups missing training seeds, evaluation seeds or
-episodes come back as warnings.
+run's latest evaluated epoch. The measurement conditions (the architecture measured,
+protocol, evaluator version, pair source, planning history) are never pooled within a cell
+unless asked (`pool_protocols=True`); between cells they may differ when the table's axes
+determine them (the four-task laptop matrix trains PushT on 8 px patches, the others on 16
+px: architecture follows task), and a macro or worst over columns of different conditions
+says so in the table's notes. Missing cells stay missing (rendered `--`), and groups missing
+training seeds, evaluation seeds or episodes come back as warnings.
 
 Every float sum is taken in a fixed order (a float metric's episodes sorted by value, the
 evaluation seeds and training seeds by number), so a table is the same to the last bit
@@ -32,7 +35,7 @@ from typing import Any
 import duckdb
 import pyarrow as pa
 
-from results.columns import DESIGN, EVAL, PROTOCOL, RUN, SEED, never_pooled
+from results.columns import DESIGN, EVAL, POOL_HINT, PROTOCOL, RUN, SEED, never_pooled
 from results.errors import ResultsError
 from results.records import Records, quote, text_of, to_arrow
 
@@ -91,6 +94,9 @@ class Aggregate:
     groups: pa.Table
     checkpoints: pa.Table
     warnings: list[str] = field(default_factory=list)
+    # the measurement conditions that differ between groups (each group has one value), by
+    # column: each group's value, keyed like `cells`
+    spanning: dict[str, dict[tuple[Any, ...], Any]] = field(default_factory=dict)
 
     def cells(self) -> dict[tuple[Any, ...], Cell]:
         out: dict[tuple[Any, ...], Cell] = {}
@@ -161,6 +167,46 @@ def _mixed(
     return [c for c, n in zip(cols, row or (), strict=False) if n and n > 1]
 
 
+def varying(q: Records, cols: tuple[str, ...] | list[str], axes: tuple[str, ...]) -> list[str]:
+    """The columns of `cols` that have more than one value inside some group of `axes` (a
+    cell of a table on them): the measurement conditions a table on `axes` must keep apart,
+    where those the axes determine may differ between its cells."""
+    present = [c for c in cols if c in q.types and c not in axes]
+    if not present:
+        return []
+    counts = ", ".join(
+        f"count(DISTINCT coalesce(CAST({quote(c)} AS VARCHAR), chr(0))) AS {quote('d_' + c)}"
+        for c in present
+    )
+    by = [a for a in axes if a in q.types]
+    inner, params = q.sql(counts, f"GROUP BY {_cols(by)}" if by else "")
+    maxes = ", ".join(f"max({quote('d_' + c)})" for c in present)
+    row = q.con.execute(f"SELECT {maxes} FROM ({inner})", params).fetchone()
+    return [c for c, n in zip(present, row or (), strict=False) if n and n > 1]
+
+
+def kept_apart(q: Records, axes: tuple[str, ...]) -> list[str]:
+    """The measurement conditions that tables on `axes` are split by (one table or report
+    section each): every one that is not an axis, except those the axes determine while
+    they differ between cells (architecture by task), which one table shows with notes."""
+    loose = [c for c in PROTOCOL if c in q.types and c not in axes]
+    determined = set(varying(q, loose, ())) - set(varying(q, loose, axes))
+    return [c for c in loose if c not in determined]
+
+
+def _spanning(
+    con: duckdb.DuckDBPyConnection, cols: list[str], axes: list[str]
+) -> dict[str, dict[tuple[Any, ...], Any]]:
+    """Each group's value of the conditions that differ between groups of `axes` (the caller
+    has checked that none varies inside one)."""
+    out: dict[str, dict[tuple[Any, ...], Any]] = {}
+    for c in cols:
+        rows = con.execute(f"SELECT DISTINCT {_cols([*axes, c])} FROM s1").fetchall()
+        if len({r[-1] for r in rows}) > 1:
+            out[c] = {tuple(r[:-1]): r[-1] for r in rows}
+    return out
+
+
 def aggregate(
     q: Records, axes: tuple[str, ...], metric: str = "success", *, pool_protocols: bool = False
 ) -> Aggregate:
@@ -174,6 +220,7 @@ def aggregate(
     scale = scale_of(metric)
 
     loose_protocol = [c for c in PROTOCOL if c in keys and c not in axes_l]
+    spanning: dict[str, dict[tuple[Any, ...], Any]] = {}
     if pool_protocols and loose_protocol:
         keys = [k for k in keys if k not in loose_protocol]
         pooled = f"{_cols([*keys, SEED, EVAL])}, sum(_n) AS _n, sum(_nm) AS _nm, sum(_sum) AS _sum"
@@ -186,8 +233,9 @@ def aggregate(
             raise ResultsError(
                 f"{q.source}: {never_pooled(bad[0], vals)}: filter one ({bad[0]}={vals[0]!r}), "
                 f"put {bad[0]} in the rows or columns, or ask for pooling explicitly "
-                "(pool_protocols=True, --pool-protocols)"
+                f"({POOL_HINT})"
             )
+        spanning = _spanning(con, loose_protocol, axes_l)
     hidden = [k for k in keys if k not in axes_l]
     warnings: list[str] = []
     if "epoch" in hidden:  # each training run's latest evaluated epoch
@@ -239,7 +287,7 @@ def aggregate(
     )
     warnings += _completeness(con, src, axes_l, groups)
     con.close()
-    return Aggregate(tuple(axes_l), metric, scale, groups, checkpoints, warnings)
+    return Aggregate(tuple(axes_l), metric, scale, groups, checkpoints, warnings, spanning)
 
 
 def _completeness(
@@ -319,6 +367,9 @@ class Table:
     filters: dict[str, tuple[Any, ...]]
     pooled: bool = False
     source: str = ""
+    # what a reader must know to read macro and worst: the measurement conditions that
+    # differ between the columns they span
+    notes: list[str] = field(default_factory=list)
 
     @property
     def higher_is_better(self) -> bool:
@@ -367,7 +418,11 @@ def table(
     Macro is computed per training seed (the mean over columns of that seed's values, over the
     seeds every column has), then the mean and sample std of those: the spread of a run's
     average, not an average of spreads. It and worst are shown only for rows with every
-    column; worst is the column with the lowest mean (highest where lower is better)."""
+    column; worst is the column with the lowest mean (highest where lower is better).
+
+    A measurement condition the axes determine may differ between cells (architecture
+    between tasks); where it differs between the columns of a row, macro and worst span
+    several conditions and the table's notes name them and which column has which."""
     overlap = set(rows) & set(columns)
     if overlap:
         raise ResultsError(f"axis {sorted(overlap)} is both a row and a column axis")
@@ -397,10 +452,37 @@ def table(
         pick = max if lower else min
         idx = pick(range(len(full)), key=lambda i: full[i].mean)  # type: ignore[arg-type, return-value]
         worst[r], worst_col[r] = full[idx], col_keys[idx]
+    shown = [r for r in row_keys if r in worst]
+    notes = _spanning_notes(agg.spanning, shown, col_keys)
     return Table(
         metric, rows, columns, row_keys, col_keys, cells, macro, worst, worst_col,
-        agg.warnings, q.filters, pooled, q.source,
+        agg.warnings, q.filters, pooled, q.source, notes,
     )  # fmt: skip
+
+
+def _spanning_notes(
+    spanning: dict[str, dict[tuple[Any, ...], Any]],
+    rows: list[tuple[Any, ...]],
+    columns: list[tuple[Any, ...]],
+) -> list[str]:
+    """One note per condition that differs between the columns macro and worst span: each
+    value and its columns; rows that differ in how say which row they are about."""
+    notes: list[str] = []
+    for col, by_key in spanning.items():
+        texts: dict[str, list[str]] = {}
+        for r in rows:
+            where: dict[str, list[str]] = {}
+            for c in columns:
+                value = by_key.get((*r, *c))
+                if value is not None:
+                    where.setdefault(text_of(value), []).append(label_of(c))
+            if len(where) > 1:
+                parts = "; ".join(f"{v} ({', '.join(cs)})" for v, cs in where.items())
+                texts.setdefault(parts, []).append(label_of(r) or "all records")
+        for parts, labels in texts.items():
+            whose = "" if len(texts) == 1 else f"{', '.join(labels)}: "
+            notes.append(f"{whose}macro and worst span columns of different {col}: {parts}")
+    return notes
 
 
 def _macro(cells: list[Cell], pooled: bool) -> Cell | None:

@@ -13,9 +13,11 @@ from intact.axes import axis, columns
 
 # Columns that name an evaluation condition: each one is kept apart or refused, never pooled.
 DESIGN: tuple[str, ...] = columns("design", "measure", "run")
-# Conditions of the measurement (protocol, evaluator, pair source, history): never pooled
-# unless the user asks (`pool_protocols=True`, `--pool-protocols`).
+# Conditions of the measurement (the architecture measured, protocol, evaluator, pair
+# source, history): never pooled unless the user asks (`pool_protocols=True`, `--pool`).
 PROTOCOL: tuple[str, ...] = columns("measure")
+# How a refusal tells the user to pool them anyway, in the API's words and the CLI's.
+POOL_HINT = "pool_protocols=True, --pool"
 # What identifies one training run (its checkpoints differ only by epoch).
 RUN: tuple[str, ...] = columns("run")
 # The replicates: training seeds give the spread, evaluation seeds are averaged within one.
@@ -38,6 +40,6 @@ PAIR_SOURCE_DEFAULT: str = default_of("pair_source")
 def never_pooled(col: str, values: list[Any]) -> str:
     """Why mixed measurement conditions are refused, in the same words for every question."""
     return (
-        f"the records mix {col} values {values}; scores of different measurement conditions "
+        f"the records mix {col} values {values}; scores measured under different conditions "
         f"({', '.join(PROTOCOL)}) are never pooled"
     )

@@ -97,8 +97,9 @@ FormatOpt = Annotated[str, typer.Option(help="text, markdown, csv, json, latex o
 PoolOpt = Annotated[
     bool,
     typer.Option(
-        help="Pool protocols, evaluator versions, pair sources and histories (never done "
-        "unless asked)."
+        "--pool",
+        "--pool-protocols",
+        help=f"Pool every measurement condition ({', '.join(PROTOCOL)}); never done unless asked.",
     ),
 ]
 
@@ -182,11 +183,13 @@ def check_format(fmt: str, allowed: Sequence[str] | None = None) -> None:
         raise typer.BadParameter(f"--format: unknown {fmt!r}; allowed: {', '.join(allowed)}")
 
 
-def emit(text: str, warnings: list[str], fmt: str) -> None:
-    """Rendered output on stdout; for the machine formats the warnings go to stderr so the
-    output stays parseable (text and Markdown carry them under the table)."""
+def emit(text: str, warnings: list[str], fmt: str, notes: Sequence[str] = ()) -> None:
+    """Rendered output on stdout; for the machine formats the notes and warnings go to
+    stderr so the output stays parseable (text and Markdown carry them under the table)."""
     typer.echo(text, nl=False)
     if fmt in MACHINE_FORMATS:
+        for n in notes:
+            typer.echo(f"note: {n}", err=True)
         for w in warnings:
             typer.echo(f"warning: {w}", err=True)
 
@@ -200,19 +203,22 @@ def print_tables(
     pooled: bool = False,
     pool_protocols: bool = False,
 ) -> None:
-    """One table per protocol, evaluator version, pair source and planning history unless
-    they are axes, filtered or explicitly pooled: scores of different measurement conditions
-    are never pooled."""
+    """One table per measurement condition (architecture, protocol, evaluator version, pair
+    source, planning history) unless it is an axis, filtered or explicitly pooled: scores of
+    different measurement conditions are never pooled. One that the table's axes determine
+    (architecture by task) may differ between cells and stays in one table, whose notes say
+    which columns macro and worst span (`results.aggregate.table`)."""
+    from results.aggregate import kept_apart
     from results.render import render
 
-    split = [] if pool_protocols else [c for c in PROTOCOL if c not in (*rows, *columns)]
+    split = [] if pool_protocols else kept_apart(q, (*rows, *columns))
     parts = q.partitions(*[c for c in split if c not in q.filters])
     for values, part in parts:
         t = part.table(rows, columns, metric=metric, pooled=pooled, pool_protocols=pool_protocols)
         if values and (len(parts) > 1 or not _official(values)):
             title = ", ".join(f"{k} {v}" for k, v in values.items())
             typer.echo(title if fmt in ("text", "markdown") else f"# {title}")
-        emit(render(t, fmt), t.warnings, fmt)
+        emit(render(t, fmt), t.warnings, fmt, t.notes)
 
 
 def _official(values: dict[str, Any]) -> bool:
@@ -341,6 +347,11 @@ def compare_command(
     emit(render(p, format), p.warnings, format)
 
 
+# The correlation estimators: the paper's exploratory task-centred one (the default) and its
+# headline pooled checkpoint-level one.
+ESTIMATORS: tuple[str, ...] = ("task-centred", "pooled")
+
+
 def correlate_command(
     ctx: typer.Context,
     source: SourceArg,
@@ -374,20 +385,59 @@ def correlate_command(
         ),
     ] = "",
     plot: Annotated[Path | None, typer.Option(help="Also write the scatter (PNG + PDF).")] = None,
+    estimator: Annotated[
+        str,
+        typer.Option(
+            help="task-centred: the paper's exploratory (checkpoint, task) estimator; pooled: "
+            "its headline one, one point per checkpoint averaging the tasks equally, "
+            "run-cluster bootstrap CIs."
+        ),
+    ] = "task-centred",
+    cohort: Annotated[
+        str | None,
+        typer.Option(
+            help="pooled: headline (the default; the checkpoints the analyze kind marks as "
+            "the paper's cohort) or all."
+        ),
+    ] = None,
+    missing_tasks: Annotated[
+        str,
+        typer.Option(help="pooled: refuse a checkpoint lacking a task, or drop it (listed)."),
+    ] = "refuse",
 ) -> None:
-    """Task-centred Pearson and Spearman correlation of a per-checkpoint metric with
-    success, with stratified (or run-cluster) bootstrap CIs, an optional
-    leave-one-group-out, and the partial correlation controlling epoch (and cohort)."""
+    """Pearson and Spearman correlation of a per-checkpoint metric with success. The
+    default, exploratory estimator centres within tasks, with stratified (or run-cluster)
+    bootstrap CIs, an optional leave-one-group-out, and the partial correlation
+    controlling epoch (and cohort); `--estimator pooled` is the paper's headline one."""
     from results.plots import scatter
     from results.render import render
 
     check_format(format)
+    if estimator not in ESTIMATORS:
+        raise typer.BadParameter(
+            f"--estimator: unknown {estimator!r}; allowed: {', '.join(ESTIMATORS)}"
+        )
     conds = assignments("--filter", filter)
     q = records_or_exit(ctx, source, store, empty_code=1)
     side: Any = metrics
     if metrics is not None and not metrics.exists() and is_matrix(source_of(source)):
         rows = matrices_of(ctx).rows(Path(source), store, str(metrics))
         side = per_checkpoint(rows, str(metrics))
+    if estimator == "pooled":
+        from results.pooled import pooled
+
+        for flag, given in (("--center", center != "task"), ("--cluster", bool(cluster)),
+                            ("--plot", plot is not None)):  # fmt: skip
+            if given:
+                raise typer.BadParameter(f"{flag}: belongs to the task-centred estimator")
+        p = pooled(
+            q.filter(conds), metric, target, metrics=side, cohort=cohort or "headline",
+            missing=missing_tasks, leave_out=leave_out, boot=boot, seed=seed,
+        )  # fmt: skip
+        emit(render(p, format), [f"left out checkpoint {d}" for d in p.dropped], format)
+        return
+    if cohort not in (None, "all"):
+        raise typer.BadParameter(f"--cohort {cohort}: a cohort belongs to --estimator pooled")
     c = q.filter(conds).correlate(
         metric, target, center=axes(center), leave_out=leave_out,
         metrics=side, boot=boot, seed=seed, cluster=axes(cluster),

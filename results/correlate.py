@@ -1,5 +1,9 @@
 """Does a per-checkpoint metric track success? Task-centred correlations with bootstrap CIs.
 
+This is the paper's exploratory estimator (its appendix "Exploratory Diagnostic Definitions
+and Correlations": subtract the mean within each task, then pool the cells); its headline
+mechanism figure is the pooled checkpoint-level one, `results.pooled`.
+
 A point is one checkpoint under one evaluation condition (task, objective, training seed,
 epoch, planner, ...): its metric and its success, each the mean over evaluation seeds. Tasks
 differ in difficulty, so raw correlations across tasks mostly measure which task a point
@@ -87,13 +91,17 @@ def _both(x: np.ndarray, y: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray,
     return r, rho
 
 
-def _points(q: Records, metric: str, target: str, metrics: Any) -> tuple[pa.Table, list[str]]:
-    """One row per checkpoint x condition with columns x and y."""
+def _points(
+    q: Records, metric: str, target: str, metrics: Any, carry: tuple[str, ...] = ()
+) -> tuple[pa.Table, list[str]]:
+    """One row per checkpoint x condition with columns x and y, and the `carry` columns the
+    metrics table has (a cohort mark travels with its metric)."""
     design = [d for d in DESIGN if d in q.types]
     key = [*design, SEED]
     ys = aggregate(q, tuple(design), target).checkpoints
     con = q.con.cursor()
     con.register("ys", ys)
+    extra: list[str] = []
     if metrics is None:
         xs = aggregate(q, tuple(design), metric).checkpoints
         shared = key
@@ -106,14 +114,16 @@ def _points(q: Records, metric: str, target: str, metrics: Any) -> tuple[pa.Tabl
                 f"{side.source}: shares no key column with the checkpoints; it needs some of "
                 f"{', '.join(key)}"
             )
-        xs = side.arrow(f"{', '.join(quote(c) for c in shared)}, {quote(metric)}")
+        extra = [c for c in carry if c in side.types and c not in shared]
+        xs = side.arrow(", ".join(quote(c) for c in [*shared, metric, *extra]))
     con.register("xs", xs)
+    kept = "".join(f", xs.{quote(c)}" for c in extra)
     on = " AND ".join(f"ys.{quote(c)} IS NOT DISTINCT FROM xs.{quote(c)}" for c in shared)
     cols = ", ".join(f"ys.{quote(c)}" for c in key)
     joined = to_arrow(
         con,
         f"SELECT {cols}, CAST(xs.{quote(metric)} AS DOUBLE) AS x, "
-        f"CAST(ys.{quote(target)} AS DOUBLE) AS y FROM ys JOIN xs ON {on} "
+        f"CAST(ys.{quote(target)} AS DOUBLE) AS y{kept} FROM ys JOIN xs ON {on} "
         "WHERE x IS NOT NULL AND y IS NOT NULL AND isfinite(x) AND isfinite(y) "
         f"ORDER BY {cols}",
     )
@@ -145,7 +155,7 @@ def correlate(
     for col in PROTOCOL:
         if col in design and col not in center:
             vals = sorted(set(map(str, points[col].to_pylist())))
-            if len(vals) > 1:
+            if len(vals) > 1 and not _one_per_group(points, col, center):
                 raise ResultsError(
                     f"{q.source}: {never_pooled(col, vals)}: filter one ({col}={vals[0]!r}) "
                     f"or centre within it (center={(*center, col)}, --center "
@@ -197,28 +207,46 @@ def correlate(
 
 
 CHECKPOINT_KEY: tuple[str, ...] = ("task", "objective", "train_seed", "epoch")
+# The column an analyze row marks its cell's membership of the paper's headline mechanism
+# cohort with (`intact.analysis.kind` writes it under the same name; this room cannot import
+# that module, so a test holds the two names together).
+HEADLINE_COHORT = "cohort_headline"
 
 
 def per_checkpoint(rows: pa.Table, kind: str) -> Records:
     """A checkpoint kind's long rows (one per checkpoint x task x metric: `family`, `metric`,
     `value`) as one row per checkpoint with a column per `family.metric`, ready to join
-    with the records on task, objective, training seed and epoch."""
+    with the records on task, objective, training seed and epoch. A cohort mark the rows
+    carry stays a column: a checkpoint is in the cohort only if every one of its rows is."""
     if rows.num_rows == 0:
         raise ResultsError(f"no {kind} rows for this matrix yet: run it (`intact run`) first")
     need = [*CHECKPOINT_KEY, "family", "metric", "value"]
     missing = [c for c in need if c not in rows.column_names]
     if missing:
         raise ResultsError(f"{kind} rows lack the columns {', '.join(missing)}")
+    marked = HEADLINE_COHORT in rows.column_names
     wide: dict[tuple[Any, ...], dict[str, Any]] = {}
-    for r in rows.select(need).to_pylist():
+    for r in rows.select([*need, *([HEADLINE_COHORT] if marked else [])]).to_pylist():
         key = tuple(r[c] for c in CHECKPOINT_KEY)
-        wide.setdefault(key, dict(zip(CHECKPOINT_KEY, key, strict=True)))[
-            f"{r['family']}.{r['metric']}"
-        ] = r["value"]
+        point = wide.setdefault(key, dict(zip(CHECKPOINT_KEY, key, strict=True)))
+        point[f"{r['family']}.{r['metric']}"] = r["value"]
+        if marked:
+            point[HEADLINE_COHORT] = bool(r[HEADLINE_COHORT]) and point.get(HEADLINE_COHORT, True)
     # every column of any checkpoint (LeWM's lack the actor metrics: None there)
     names = list(dict.fromkeys(k for r in wide.values() for k in r))
     table = pa.Table.from_pylist([{k: r.get(k) for k in names} for r in wide.values()])
     return read(table, name=f"the {kind} rows")
+
+
+def _one_per_group(points: pa.Table, col: str, center: tuple[str, ...]) -> bool:
+    """Whether `col` has one value in each centring group: then centring within it too
+    changes nothing (architecture by task), so the points are not pooled across it."""
+    if not center:
+        return False
+    seen: dict[str, set[str]] = {}
+    for label, value in zip(_labels(points, center), points[col].to_pylist(), strict=True):
+        seen.setdefault(str(label), set()).add(str(value))
+    return all(len(v) == 1 for v in seen.values())
 
 
 def _labels(points: pa.Table, center: tuple[str, ...]) -> np.ndarray:

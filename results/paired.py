@@ -25,16 +25,18 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from results.aggregate import label_of
-from results.columns import DESIGN, EVAL, PROTOCOL, RUN, SEED, never_pooled
+from results.columns import DESIGN, EVAL, POOL_HINT, PROTOCOL, RUN, SEED, never_pooled
 from results.errors import ResultsError
-from results.records import Records, distinct_texts, quote, to_arrow
+from results.records import Records, distinct_texts, quote, text_of, to_arrow
 from results.stats import mcnemar_exact, percentile_ci
 
 MATCH = ("task", SEED, EVAL, "episode")
-# Columns that follow from another: comparing planners compares their parameters too.
+# Columns that follow from another: comparing planners compares their parameters too, and
+# comparing objectives (or presets) the architectures they train (LeWM has no actor).
 DEPENDENT = {
     "planner": ("planner_params",),
-    "objective": ("objective_config",),
+    "objective": ("objective_config", "architecture"),
+    "preset": ("architecture",),
     "protocol": ("evaluator_version",),
 }
 
@@ -115,7 +117,7 @@ def compare(
     a, b = dict(a), dict(b)
     plan = _plan(q, a, b, within)
     counts, epoch_note = _outcomes(q, a, b, plan)
-    total = _totals(q, a, b, counts, plan, pool_protocols)
+    total, spans = _totals(q, a, b, counts, plan, pool_protocols)
     d, ci = _difference(q, counts, plan.cluster, boot, seed)
     pairs = total["pairs"]
     return Paired(
@@ -125,7 +127,7 @@ def compare(
         100.0 * (total["both"] + total["b_only"]) / pairs,
         float(d.mean()), ci, int(d.size), boot, tuple(plan.match),
         total["lonely_a"], total["lonely_b"], _per_task(q, counts, plan.cluster),
-        _warnings(total, a, b), epoch_note,
+        _warnings(total, a, b) + spans, epoch_note,
     )  # fmt: skip
 
 
@@ -246,9 +248,11 @@ def _totals(
     counts: pa.Table,
     plan: _Plan,
     pool_protocols: bool,
-) -> dict[str, int]:
+) -> tuple[dict[str, int], list[str]]:
     """Each kind of outcome summed over the cells, after refusing a comparison that counts
-    an episode twice, pools different conditions or pairs nothing."""
+    an episode twice, pools different conditions or pairs nothing; and what the pooling over
+    the `within` groups spans: a measurement condition those groups determine (architecture
+    by task) may differ between them, since each pair is of one condition."""
     cells = plan.cells
     total = {k: int(pc.sum(counts[k]).as_py() or 0) for k in counts.column_names[len(cells) :]}
     if total["duplicated"]:
@@ -257,15 +261,21 @@ def _totals(
             f"the same {'/'.join(plan.match)}: a column the comparison does not name separates "
             "them (planner_params, objective_config, a repeated evaluation); filter it"
         )
+    spans: list[str] = []
     for col in cells:
         values = distinct_texts(counts[col]) if col in DESIGN else []
         if len(values) <= 1:
             continue
         if col in PROTOCOL and not pool_protocols:
+            if _determined(counts, col, plan.within):
+                spans.append(
+                    f"the pairs pool {'/'.join(plan.within)} groups of different {col} "
+                    f"{values}; each pair is of one"
+                )
+                continue
             raise ResultsError(
                 f"{q.source}: {never_pooled(col, values)}: filter one ({col}={values[0]!r}), "
-                "compare it (name it in both sides) or ask for pooling explicitly "
-                "(pool_protocols=True, --pool-protocols)"
+                f"compare it (name it in both sides) or ask for pooling explicitly ({POOL_HINT})"
             )
         if col not in plan.within and col not in PROTOCOL:
             raise ResultsError(
@@ -278,7 +288,22 @@ def _totals(
             f"{q.source}: no episodes pair up between {a} and {b} on {'/'.join(plan.match)} "
             f"({total['lonely_a']} episodes of a, {total['lonely_b']} of b)"
         )
-    return total
+    return total, spans
+
+
+def _determined(counts: pa.Table, col: str, within: tuple[str, ...]) -> bool:
+    """Whether `col` has one value in each group of the other `within` columns (naming
+    `col` itself there pools over it, which only `pool_protocols` does)."""
+    keys = [w for w in within if w != col]
+    if not keys:
+        return False
+
+    def texts(name: str) -> pa.Array:  # structs (objective_config) have no group kernel
+        return pa.array([text_of(v) for v in counts[name].to_pylist()], pa.string())
+
+    keyed = pa.table({**{w: texts(w) for w in keys}, "_v": texts(col)})
+    per_group = keyed.group_by(keys).aggregate([("_v", "count_distinct")])
+    return int(pc.max(per_group["_v_count_distinct"]).as_py() or 0) <= 1
 
 
 def _warnings(total: dict[str, int], a: dict[str, Any], b: dict[str, Any]) -> list[str]:

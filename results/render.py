@@ -2,8 +2,9 @@
 (booktabs, best per column in bold, as in the paper) and HTML (for the report).
 
 Every format shows a missing cell as `--`, never 0. The human formats (text, Markdown) carry
-the warnings under the table, so a pasted table never loses them; CSV and LaTeX stay pure
-(the CLI prints the warnings beside them) and JSON has them under "warnings".
+the notes (what macro and worst span) and warnings under the table, so a pasted table never
+loses them; CSV and LaTeX stay pure (the CLI prints them beside them) and JSON has them under
+"notes" and "warnings".
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from results.analysis import AnalysisTable
 from results.correlate import Correlation
 from results.errors import ResultsError
 from results.paired import Paired
+from results.pooled import PooledCorrelation
 
 FORMATS = ("text", "markdown", "csv", "json", "latex", "html")
 MISSING = "--"
@@ -43,6 +45,8 @@ def render(obj: Any, fmt: str = "text", *, digits: int = 2) -> str:
         return _render_paired(obj, fmt)
     if isinstance(obj, Correlation):
         return _render_correlation(obj, fmt)
+    if isinstance(obj, PooledCorrelation):
+        return _render_pooled(obj, fmt)
     if isinstance(obj, AnalysisTable):
         return _emit(fmt, obj.title, obj.header, obj.body, 2, obj.to_json(), [])
     raise ResultsError(f"cannot render a {type(obj).__name__}")
@@ -141,11 +145,13 @@ def _render_table(t: Table, fmt: str, digits: int) -> str:
         return latex(header, body, n, best)
     header, body, best = _grid(t, digits)
     if fmt == "html":
-        return html_table(header, body, n, best, caption=t.title())
+        caption = " ".join([t.title(), *(f"Note: {x}." for x in t.notes)])
+        return html_table(header, body, n, best, caption=caption)
     out = markdown(header, body) if fmt == "markdown" else text_table(t.title(), header, body, n)
-    if t.warnings:
+    lines = [f"note: {x}" for x in t.notes] + [f"warning: {w}" for w in t.warnings]
+    if lines:
         out += ("\n" if fmt == "markdown" else "") + "".join(
-            f"{'- ' if fmt == 'markdown' else ''}warning: {w}\n" for w in t.warnings
+            f"{'- ' if fmt == 'markdown' else ''}{line}\n" for line in lines
         )
     return out
 
@@ -173,7 +179,7 @@ def table_json(t: Table) -> dict[str, Any]:
         "metric": t.metric, "title": t.title(), "row_axes": list(t.row_axes),
         "column_axes": list(t.column_axes), "columns": [t.column_label(c) for c in t.columns],
         "pooled": t.pooled, "filters": {k: list(v) for k, v in t.filters.items()},
-        "source": t.source, "rows": rows, "warnings": t.warnings,
+        "source": t.source, "rows": rows, "notes": t.notes, "warnings": t.warnings,
     }  # fmt: skip
 
 
@@ -374,15 +380,55 @@ def _render_correlation(c: Correlation, fmt: str) -> str:
                      _num(c.partial, 3), ""])  # fmt: skip
     resampled = f"runs by {'/'.join(c.cluster)}" if c.cluster else "points"
     title = (
-        f"{c.metric} vs {c.target} over checkpoints, centred within {'/'.join(c.center) or 'all'}"
-        f" ({c.boot} stratified bootstrap resamples of {resampled})"
+        f"exploratory task-centred estimator: {c.metric} vs {c.target} over checkpoints, "
+        f"centred within {'/'.join(c.center) or 'all'} ({c.boot} stratified bootstrap "
+        f"resamples of {resampled})"
     )
     extra = {
-        "metric": c.metric, "target": c.target, "center": list(c.center), "n": c.n,
-        "groups": c.groups, "pearson": c.pearson, "pearson_ci": list(c.pearson_ci),
+        "estimator": "task-centred", "exploratory": True, "metric": c.metric,
+        "target": c.target, "center": list(c.center), "n": c.n, "groups": c.groups,
+        "pearson": c.pearson, "pearson_ci": list(c.pearson_ci),
         "spearman": c.spearman, "spearman_ci": list(c.spearman_ci), "boot": c.boot,
         "leave_out": c.leave_out, "logo": c.logo, "cluster": list(c.cluster),
         "partial": c.partial,
         "partial_controls": list(c.partial_controls),
     }  # fmt: skip
     return _emit(fmt, title, CORR_HEADER, body, 2, extra, [])
+
+
+POOLED_HEADER = ["metric", "target", "estimator", "cohort", "checkpoints", "runs", "tasks",
+                 "Pearson r [95% CI]", "Spearman rho [95% CI]"]  # fmt: skip
+
+
+def _render_pooled(c: PooledCorrelation, fmt: str) -> str:
+    """The headline estimator's line, its adjusted and leave-one-out lines; the title says
+    what a point is, which tasks it averages and what the bootstrap resamples."""
+    head = [c.metric, c.target, c.estimator, c.cohort]
+    body = [[*head, str(c.n), str(c.runs), str(len(c.tasks)),
+             f"{_num(c.pearson, 3)} {_ci(c.pearson_ci, 3)}",
+             f"{_num(c.spearman, 3)} {_ci(c.spearman_ci, 3)}"]]  # fmt: skip
+    if c.adjusted is not None:
+        adjusted = f"adjusted for {' and '.join(c.adjusted_controls)}"
+        body.append([*head[:2], adjusted, c.cohort, str(c.n), str(c.runs), str(len(c.tasks)),
+                     _num(c.adjusted, 3), ""])  # fmt: skip
+    body += [
+        [*head[:2], f"without {c.leave_out}={x['left_out']}", c.cohort, str(x["n"]), str(x["runs"]),
+         str(len(c.tasks)), _num(x["pearson"], 3), _num(x["spearman"], 3)]
+        for x in c.logo
+    ]  # fmt: skip
+    title = (
+        f"pooled checkpoint-level estimator (the paper's headline): {c.metric} vs {c.target}, "
+        f"one point per checkpoint = the equal-weight mean over the tasks "
+        f"{', '.join(c.tasks)}; {c.cohort} cohort: {c.n} checkpoints of {c.runs} runs; "
+        f"{c.boot} bootstrap resamples of runs ({'/'.join(c.run_key)})"
+    )
+    warnings = [f"left out checkpoint {d}" for d in c.dropped]
+    extra = {
+        "estimator": c.estimator, "exploratory": False, "metric": c.metric, "target": c.target,
+        "cohort": c.cohort, "tasks": list(c.tasks), "n": c.n, "runs": c.runs,
+        "run_key": list(c.run_key), "pearson": c.pearson, "pearson_ci": list(c.pearson_ci),
+        "spearman": c.spearman, "spearman_ci": list(c.spearman_ci), "boot": c.boot,
+        "adjusted": c.adjusted, "adjusted_controls": list(c.adjusted_controls),
+        "leave_out": c.leave_out, "logo": c.logo, "dropped": c.dropped,
+    }  # fmt: skip
+    return _emit(fmt, title, POOLED_HEADER, body, 4, extra, warnings)

@@ -3,9 +3,11 @@ they rest on and the groups that are incomplete, as Markdown and as HTML.
 
 The report is written from a `Results` query alone, so the same function serves a matrix's
 store (`intact results report MATRIX`), a Parquet file brought from elsewhere, or synthetic
-records. Each protocol (and evaluator version, pair source and planning history:
-`results.columns.PROTOCOL`) gets its own section: the contract never pools them. A question
-the records cannot answer (a comparison with no matched episodes, a correlation over fewer
+records. Each protocol (and evaluator version, pair source, planning history and
+architecture: `results.columns.PROTOCOL`) gets its own section: the contract never pools
+them; one that the tasks determine (the four-task laptop matrix trains PushT on 8 px
+patches) stays in one section, whose tables note which columns macro and worst span. A
+question the records cannot answer (a comparison with no matched episodes, a correlation over fewer
 than 3 checkpoints) is named in the report with the reason instead of stopping it.
 """
 
@@ -19,13 +21,15 @@ from pathlib import Path
 from typing import Any
 
 from results import plots
-from results.aggregate import Table
-from results.columns import PROTOCOL
+from results.aggregate import Cell, Table, kept_apart
+from results.columns import DESIGN, EVAL, PROTOCOL, SEED
 from results.errors import ResultsError
-from results.query import Results, text_of
+from results.query import Results, load, text_of
+from results.records import quote
 from results.render import (
     CORR_HEADER,
     PAIRED_HEADER,
+    cell_text,
     correlation_row,
     html_table,
     markdown,
@@ -35,6 +39,8 @@ from results.render import (
 
 CORRELATED = ("final_distance", "planning_ms", "steps", "cost_calls")
 MAX_COMPARISONS = 40
+# The metric column of the time per planner call (`_per_call`).
+PER_CALL = "planning_ms_per_call"
 CSS = (
     "body{font-family:system-ui,sans-serif;max-width:72rem;margin:2rem auto;padding:0 1rem}"
     "table{border-collapse:collapse;margin:.5rem 0 1rem}th,td{padding:.2rem .6rem;"
@@ -70,8 +76,11 @@ class Doc:
         self.html.append(html_table(header, body, n_left))
 
     def table(self, t: Table) -> None:
+        """The table under its title, its notes (what macro and worst span) after it; the
+        warnings go to the report's list of incomplete groups instead."""
         self.para(t.title())
-        self.md.append(render(t, "markdown").split("\n\n- warning")[0].rstrip("\n") + "\n")
+        self.md.append(render(t, "markdown").split("\n\n- ")[0].rstrip("\n") + "\n")
+        self.md.append("".join(f"- note: {n}\n" for n in t.notes))
         self.html.append(render(t, "html"))
 
     def figure(self, files: list[Path], base: Path, caption: str) -> None:
@@ -122,11 +131,13 @@ def write_report(
         "Every table: per checkpoint the mean over evaluation seeds, then the mean ± sample "
         "standard deviation (ddof=1) over training seeds; macro = the mean over tasks (its "
         "spread over training seeds), worst = the lowest task; `--` = no records. Protocols, "
-        "evaluator versions, pair sources and planning histories are never pooled: each has "
-        "its own section."
+        "evaluator versions, pair sources, planning histories and architectures are never "
+        "pooled: each has its own section, unless the task determines it (a note under the "
+        "table then says which tasks macro and worst span)."
     )
     incomplete: list[str] = []
-    for values, part in q.partitions(*PROTOCOL):
+    axes = tuple(c for c in ("objective", "planner", "task") if c in q.types)
+    for values, part in q.partitions(*kept_apart(q, axes)):
         name = ", ".join(f"{k} {v}" for k, v in values.items()) or "all records"
         doc.heading(2, name)
         incomplete += [
@@ -176,8 +187,7 @@ def _section(
         doc.figure(files, base, "Success against the training epoch (band: sample std)")
         figures += files
     if "planning_ms" in q.types:
-        doc.heading(3, "Planning time per replan (ms)")
-        doc.table(q.table(rows=rows, columns=cols, metric="planning_ms"))
+        _planning_time(doc, q, rows, cols)
     doc.heading(3, "Paired comparisons (exact McNemar on matched episodes)")
     _comparisons(doc, q)
     doc.heading(3, "Correlations with success (per checkpoint, centred within task and planner)")
@@ -185,6 +195,49 @@ def _section(
     doc.heading(3, "LaTeX")
     doc.code(render(main, "latex"), "latex")
     return warnings
+
+
+def _planning_time(doc: Doc, q: Results, rows: tuple[str, ...], cols: tuple[str, ...]) -> None:
+    """Each episode's planning time (all its planner calls summed: `planning_ms`) and, beside
+    it, the time of one call: an episode that replans five times costs five calls, so the
+    per-episode figure alone would read as a slow planner."""
+    doc.heading(3, "Planning time per episode (ms), and per planner call")
+    per_episode = q.table(rows=rows, columns=cols, metric="planning_ms")
+    if "planner_calls" not in q.types:
+        doc.table(per_episode)
+        return
+    per_call = _per_call(q).table(rows=rows, columns=cols, metric=PER_CALL)
+    doc.para(
+        "Per episode: the planning time of all its planner calls summed (planning_ms); in "
+        "brackets, per call: planning_ms / planner_calls of each episode that planned. Both "
+        "are the mean ± sample std over training seeds of per-checkpoint means."
+    )
+    labels = [per_episode.column_label(c) for c in per_episode.columns]
+    header = [*per_episode.row_axes, *labels, *(["macro"] if per_episode.column_axes else [])]
+    body = []
+    for r in per_episode.rows:
+        line = [str(v) for v in r]
+        for c in per_episode.columns:
+            line.append(_both(per_episode.cell(r, c), per_call.cell(r, c)))
+        if per_episode.column_axes:
+            line.append(_both(per_episode.macro.get(r), per_call.macro.get(r)))
+        body.append(line)
+    doc.grid(header, body, len(per_episode.row_axes))
+    doc.bullets([f"note: {n}" for n in per_episode.notes])
+
+
+def _both(episode: Cell | None, call: Cell | None) -> str:
+    """A per-episode time with its per-call time in brackets."""
+    return f"{cell_text(episode)} ({cell_text(call)} per call)"
+
+
+def _per_call(q: Results) -> Results:
+    """The records with each episode's time per planner call (null for an episode that
+    never planned: it started at its goal), as the metric column `PER_CALL`."""
+    keep = [c for c in (*DESIGN, SEED, EVAL) if c in q.types]
+    select = ", ".join(quote(c) for c in keep)
+    ratio = "CAST(planning_ms AS DOUBLE) / nullif(planner_calls, 0)"
+    return load(q.arrow(f"{select}, {ratio} AS {PER_CALL}"), name=q.source)
 
 
 def _comparisons(doc: Doc, q: Results) -> None:
@@ -276,6 +329,7 @@ def _fingerprints(doc: Doc, q: Results) -> None:
     listing("Training code version", ["train_code_version"])
     listing("Datasets and episode manifests", ["task", "dataset_sha256", "manifest_sha256"])
     listing("Checkpoints", ["task", "objective", "train_seed", "epoch", "checkpoint_sha256"])
-    listing("Evaluators", [c for c in PROTOCOL if c in q.types])
+    listing("Architectures", ["task", "architecture"])
+    listing("Evaluators", [c for c in PROTOCOL if c in q.types and c != "architecture"])
     listing("Planners", ["planner", "planner_params"])
     listing("Runtime", ["preset", "device", "torch_version"])

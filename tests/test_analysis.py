@@ -165,6 +165,10 @@ def test_the_analyze_kind_runs_every_family_on_every_checkpoint(tmp_path):
     # the rows carry their checkpoint's identity, and join the records per checkpoint
     assert {r["objective"] for r in rows} == {"lewm", "goal_intact"}
     assert {r["train_seed"] for r in rows} == {0} and all(r["checkpoint_sha256"] for r in rows)
+    # every row marks its cell's place in the paper's headline cohort: LeWM is out
+    assert {(r["objective"], r["cohort_headline"]) for r in rows} == {
+        ("lewm", False), ("goal_intact", True),
+    }  # fmt: skip
     from typer.testing import CliRunner
 
     from cli.main import app
@@ -193,6 +197,21 @@ def test_the_analyze_kind_runs_every_family_on_every_checkpoint(tmp_path):
     again = Store(tmp_path / "b").read_rows("analyze").to_pylist()
     key = lambda r: (r["job_id"], r["family"], r["metric"])  # noqa: E731
     assert sorted((key(r), r["value"]) for r in again) == sorted((key(r), r["value"]) for r in rows)
+
+
+def test_the_headline_cohort_is_the_cells_whose_transitions_make_both_calls_to_one_actor():
+    """The paper's rule for its 45-checkpoint audit: intent-only, inverse-only and LeWM cells
+    are out, as are variants whose transitions do not evaluate both likelihoods through the
+    same actor (Bernoulli endpoints, independent actors)."""
+    from intact.analysis.kind import headline_cohort
+    from intact.objectives import CELLS, get_objective
+
+    marked = {name for name, o in CELLS.items() if headline_cohort(o.to_dict())}
+    assert marked == {"waypoint_intact", "goal_intact"}
+    full = get_objective("goal_intact")
+    assert not headline_cohort(full.with_overrides(endpoint_p=0.5).to_dict())
+    assert not headline_cohort(full.with_overrides(actor_sharing="independent_double").to_dict())
+    assert headline_cohort(full.with_overrides(goal_branch="joint").to_dict())
 
 
 def test_a_bad_analyze_block_is_refused_with_its_lines(tmp_path):

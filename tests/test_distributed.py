@@ -1,11 +1,13 @@
 """Task-per-rank training (issue 17): two gloo ranks on loopback train the same two-task
-cell as one process, and the shared-state check catches ranks that drift apart."""
+cell as one process, with and without dropout (issue 27), and the shared-state check catches
+ranks that drift apart."""
 
 from __future__ import annotations
 
 import json
 import os
 import socket
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -16,8 +18,13 @@ import torch.multiprocessing as mp
 from intact.distributed import TaskRanks
 from intact.jobs import dataset_job, train_job
 from intact.objectives import compute_losses, get_objective, skip_draws
+from intact.presets import SMOKE, Preset
 
 TASKS = ("pusht", "tworoom")
+
+# The smoke preset trains without dropout; the paper's predictor drops at 0.1, and its masks
+# must not depend on which rank draws them.
+DROPOUT = replace(SMOKE, model=replace(SMOKE.model, pred_dropout=0.1))
 
 
 def _rows(path: Path) -> list[dict]:
@@ -30,7 +37,7 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _rank(rank: int, world: int, port: int, out: str, dirs: dict[str, str]) -> None:
+def _rank(rank: int, world: int, port: int, out: str, dirs: dict[str, str], preset: Preset) -> None:
     os.environ["MASTER_ADDR"], os.environ["MASTER_PORT"] = "127.0.0.1", str(port)
     dist.init_process_group("gloo", rank=rank, world_size=world)
     check = TaskRanks.check_shared
@@ -43,7 +50,7 @@ def _rank(rank: int, world: int, port: int, out: str, dirs: dict[str, str]) -> N
 
     TaskRanks.check_shared = spy  # type: ignore[method-assign]
     try:
-        train_job(out_dir=out, dataset_dirs=dirs, preset="smoke", seed=0, threads=1,
+        train_job(out_dir=out, dataset_dirs=dirs, preset=preset, seed=0, threads=1,
                   ranks=TaskRanks(rank, world))  # fmt: skip
     finally:
         dist.destroy_process_group()
@@ -71,9 +78,36 @@ def test_skip_draws_leaves_the_generator_where_the_losses_leave_it(tiny_cfg):
         assert torch.equal(g1.get_state(), g2.get_state()), name
 
 
-def test_two_ranks_train_what_one_process_trains(dirs, tmp_path):
-    one = train_job(out_dir=tmp_path / "one", dataset_dirs=dirs, preset="smoke", seed=0, threads=1)
-    mp.spawn(_rank, args=(2, _free_port(), str(tmp_path / "two"), dirs), nprocs=2, join=True)
+def test_dropout_masks_follow_their_key_not_the_global_generator():
+    from intact.models.attention import KeyedDropout, dropout_keyed
+    from intact.models.world import WorldModel
+
+    model = WorldModel(DROPOUT.model).train()
+    drops = [m for m in model.modules() if isinstance(m, KeyedDropout)]
+    assert drops  # the predictor's attention, MLP and input
+    z, c = torch.randn(4, 3, DROPOUT.model.latent_dim), torch.randn(4, 3, DROPOUT.model.latent_dim)
+    outs = []
+    for global_seed, key in ((1, (0, 5, 1)), (2, (0, 5, 1)), (1, (0, 6, 1)), (1, (0, 5, 0))):
+        torch.manual_seed(global_seed)
+        with dropout_keyed(model, key, "cpu"):
+            outs.append(model.predictor(z, c))
+    assert torch.equal(outs[0], outs[1])  # the global generator's state does not matter
+    assert not torch.equal(outs[0], outs[2]) and not torch.equal(outs[0], outs[3])
+    assert all(m.generator is None for m in drops)  # back on the global generator after
+    # without dropout there is nothing to key: no draw, the global generator untouched
+    plain = WorldModel(SMOKE.model).train()
+    assert not any(isinstance(m, KeyedDropout) for m in plain.modules())
+    before = torch.get_rng_state()
+    with dropout_keyed(plain, (0, 5, 1), "cpu"):
+        plain.predictor(z, c)
+    assert torch.equal(before, torch.get_rng_state())
+
+
+@pytest.mark.parametrize("preset", [SMOKE, DROPOUT], ids=["no-dropout", "dropout-0.1"])
+def test_two_ranks_train_what_one_process_trains(dirs, tmp_path, preset):
+    one = train_job(out_dir=tmp_path / "one", dataset_dirs=dirs, preset=preset, seed=0, threads=1)
+    args = (2, _free_port(), str(tmp_path / "two"), dirs, preset)
+    mp.spawn(_rank, args=args, nprocs=2, join=True)
     rows = [
         [json.loads(line) for line in Path(tmp_path, d, "metrics.jsonl").read_text().splitlines()]
         for d in ("one", "two")

@@ -90,7 +90,7 @@ def test_protocols_are_never_pooled_unless_asked():
 def test_two_planning_histories_are_refused_when_mixed_unless_pooled():
     recs = [dict(rec("a", "g", 0, 0, True), history=1), dict(rec("a", "g", 0, 0, False), history=3)]
     q = load(recs)
-    with pytest.raises(ResultsError, match=r"mix history values \[1, 3\].*--pool-protocols"):
+    with pytest.raises(ResultsError, match=r"mix history values \[1, 3\].*--pool\)"):
         q.table()
     assert q.filter(history=3).table().cell(("g", "direct"), ("a",)).mean == 0.0
     apart = q.table(rows=("history",), columns=("task",))

@@ -40,8 +40,9 @@ DATA = _synthetic()
 
 @pytest.fixture(scope="module")
 def model_cfg(tiny_cfg):
-    # Dropout on: the global torch generator then matters, so a resume that does not
-    # restore it ends with other weights.
+    # Dropout on: its masks are drawn from generators keyed by (seed, step, task)
+    # (`intact.models.attention.dropout_keyed`), so a resume that restores the wrong step
+    # ends with other weights.
     return replace(tiny_cfg, pred_dropout=0.1)
 
 

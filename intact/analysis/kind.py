@@ -28,6 +28,11 @@ Families (definitions in `intact.analysis.metrics`):
 The actor and family families need an INTACT Predictor: a cell without one (LeWM) gets no
 jobs for them, as the paper excludes such cells. Every choice is seeded by the
 job's `seed`, so a job id means one set of numbers.
+
+Every row also says whether its cell belongs to the paper's headline mechanism cohort
+(`cohort_headline`, `headline_cohort`), which `intact results correlate --estimator pooled`
+keeps by default: intent-only, inverse-only and LeWM cells compute family metrics too, but
+the paper leaves them out of that figure.
 """
 
 from __future__ import annotations
@@ -58,6 +63,22 @@ DEFAULTS: dict[str, Any] = {
     "seed": 0,
 }
 _INTS = ("windows", "rows", "probe_rows", "knn", "seed")
+# The row column of the cohort mark (`results.correlate.HEADLINE_COHORT` reads it).
+HEADLINE_COHORT = "cohort_headline"
+
+
+def headline_cohort(objective: dict[str, Any]) -> bool:
+    """Whether a cell (its objective's fields) belongs to the paper's headline mechanism
+    cohort. The paper: "Intent-only, inverse-only, and LeWM cells are excluded because a
+    transition must evaluate both local and goal likelihoods through the same actor". So
+    both calls must be on (local and goal weights > 0), on every transition (no Bernoulli
+    endpoints, which make one call per transition) and through one shared network."""
+    both = (
+        float(objective.get("local_weight", 0)) > 0 and float(objective.get("goal_weight", 0)) > 0
+    )
+    every_transition = objective.get("endpoint_p") is None
+    same_actor = objective.get("actor_sharing", "shared") == "shared"
+    return both and every_transition and same_actor
 
 
 class AnalyzeKind(CheckpointKind):
@@ -146,10 +167,11 @@ def analyze(
     test_eps = np.asarray(manifest.split["test"], np.int64) if manifest.split["test"] else train_eps
     pixels, actions = ds["pixels"], ds["action"]
     out: list[dict[str, Any]] = []
+    cohort = headline_cohort(meta["objective"])
 
     def put(family: str, metric: str, value: float) -> None:
         out.append({"task": manifest.task, "epoch": int(meta["epoch"]), "family": family,
-                    "metric": metric, "value": float(value)})  # fmt: skip
+                    "metric": metric, "value": float(value), HEADLINE_COHORT: cohort})  # fmt: skip
 
     families = config["families"]
     if "geometry" in families:

@@ -3,13 +3,21 @@
 Attention is written out as the math formula (softmax(QK^T / sqrt(d)) V) instead of calling
 a fused SDPA kernel: this *is* the "math SDPA" backend the paper forces, so results do not
 depend on which fused kernel a torch build or a GPU would pick.
+
+Dropout is `KeyedDropout`: inside `dropout_keyed` its masks come from a generator seeded by
+a key (training uses seed, step and task), so a task's masks are the same whichever process
+computes that task's forward pass, and whatever else drew random numbers before it.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 
@@ -54,19 +62,77 @@ class FeedForward(nn.Module):
         super().__init__()
         layers: list[nn.Module] = [nn.Linear(dim, hidden), nn.GELU()]
         if dropout > 0:
-            layers.append(nn.Dropout(dropout))
+            layers.append(KeyedDropout(dropout))
         layers.append(nn.Linear(hidden, dim))
         if dropout > 0:
-            layers.append(nn.Dropout(dropout))
+            layers.append(KeyedDropout(dropout))
         self.net = nn.Sequential(*layers)
 
     def forward(self, x: Tensor) -> Tensor:
         return self.net(x)
 
 
+class KeyedDropout(nn.Module):
+    """`nn.Dropout` that draws its masks from `generator` when one is set (`dropout_keyed`
+    sets it for one forward pass), else from torch's global generator as `nn.Dropout` does.
+
+    Why: the global generator's state at a task's forward pass depends on every draw before
+    it, and a rank of a task-per-rank group skips the other ranks' tasks (`intact.distributed`),
+    so only a generator keyed by the task's own step gives every rank one process's masks.
+    No parameters or buffers: a state dict is the same as with `nn.Dropout`."""
+
+    def __init__(self, p: float) -> None:
+        super().__init__()
+        if not 0.0 <= p < 1.0:
+            raise ValueError(f"dropout probability must be in [0, 1), got {p!r}")
+        self.p = p
+        self.generator: torch.Generator | None = None
+
+    def forward(self, x: Tensor) -> Tensor:
+        if not self.training or self.p == 0.0:
+            return x
+        if self.generator is None:
+            return F.dropout(x, self.p, training=True)
+        keep = 1.0 - self.p
+        mask = torch.empty_like(x).bernoulli_(keep, generator=self.generator)
+        return x * mask * (1.0 / keep)
+
+    def extra_repr(self) -> str:
+        return f"p={self.p}"
+
+
+def dropout_seed(key: Sequence[int]) -> int:
+    """A 64-bit seed from a tuple of integers, well mixed (SHA-256), so neighbouring keys
+    (step s and s + 1, task k and k + 1) seed unrelated streams."""
+    text = ",".join(str(int(v)) for v in key)
+    return int.from_bytes(hashlib.sha256(text.encode("ascii")).digest()[:8], "little")
+
+
+@contextmanager
+def dropout_keyed(
+    model: nn.Module, key: Sequence[int], device: str | torch.device
+) -> Iterator[None]:
+    """Within the block every `KeyedDropout` of `model` draws from one generator on `device`
+    seeded by `key`, in the order the forward pass calls them; afterwards they return to the
+    global generator. A model without dropout makes no generator and draws nothing, so its
+    training is unchanged."""
+    drops = [m for m in model.modules() if isinstance(m, KeyedDropout) and m.p > 0]
+    if not drops:
+        yield
+        return
+    gen = torch.Generator(device=device).manual_seed(dropout_seed(key))
+    for m in drops:
+        m.generator = gen
+    try:
+        yield
+    finally:
+        for m in drops:
+            m.generator = None
+
+
 def maybe_dropout(p: float) -> nn.Module:
     """Dropout, or a no-op module when p == 0 (saves a call per layer on the planning path)."""
-    return nn.Dropout(p) if p > 0 else nn.Identity()
+    return KeyedDropout(p) if p > 0 else nn.Identity()
 
 
 def causal_mask(n: int, device: torch.device | None = None) -> Tensor:

@@ -71,6 +71,7 @@ _COLUMNS: tuple[tuple[str, pa.DataType | None], ...] = (
     ("dataset_sha256", pa.string()),
     ("manifest_sha256", pa.string()),
     ("preset", pa.string()),
+    ("architecture", pa.string()),
     ("device", pa.string()),
     ("torch_version", pa.string()),
     ("train_code_version", pa.string()),
