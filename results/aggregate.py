@@ -207,6 +207,29 @@ def _spanning(
     return out
 
 
+def _conditions(
+    con: Any, source: str, keys: list[str], axes_l: list[str], pool: bool
+) -> tuple[list[str], dict[str, dict[tuple[Any, ...], Any]]]:
+    """The measurement conditions that are not table axes: pooled when asked (dropped from
+    the keys, `s1` summed over them), else refused where one cell mixes them; returns the
+    keys left and, per condition, the values each table cell spans (for its note)."""
+    loose = [c for c in PROTOCOL if c in keys and c not in axes_l]
+    if pool and loose:
+        keys = [k for k in keys if k not in loose]
+        pooled = f"{_cols([*keys, SEED, EVAL])}, sum(_n) AS _n, sum(_nm) AS _nm, sum(_sum) AS _sum"
+        con.execute("DROP TABLE s1")
+        con.execute(f"CREATE TEMP TABLE s1 AS SELECT {pooled} FROM s1_raw GROUP BY ALL")
+        return keys, {}
+    bad = _mixed(con, "s1", loose, axes_l)
+    if bad:
+        vals = _values(con, "s1", bad[0])
+        raise ResultsError(
+            f"{source}: {never_pooled(bad[0], vals)}: filter one ({bad[0]}={vals[0]!r}), "
+            f"put {bad[0]} in the rows or columns, or ask for pooling explicitly ({POOL_HINT})"
+        )
+    return keys, _spanning(con, loose, axes_l)
+
+
 def aggregate(
     q: Records, axes: tuple[str, ...], metric: str = "success", *, pool_protocols: bool = False
 ) -> Aggregate:
@@ -219,23 +242,7 @@ def aggregate(
     axes_l = _unique(list(axes))
     scale = scale_of(metric)
 
-    loose_protocol = [c for c in PROTOCOL if c in keys and c not in axes_l]
-    spanning: dict[str, dict[tuple[Any, ...], Any]] = {}
-    if pool_protocols and loose_protocol:
-        keys = [k for k in keys if k not in loose_protocol]
-        pooled = f"{_cols([*keys, SEED, EVAL])}, sum(_n) AS _n, sum(_nm) AS _nm, sum(_sum) AS _sum"
-        con.execute("DROP TABLE s1")
-        con.execute(f"CREATE TEMP TABLE s1 AS SELECT {pooled} FROM s1_raw GROUP BY ALL")
-    else:
-        bad = _mixed(con, "s1", loose_protocol, axes_l)
-        if bad:
-            vals = _values(con, "s1", bad[0])
-            raise ResultsError(
-                f"{q.source}: {never_pooled(bad[0], vals)}: filter one ({bad[0]}={vals[0]!r}), "
-                f"put {bad[0]} in the rows or columns, or ask for pooling explicitly "
-                f"({POOL_HINT})"
-            )
-        spanning = _spanning(con, loose_protocol, axes_l)
+    keys, spanning = _conditions(con, q.source, keys, axes_l, pool_protocols)
     hidden = [k for k in keys if k not in axes_l]
     warnings: list[str] = []
     if "epoch" in hidden:  # each training run's latest evaluated epoch

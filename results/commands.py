@@ -352,6 +352,26 @@ def compare_command(
 ESTIMATORS: tuple[str, ...] = ("task-centred", "pooled")
 
 
+EstimatorOpt = Annotated[
+    str,
+    typer.Option(
+        help="task-centred: the paper's exploratory (checkpoint, task) estimator; pooled: "
+        "its headline one, one point per checkpoint averaging the tasks equally, "
+        "run-cluster bootstrap CIs."
+    ),
+]
+CohortOpt = Annotated[
+    str | None,
+    typer.Option(
+        help="pooled: headline (the default; the checkpoints the analyze kind marks as "
+        "the paper's cohort) or all."
+    ),
+]
+MissingTasksOpt = Annotated[
+    str, typer.Option(help="pooled: refuse a checkpoint lacking a task, or drop it (listed).")
+]
+
+
 def correlate_command(
     ctx: typer.Context,
     source: SourceArg,
@@ -385,25 +405,9 @@ def correlate_command(
         ),
     ] = "",
     plot: Annotated[Path | None, typer.Option(help="Also write the scatter (PNG + PDF).")] = None,
-    estimator: Annotated[
-        str,
-        typer.Option(
-            help="task-centred: the paper's exploratory (checkpoint, task) estimator; pooled: "
-            "its headline one, one point per checkpoint averaging the tasks equally, "
-            "run-cluster bootstrap CIs."
-        ),
-    ] = "task-centred",
-    cohort: Annotated[
-        str | None,
-        typer.Option(
-            help="pooled: headline (the default; the checkpoints the analyze kind marks as "
-            "the paper's cohort) or all."
-        ),
-    ] = None,
-    missing_tasks: Annotated[
-        str,
-        typer.Option(help="pooled: refuse a checkpoint lacking a task, or drop it (listed)."),
-    ] = "refuse",
+    estimator: EstimatorOpt = "task-centred",
+    cohort: CohortOpt = None,
+    missing_tasks: MissingTasksOpt = "refuse",
 ) -> None:
     """Pearson and Spearman correlation of a per-checkpoint metric with success. The
     default, exploratory estimator centres within tasks, with stratified (or run-cluster)

@@ -118,6 +118,45 @@ def _one_condition(points: pa.Table, design: list[str], source: str) -> None:
         raise ResultsError(f"{source}: {why}: filter one ({col}={vals[0]!r}, --filter)")
 
 
+def _complete(
+    per: dict[tuple[Any, ...], dict[str, Any]], tasks: tuple[str, ...], ckpt_key: list[str],
+    missing: str, source: str, metric: str, target: str,
+) -> tuple[list[dict[str, Any]], list[str]]:  # fmt: skip
+    """The checkpoints with every task, and the names of those left out (`missing='drop'`);
+    with `missing='refuse'` the first incomplete one is an error naming it."""
+    kept: list[dict[str, Any]] = []
+    dropped: list[str] = []
+    for entry in per.values():
+        lacks = [t for t in tasks if t not in entry["x"]]
+        if not lacks:
+            kept.append(entry)
+            continue
+        name = f"{_label(entry['key'], ckpt_key)} lacks task {', '.join(lacks)}"
+        if missing == "refuse":
+            raise ResultsError(
+                f"{source}: checkpoint {name} (no {metric!r} or no {target!r} there), so its "
+                f"mean would average other tasks than the rest ({', '.join(tasks)}): complete "
+                "it, filter the task out, or leave such checkpoints out (missing='drop', "
+                "--missing-tasks drop)"
+            )
+        dropped.append(name)
+    return kept, dropped
+
+
+def _leave_one_out(
+    x: np.ndarray, y: np.ndarray, runs: np.ndarray, kept: list[dict[str, Any]], leave_out: str
+) -> list[dict[str, Any]]:
+    """The correlation again without each value of `leave_out` (where 3 points remain)."""
+    out: list[dict[str, Any]] = []
+    held = np.array([str(e["key"][leave_out]) for e in kept])
+    for value in sorted(set(held)):
+        keep = held != value
+        lr, lrho = _both(x[keep], y[keep]) if keep.sum() >= 3 else (math.nan, math.nan)
+        out.append({"left_out": value, "n": int(keep.sum()), "runs": len(set(runs[keep])),
+                    "pearson": lr, "spearman": lrho})  # fmt: skip
+    return out
+
+
 def pooled(
     q: Records,
     metric: str,
@@ -156,22 +195,7 @@ def pooled(
         entry = per.setdefault(tuple(r[c] for c in ckpt_key), {"key": r, "x": {}, "y": {}})
         entry["x"][str(r["task"])] = r["x"]
         entry["y"][str(r["task"])] = r["y"]
-    kept: list[dict[str, Any]] = []
-    dropped: list[str] = []
-    for entry in per.values():
-        lacks = [t for t in tasks if t not in entry["x"]]
-        if not lacks:
-            kept.append(entry)
-            continue
-        name = f"{_label(entry['key'], ckpt_key)} lacks task {', '.join(lacks)}"
-        if missing == "refuse":
-            raise ResultsError(
-                f"{q.source}: checkpoint {name} (no {metric!r} or no {target!r} there), so its "
-                f"mean would average other tasks than the rest ({', '.join(tasks)}): complete "
-                "it, filter the task out, or leave such checkpoints out (missing='drop', "
-                "--missing-tasks drop)"
-            )
-        dropped.append(name)
+    kept, dropped = _complete(per, tasks, ckpt_key, missing, f"{q.source}", metric, target)
     if len(kept) < 3:
         raise ResultsError(
             f"{q.source}: {len(kept)} complete checkpoints with both {metric!r} and {target!r} "
@@ -196,14 +220,7 @@ def pooled(
         controls = tuple(c for c in ADJUST if c in ckpt_key)
         groups = np.array([_label(e["key"], list(controls)) for e in kept])
         adjusted = float(pearson_rows(_centre(x, groups), _centre(y, groups))[0])
-    logo: list[dict[str, Any]] = []
-    if leave_out is not None:
-        held = np.array([str(e["key"][leave_out]) for e in kept])
-        for value in sorted(set(held)):
-            keep = held != value
-            lr, lrho = _both(x[keep], y[keep]) if keep.sum() >= 3 else (math.nan, math.nan)
-            logo.append({"left_out": value, "n": int(keep.sum()), "runs": len(set(runs[keep])),
-                         "pearson": lr, "spearman": lrho})  # fmt: skip
+    logo = _leave_one_out(x, y, runs, kept, leave_out) if leave_out is not None else []
     return PooledCorrelation(
         metric, target, cohort, tasks, len(kept), len(set(runs)), tuple(run_key), r,
         percentile_ci(br), rho, percentile_ci(brho), boot, table, dropped, adjusted, controls,
