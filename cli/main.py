@@ -2,8 +2,9 @@
 the one error path; it holds no logic of its own.
 
 - `data` (science only) comes from `intact.commands`;
-- `run`, `plan`, `status`, `search` come from `orchestrator.commands`, `store compact` and
-  `store gc` from `orchestrator.store_commands`, `submit` from `orchestrator.submit`;
+- `run`, `plan`, `status`, `search`, `audit` come from `orchestrator.commands`, `store
+  compact` and `store gc` from `orchestrator.store_commands`, `submit` from
+  `orchestrator.submit`;
 - `results ...` comes from `results.commands`, reading matrices through the orchestrator's
   store (the analysis room never imports the orchestrator).
 

@@ -1,7 +1,7 @@
-"""The matrix commands of `intact`: run, plan, status and search, and the matrix source the
-results commands read a matrix's records and training cells through. Each command is a
-function of this module (`register` only adds them to an application), so a test can
-import and invoke one alone; the executor a run uses is chosen in one place,
+"""The matrix commands of `intact`: run, plan, status, search and audit, and the matrix
+source the results commands read a matrix's records and training cells through. Each
+command is a function of this module (`register` only adds them to an application), so a
+test can import and invoke one alone; the executor a run uses is chosen in one place,
 `choose_executor`, through the executors' registry.
 
 Bad input raises `MatrixError` or `typer.BadParameter`; the console script turns either into
@@ -68,6 +68,7 @@ class MatrixRecords:
     report_dir: Path
     empty_reason: str = ""
     jobs: frozenset[str] | None = None  # the ids to keep from parts other matrices share
+    audit: Path | None = None  # the store's latest `intact audit` file, for the report
 
 
 @dataclass
@@ -138,8 +139,11 @@ class StoreMatrices:
 
 
 def matrix_records(o: Opened) -> MatrixRecords:
-    """This matrix's records only (a store may hold several matrices' and code versions')."""
+    """This matrix's records only (a store may hold several matrices' and code versions'),
+    with the store's latest audit file."""
     import pyarrow.fs as pafs
+
+    from orchestrator.audit import audit_dir, latest_audit
 
     st = o.store
     about = [f"matrix `{o.loaded.spec.name}` ({o.loaded.path})", f"store `{st.root}`"]
@@ -147,6 +151,7 @@ def matrix_records(o: Opened) -> MatrixRecords:
     report_dir = Path(st.root) / REPORT_DIR if st.local else Path(REPORT_DIR) / o.loaded.spec.name
     done = st.done_evals()
     ids = matrix_eval_ids(o.graph, st, o.code) & done
+    audit = latest_audit(audit_dir(st, o.loaded.spec.name))
     if not ids:
         other = len(done)
         hint = (
@@ -160,8 +165,8 @@ def matrix_records(o: Opened) -> MatrixRecords:
     if isinstance(st.fs, pafs.LocalFileSystem):
         files, shared = st.record_files(ids)  # compacted parts, and the per-job files
         keep = frozenset(ids) if shared else None
-        return MatrixRecords(files, name, about, report_dir, jobs=keep)
-    return MatrixRecords(st.read_records(ids), name, about, report_dir)
+        return MatrixRecords(files, name, about, report_dir, jobs=keep, audit=audit)
+    return MatrixRecords(st.read_records(ids), name, about, report_dir, audit=audit)
 
 
 def _state(o: Opened) -> MatrixState:
@@ -486,10 +491,100 @@ def _failures(console: Console, o: Opened, state: MatrixState) -> None:
         )
 
 
+def audit(
+    ctx: typer.Context,
+    matrix: MatrixArg,
+    store: StoreOpt = None,
+    sample: Annotated[int, typer.Option(help="Jobs to rerun per kind.")] = 2,
+    seed: Annotated[int, typer.Option(help="Seed of the draw of the sample.")] = 0,
+    kinds: Annotated[
+        str, typer.Option(help="Kinds to rerun, comma-separated: dataset,train,evaluate.")
+    ] = "dataset,train,evaluate",
+) -> None:
+    """Rerun a seeded sample of the finished jobs on this machine and compare them with the
+    store: dataset file hashes, checkpoint bytes (tensors where bytes differ), evaluation
+    records, and outcome flips at smaller episode batchings per planner. Writes
+    <store>/audit/audit-<UTC>.json; exit 0 when all matched with no flip, 1 otherwise."""
+    from orchestrator import audit as auditing
+
+    console = Hooks.of(ctx).console
+    wanted = [k.strip() for k in kinds.split(",") if k.strip()]
+    unknown = sorted(set(wanted) - set(auditing.KINDS))
+    if unknown or not wanted:
+        raise typer.BadParameter(
+            f"--kinds: unknown kind(s) {', '.join(unknown) or '(none given)'}; "
+            f"allowed: {','.join(auditing.KINDS)}"
+        )
+    if sample < 1:
+        raise typer.BadParameter(f"--sample: at least 1 job per kind, got {sample}")
+    o = open_matrix(matrix, store)
+    chosen = auditing.sample_jobs(auditing.done_jobs(o), wanted, sample, seed)
+    if chosen.size() == 0:
+        raise typer.BadParameter(
+            f"nothing to audit: store {o.store.root} holds no finished {'/'.join(wanted)} "
+            f"job of matrix {o.loaded.spec.name!r} (run it first: intact run {matrix})"
+        )
+    report = auditing.run_audit(
+        o, chosen, sample_size=sample, seed=seed, kinds=wanted,
+        log=lambda text: console.print(text, highlight=False),
+    )  # fmt: skip
+    _audit_tables(console, report)
+    path = auditing.write_audit(report, auditing.audit_dir(o.store, o.loaded.spec.name))
+    note = auditing.report_dir_note(o.store)
+    if note:
+        console.print(note, highlight=False)
+    verdict = "every rerun matched, no flip" if report.ok else "[red]differences found[/]"
+    console.print(f"audit: {verdict}; wrote {path}", highlight=False)
+    if not report.ok:
+        raise typer.Exit(1)
+
+
+def _audit_tables(console: Console, report: Any) -> None:
+    """One table per kind (job, what was compared, equal, what differed), the flips per
+    planner and batching, and the columns left out."""
+    from orchestrator.audit import ENVIRONMENT_COLUMNS
+
+    m = report.machine
+    console.print(
+        f"machine: {m['cpu']}, torch {m['torch']} ({m['cpu_capability']}), {m['threads']} threads",
+        highlight=False,
+    )
+    for kind in ("dataset", "train", "evaluate"):
+        found = [f for f in report.findings if f.kind == kind]
+        if not found:
+            continue
+        table = Table(title=f"audit: {kind}", title_justify="left")
+        for col in ("job", "cell", "compared", "equal", "what differed"):
+            table.add_column(col)
+        for f in found:
+            what = "; ".join(f.differences + f.notes) or "-"
+            table.add_row(f.job_id, f.name, f.compared, "yes" if f.equal else "[red]no[/]", what)
+        console.print(table)
+    if report.flips:
+        table = Table(title="outcome flips against the stored records", title_justify="left")
+        for col in ("planner", "batch", "stored batch", "jobs", "episodes", "flips",
+                    "flip rate", "episodes differing"):  # fmt: skip
+            table.add_column(col, justify="left" if col == "planner" else "right")
+        for c in report.flips:
+            counts = (c.batch, c.stored_batch, c.jobs, c.episodes, c.flips)
+            table.add_row(c.planner, *map(str, counts), f"{c.rate:.3f}", str(c.differing))
+        console.print(table)
+    reasons: dict[str, list[str]] = {}
+    for column, why in sorted(report.excluded.items()):
+        reasons.setdefault(why, []).append(column)
+    if reasons:
+        left = "; ".join(f"{', '.join(cols)} ({why})" for why, cols in reasons.items())
+        console.print(f"not compared: {left}", highlight=False)
+    if any(f.kind == "evaluate" for f in report.findings):
+        env = ", ".join(ENVIRONMENT_COLUMNS)
+        console.print(f"compared, a difference noted but not counted: {env}", highlight=False)
+
+
 def register(app: typer.Typer, hooks: Hooks) -> None:
-    """Adds run, plan, status and search to `app`, each given `hooks` as its `ctx.obj`."""
+    """Adds run, plan, status, search and audit to `app`, each given `hooks` as its
+    `ctx.obj`."""
     settings = {"obj": hooks}
-    for command in (search, run, plan, status):
+    for command in (search, run, plan, status, audit):
         app.command(command.__name__, context_settings=settings)(command)
 
 

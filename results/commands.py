@@ -39,6 +39,7 @@ class MatrixRecords(Protocol):
     report_dir: Path
     empty_reason: str
     jobs: Collection[str] | None
+    audit: Path | None  # the store's latest `intact audit` JSON, for the report
 
 
 class MatrixSource(Protocol):
@@ -117,6 +118,7 @@ class Loaded:
     about: list[str]
     report_dir: Path
     empty_reason: str = ""
+    audit: Path | None = None  # the latest determinism audit of the records' store
 
 
 def load_source(source: Path | str, store: str | None, matrices: MatrixSource) -> Loaded:
@@ -136,18 +138,44 @@ def load_source(source: Path | str, store: str | None, matrices: MatrixSource) -
         if not recs.sources:
             return Loaded(None, recs.about, recs.report_dir, recs.empty_reason)
         records = load(recs.sources, name=recs.name, jobs=recs.jobs)
-        got = Loaded(records, recs.about, recs.report_dir)
+        got = Loaded(records, recs.about, recs.report_dir, audit=getattr(recs, "audit", None))
     elif store is not None:
         raise typer.BadParameter(
             "--store: only with a matrix YAML; give the store itself as SOURCE"
         )
     else:
-        got = Loaded(load(source), [f"records `{source}`"], Path("report"))
+        audit = latest_audit(source / "audit") if source.is_dir() else None
+        got = Loaded(load(source), [f"records `{source}`"], Path("report"), audit=audit)
     assert got.results is not None
     problems = got.results.check()
     if problems:
         raise ResultsError("\n".join(problems))
     return got
+
+
+def latest_audit(folder: Path) -> Path | None:
+    """The newest `audit-*.json` that `intact audit` wrote in a store's `audit/` folder (read
+    here as plain files: the analysis room does not import the orchestrator)."""
+    if not folder.is_dir():
+        return None
+    found = sorted(folder.glob("audit-*.json"), key=lambda p: (p.stat().st_mtime_ns, p.name))
+    return found[-1] if found else None
+
+
+def read_audit(path: Path | None) -> dict[str, Any] | None:
+    """An audit file's contents; one that does not parse is reported in the report, not
+    raised (a damaged audit must not stop the report of the records)."""
+    import json
+
+    if path is None:
+        return None
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        return {"path": str(path), "unreadable": f"{type(exc).__name__}: {exc}"}
+    if not isinstance(doc, dict):
+        return {"path": str(path), "unreadable": "not a JSON object"}
+    return {**doc, "path": str(path)}
 
 
 def assignments(option: str, items: list[str] | None) -> dict[str, list[str]]:
@@ -546,6 +574,7 @@ def report_command(
         out or got.report_dir,
         title=title or f"Results: {name}",
         about=got.about,
+        audit=read_audit(got.audit),
     )
     typer.echo(f"wrote {files.markdown}, {files.html} and {len(files.figures)} figure files")
 

@@ -115,8 +115,10 @@ def write_report(
     *,
     title: str = "Results report",
     about: list[str] | None = None,
+    audit: dict[str, Any] | None = None,
 ) -> ReportFiles:
-    """Writes `report.md`, `report.html` and `figures/` under `out_dir`."""
+    """Writes `report.md`, `report.html` and `figures/` under `out_dir`; `audit` is the
+    store's latest `intact audit` file, read as JSON (a section of its own when given)."""
     out = Path(out_dir)
     figdir = out / "figures"
     figdir.mkdir(parents=True, exist_ok=True)
@@ -148,6 +150,8 @@ def write_report(
         doc.bullets(incomplete)
     else:
         doc.para("None: every group has all training seeds, evaluation seeds and episodes.")
+    if audit is not None:
+        _audit(doc, audit)
     _fingerprints(doc, q)
     md_path, html_path = out / "report.md", out / "report.html"
     md_path.write_text("\n".join(doc.md))
@@ -310,6 +314,54 @@ def _correlations(
     doc.bullets(notes)
     for files, caption in shown:
         doc.figure(files, base, caption)
+
+
+def _audit(doc: Doc, audit: dict[str, Any]) -> None:
+    """The store's latest determinism audit (`intact audit`): which finished jobs were
+    rerun on which machine, whether each matched the store, and the outcome flips per
+    planner at smaller episode batchings."""
+    doc.heading(2, "Determinism audit")
+    where = audit.get("path", "")
+    if "unreadable" in audit:
+        doc.para(f"The audit file {where} could not be read: {audit['unreadable']}.")
+        return
+    found = [f for f in audit.get("findings", []) if isinstance(f, dict)]
+    equal = sum(1 for f in found if f.get("equal"))
+    m = audit.get("machine", {})
+    verdict = "every rerun matched, no outcome flip" if audit.get("ok") else "differences found"
+    doc.para(
+        f"{audit.get('finished') or audit.get('started', '?')}: {len(found)} finished jobs of "
+        f"matrix {audit.get('matrix', '?')} rerun (sample {audit.get('sample', '?')} per kind, "
+        f"seed {audit.get('seed', '?')}) on {m.get('cpu', '?')}, torch {m.get('torch', '?')} "
+        f"({m.get('cpu_capability', '?')}, {m.get('threads', '?')} threads); {equal} of "
+        f"{len(found)} equal to the store: {verdict} ({where})."
+    )
+    body = [
+        [
+            str(f.get("kind", "")),
+            str(f.get("job_id", "")),
+            str(f.get("compared", "")),
+            "yes" if f.get("equal") else "no",
+            "; ".join([*f.get("differences", []), *f.get("notes", [])]) or "-",
+        ]
+        for f in found
+    ]
+    if body:
+        doc.grid(["kind", "job", "compared", "equal", "what differed"], body, 5)
+    flips = [c for c in audit.get("flips", []) if isinstance(c, dict)]
+    if flips:
+        doc.para(
+            "Outcome flips: episodes whose success differs from the stored record of the "
+            "same episode, rerun with the first k episodes in one lockstep batch."
+        )
+        keys = ("planner", "batch", "stored_batch", "jobs", "episodes", "flips")
+        rows = [[*(str(c.get(k, "")) for k in keys), f"{float(c.get('rate', 0)):.3f}"]
+                for c in flips]  # fmt: skip
+        header = ["planner", "batch", "stored batch", "jobs", "episodes", "flips", "flip rate"]
+        doc.grid(header, rows, 1)
+    excluded = audit.get("excluded", {})
+    if excluded:
+        doc.para("Not compared: " + ", ".join(sorted(excluded)) + ".")
 
 
 def _fingerprints(doc: Doc, q: Results) -> None:
