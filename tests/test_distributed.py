@@ -52,6 +52,7 @@ def _rank(rank: int, world: int, port: int, out: str, dirs: dict[str, str], pres
     try:
         train_job(out_dir=out, dataset_dirs=dirs, preset=preset, seed=0, threads=1,
                   ranks=TaskRanks(rank, world))  # fmt: skip
+        dist.barrier()  # no rank tears gloo down while another still has work in flight
     finally:
         dist.destroy_process_group()
 

@@ -80,6 +80,7 @@ def _local_rank(rank: int, world: int, port: int, kw: dict[str, Any], device: st
     dist.init_process_group("gloo", rank=rank, world_size=world)
     try:
         run_rank(rank, world, kw, device)
+        dist.barrier()  # no rank tears gloo down while another still has work in flight
     finally:
         dist.destroy_process_group()
 
