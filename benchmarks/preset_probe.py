@@ -1,9 +1,14 @@
-"""Probe a laptop-preset change on one task: train one cell with model / training overrides,
-then Direct success of every epoch's checkpoint on the official pairs (3 x 50 episodes).
+"""Probe a laptop-preset change on one task: train one cell with model / training overrides
+on the dataset's train split, then score every epoch's checkpoint on the validation pairs
+(official protocol, 3 x 50 episodes).
 
-This is how the laptop preset's rows in the README ("Choosing the laptop preset") were
-measured: each probe trains in its own process with one thread, two probes side by side on
-the two cores (as the demo's cells run), so the time per cell is the demo's.
+A preset is chosen on validation episodes and reported on others: the probe's cell never
+sees the validation or test episodes, and its scores are never those of the pairs a matrix
+reports. `--pairs all` scores the official pairs of every episode instead (the pairs the
+headline matrices report, on a cell trained on every episode: for reproducing an old
+figure, never for a choice), and says so on every line. Each probe trains in its own
+process with one thread, two probes side by side on the two cores (as the demo's cells
+run), so the time per cell is the demo's.
 
     python -m benchmarks.preset_probe --dataset runs/laptop/datasets/<id> --out /tmp/p16 \
         --model patch=16 --train epochs=7 --seed 42
@@ -45,7 +50,7 @@ def _overrides(items: list[str], cls: type) -> dict[str, Any]:
     return out
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dataset", required=True, help="a dataset directory (manifest.json)")
     ap.add_argument("--out", required=True, help="where the cell's checkpoints go")
@@ -57,6 +62,13 @@ def main() -> None:
     ap.add_argument("--from-epoch", type=int, default=1, help="first epoch to evaluate")
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument(
+        "--pairs",
+        default="validation",
+        choices=["validation", "all"],
+        help="validation (default): train on the train split, score the validation pairs; "
+        "all: train on every episode, score the official pairs a matrix reports",
+    )
+    ap.add_argument(
         "--planners",
         nargs="*",
         default=["direct"],
@@ -64,14 +76,21 @@ def main() -> None:
         help="planners evaluated on every probed checkpoint (pure_cem is the matrices' 300x30: "
         "probe a LeWM cell with --objective lewm --planners pure_cem)",
     )
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     torch.set_num_threads(1)
     base = get_preset(args.preset)
+    split = "train" if args.pairs == "validation" else "all"
     preset = replace(
         base,
         model=replace(base.model, **_overrides(args.model, ModelConfig)),
-        train=replace(base.train, **_overrides(args.train, TrainConfig)),
+        train=replace(base.train, **_overrides(args.train, TrainConfig), split=split),
     )
+    said = (
+        "validation pairs (train split)"
+        if args.pairs == "validation"
+        else "ALL pairs, the ones a matrix reports: not for a choice"
+    )
+    print(f"scored on {said}", flush=True)
     t0 = time.perf_counter()
     res = train_job(
         out_dir=args.out,
@@ -96,6 +115,7 @@ def main() -> None:
                         planner_params=params,
                         eval_seed=es,
                         episodes=args.episodes,
+                        pair_source=args.pairs,
                         threads=1,
                     )
                 )["success"]
@@ -103,7 +123,7 @@ def main() -> None:
             ]
             per = ", ".join(f"{r:.1f}" for r in rates)
             print(
-                f"epoch {ck.epoch}: {name} {sum(rates) / 3:.2f}% "
+                f"epoch {ck.epoch}: {name} {sum(rates) / 3:.2f}% on {args.pairs} pairs "
                 f"(eval seeds 0, 1, 42: {per}; {time.perf_counter() - t1:.0f} s)",
                 flush=True,
             )

@@ -85,8 +85,10 @@ AXES: tuple[Axis, ...] = (
     Axis("pair_source", ("eval", "pair_source"), "evaluate", str, default=("all",), zip="eval",
          config="pair_source", omit=("all",), allowed=("all", "test", "validation"),
          record="pair_source",
-         help="all: pairs from every episode; test: from test episodes only; validation: "
-              "those of all that start outside the test episodes"),
+         help="all: pairs from every episode (the official protocol); validation: inside the "
+              "validation episodes only (what selection scores); test: inside the test "
+              "episodes only (what a confirmation reports); the last two need train.split: "
+              "train"),
     Axis("history", ("eval", "history"), "evaluate", int, default=(None,), zip="eval",
          config="history", omit=(None,), minimum=1, nullable=True, scalar=True,
          record="history",
@@ -104,6 +106,7 @@ COLUMNS: tuple[Column, ...] = (
     Column("cohort", "run"),
     Column("preset", "run"),
     Column("architecture", "measure"),
+    Column("train_split", "measure"),
     Column("objective", "run"),
     Column("objective_config", "run"),
     Column("planner", "design"),

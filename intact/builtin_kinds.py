@@ -153,6 +153,9 @@ def check_train_overrides(overrides: dict[str, Any], fail: Fail) -> None:
     for key, v in overrides.items():
         path = ("train", "overrides", key)
         kind = types.get(key)
+        if key == "split":
+            fail(path, "the training split is a key of its own", "train.split: all | train")
+            continue
         if kind is None:
             continue  # TrainConfig.from_dict names the allowed keys
         if v is None and "None" not in kind:
@@ -256,7 +259,10 @@ class TrainKind:
         multitask: bool | None,
         fail: Fail,
         model: dict[str, Any] | None = None,
+        split: str = "all",
     ) -> Training:
+        """`split`: the episodes the cells train on (`intact.train.TRAIN_SPLITS`), the
+        block's `train.split`."""
         from intact.train import TrainConfig
 
         preset = _model_overrides(preset, model or {}, fail)
@@ -264,7 +270,7 @@ class TrainKind:
         seed_range(("train", "axes", "seed"), seeds, fail)
         check_train_overrides(overrides, fail)
         try:
-            train = TrainConfig.from_dict({**preset.train.to_dict(), **overrides})
+            train = TrainConfig.from_dict({**preset.train.to_dict(), **overrides, "split": split})
         except (TypeError, ValueError) as exc:
             fail(("train", "overrides"), str(exc))
             train = preset.train
@@ -392,9 +398,10 @@ class TrainKind:
         from intact import costs
 
         rows = [costs.rows(t, d.episodes, d.max_steps) for t, d in data.items()]
+        share = [d.split[0] for d in data.values()] if train.split == "train" else [1.0]
         return costs.steps_per_epoch(
             rows, [d.episodes for d in data.values()], train.frames, train.batch_size,
-            train.max_steps_per_epoch,
+            train.max_steps_per_epoch, fraction=min(share),
         )  # fmt: skip
 
     def core_s(self, preset: str, steps: int) -> float | None:

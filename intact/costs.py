@@ -62,12 +62,19 @@ def rows(task: str, episodes: int, max_steps: int) -> float:
 
 
 def steps_per_epoch(
-    task_rows: list[float], episodes: list[int], frames: int, batch: int, cap: int | None
+    task_rows: list[float],
+    episodes: list[int],
+    frames: int,
+    batch: int,
+    cap: int | None,
+    fraction: float = 1.0,
 ) -> int:
     """Optimiser steps of one epoch: the largest task's training windows over the batch
-    (90% of the episodes train), capped by `max_steps_per_epoch`."""
+    (`fraction` of the episodes train: every one, or the train split's share), capped by
+    `max_steps_per_epoch`."""
     windows = [
-        0.9 * max(0.0, r - n * (frames - 1)) for r, n in zip(task_rows, episodes, strict=True)
+        fraction * max(0.0, r - n * (frames - 1))
+        for r, n in zip(task_rows, episodes, strict=True)
     ]
     steps = max(1, int(max(windows) // batch))
     return min(steps, cap) if cap else steps

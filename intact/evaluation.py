@@ -47,21 +47,6 @@ EVALUATOR_VERSIONS: dict[str, str] = {
 PAIR_SOURCES: tuple[str, ...] = tuple(axes.axis("pair_source").allowed or ())
 
 
-def validation_pairs(
-    pairs: list[tuple[int, int]], ep_offset: np.ndarray, test_episodes: list[int]
-) -> list[tuple[int, int]]:
-    """The pairs of the "all" set whose start row lies outside the test episodes, in their
-    order: what a search selects on (`intact search`), episode-disjoint from the "test" pairs
-    a confirmation reports. NOTES' 90/10 split holds no validation episodes, so with it these
-    come from the training episodes: held out from the test pairs, not from training."""
-    if not pairs:
-        return []
-    starts = np.asarray([s for s, _ in pairs], dtype=np.int64)
-    episode = np.searchsorted(np.asarray(ep_offset), starts, side="right") - 1
-    test = {int(e) for e in test_episodes}
-    return [p for p, e in zip(pairs, episode.tolist(), strict=True) if e not in test]
-
-
 @dataclass(frozen=True)
 class EvalSettings:
     """What one evaluation job varies, as one value: the planner setting, the protocol, the
@@ -69,9 +54,11 @@ class EvalSettings:
 
     `planner` and `planner_params` are a planner setting (see `intact.planners`): the
     records' `planner` is the setting's name and `planner_class` the class it names.
-    `pair_source` "test" takes the pairs drawn from test episodes only (the paper's
-    episode-disjoint evaluation) instead of from all episodes; "validation" those of all
-    episodes that start outside the test episodes (`validation_pairs`). `history` is how many
+    `pair_source` "validation" takes the pairs drawn inside the validation episodes only
+    (what selection scores), "test" those inside the test episodes only (the paper's
+    episode-disjoint evaluation, what a confirmation reports), "all" those of every episode
+    (the official protocol); the first two need a checkpoint trained on the train split
+    (`TrainConfig.split`), which holds neither. `history` is how many
     real past latents (the current one included) planning conditions on, 1 to the model's
     history; None takes the model's (3 for every preset: the Forward Predictor is trained on
     3-latent contexts). The official LeWM evaluation uses 1. Every record carries it.
@@ -136,6 +123,13 @@ def evaluate(
     man = load_manifest(manifest_path)
     pairs, budget = _pairs(settings, man, dataset, manifest_path)
     model, meta, hist = _load_model(ckpt_path, device, man.task, settings.history)
+    split = train_split(meta)
+    if settings.pair_source != "all" and split != "train":
+        raise ValueError(
+            f"{ckpt_path}: pair_source {settings.pair_source!r} takes episodes held out from "
+            f"training, and this checkpoint trained on split {split!r} (every episode); "
+            "evaluate a cell trained on the train split (train.split: train), or pair_source all"
+        )
     plan_obj = make_planner(settings.planner, **(settings.planner_params or {}))
     planner_class, _ = resolve_setting(settings.planner, settings.planner_params)
     env_cls = TASKS[man.task]
@@ -170,6 +164,7 @@ def evaluate(
         "code_version": code_version(),
         "preset": meta.get("preset", ""),
         "architecture": architecture(model.cfg),
+        "train_split": split,
         "device": device,
         "torch_version": torch.__version__,
         "train_code_version": meta.get("code_version", ""),
@@ -213,16 +208,14 @@ def _pairs(
     settings: EvalSettings, man: Manifest, dataset: str | Path, manifest_path: Path
 ) -> tuple[list[tuple[int, int]], int]:
     """The (start, goal) rows the job runs, in manifest order, and their step budget."""
-    stored = "all" if settings.pair_source == "validation" else settings.pair_source
+    source = settings.pair_source
     try:
         pairs = [
             (int(s), int(g))
-            for s, g in man.pairs(settings.protocol, int(settings.eval_seed), stored)
+            for s, g in man.pairs(settings.protocol, int(settings.eval_seed), source)
         ]
     except KeyError as exc:
         raise ValueError(str(exc.args[0])) from None
-    if settings.pair_source == "validation":
-        pairs = validation_pairs(pairs, EpisodeDataset(dataset).ep_offset, man.split["test"])
     episodes = settings.episodes
     if episodes is not None:
         if episodes > len(pairs):
@@ -230,7 +223,12 @@ def _pairs(
                 f"{manifest_path}: asked {episodes} episodes, manifest has {len(pairs)}"
             )
         pairs = pairs[:episodes]
-    return pairs, man.eval_pairs[pair_set_name(settings.protocol, stored)].budget
+    return pairs, man.eval_pairs[pair_set_name(settings.protocol, source)].budget
+
+
+def train_split(meta: dict[str, Any]) -> str:
+    """The episodes a checkpoint trained on: "train" (the manifest's train split) or "all"."""
+    return str(meta.get("train", {}).get("split", "all"))
 
 
 def _load_model(

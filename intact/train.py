@@ -49,6 +49,11 @@ STATE_FORMAT = "intact-train-state/1"
 _STATE_NAME = re.compile(r"^epoch_(\d+)\.state\.pt$")
 
 MetricsCallback = Callable[[int, int, dict[str, float]], None]
+# The episodes a cell trains on: every episode of its dataset (the paper's headline cells,
+# "trained from scratch on its complete dataset"), or the manifest's train split only (the
+# episode-disjoint audit and every search trial: validation and test episodes held out,
+# action statistics from the train split alone).
+TRAIN_SPLITS: tuple[str, ...] = ("all", "train")
 
 
 @dataclass(frozen=True)
@@ -69,6 +74,11 @@ class TrainConfig:
     # sharing diagnostics (intact.diagnostics) on this many fixed windows per epoch end
     diagnostics: bool = True
     diag_windows: int = 64
+    split: str = "all"  # one of TRAIN_SPLITS
+
+    def __post_init__(self) -> None:
+        if self.split not in TRAIN_SPLITS:
+            raise ValueError(f"split must be one of {list(TRAIN_SPLITS)}, got {self.split!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)

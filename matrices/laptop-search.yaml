@@ -1,7 +1,8 @@
 # Search, then confirm, at laptop scale on TwoRoom (issue 19): goal-INTACT's two NLL weights
 # (goal and local) and plan-CEM's radius sigma0 by TPE, 12 trials two at a time on the two
 # cores. A trial trains one cell (training seed 0, 2 epochs) and is scored by plan-CEM
-# success on the validation pairs (pairs of the non-test episodes); the best two trials and
+# success on the validation pairs (inside the validation episodes; trials and confirmation
+# train on the train split, so neither split is seen in training); the best two trials and
 # the default are then confirmed under fresh training seeds 100 and 101 on the test pairs,
 # with paired McNemar tests Holm-adjusted across the two candidates:
 #   intact search matrices/laptop-search.yaml

@@ -94,7 +94,9 @@ def block(data: dict[str, Any], spec: MatrixSpec, params: dict[str, Any], *, see
     else:
         variants = {}
     seed, cell = axis_table.axis("seed").key, axis_table.axis("objective").key
-    train.update(overrides=overrides, variants=variants,
+    # the train split: the validation pairs a trial is scored on and the test pairs a
+    # confirmation reports lie in episodes no trial or candidate trained on
+    train.update(overrides=overrides, variants=variants, split="train",
                  axes={seed: list(seeds), cell: [objective]})  # fmt: skip
     train.pop("objective_overrides", None)
     ev = dict(data["eval"])

@@ -120,7 +120,7 @@ def test_every_axis_reaches_the_schema_and_every_column_a_treatment():
     records = {c.name for c in axis_table.COLUMNS}
     assert {a.record for a in axis_table.AXES} <= records
     assert axis_table.columns("measure") == (
-        "architecture", "protocol", "evaluator_version", "pair_source", "history",
+        "architecture", "train_split", "protocol", "evaluator_version", "pair_source", "history",
     )  # fmt: skip
 
 

@@ -81,6 +81,21 @@ CASES: list[tuple[str, str | bytes, list[str]]] = [
     ("epochs-zero", BASE + "  epochs: [0]\n", ["eval.epochs"]),
     ("epochs-word", BASE + "  epochs: first\n", ["eval.epochs"]),
     ("pair-source", BASE + "  pair_source: [train]\n", ["eval.pair_source[0]"]),
+    (
+        "held-out-pairs-of-a-cell-trained-on-all",
+        BASE + "  pair_source: [all, test]\n",
+        ["eval.pair_source: pair_source 'test' needs cells trained without those episodes"],
+    ),
+    (
+        "train-split-word",
+        edit("  preset: smoke\n", "  preset: smoke\n  split: val\n"),
+        ["train.split: input should be 'all' or 'train'"],
+    ),  # fmt: skip
+    (
+        "split-as-override",
+        edit("  preset: smoke\n", "  preset: smoke\n  overrides: {split: train}\n"),
+        ["train.overrides.split: the training split is a key of its own"],
+    ),  # fmt: skip
     ("cpus-0", BASE + "  resources: {cpus: 0}\n", ["eval.resources.cpus: input should be greater"]),
     ("gpus-neg", BASE + "  resources: {gpus: -1}\n", ["eval.resources.gpus"]),
     ("num-cpus-0", BASE + "executor: {ray: {num_cpus: 0}}\n", ["executor.ray.num_cpus"]),

@@ -27,7 +27,8 @@ def test_costs_scale_with_what_the_config_counts():
 
 
 def test_steps_per_epoch_follow_the_windows_and_the_cap():
-    assert costs.steps_per_epoch([100_000.0], [1000], 6, 64, None) == int(0.9 * 95_000 // 64)
+    assert costs.steps_per_epoch([100_000.0], [1000], 6, 64, None) == int(95_000 // 64)
+    assert costs.steps_per_epoch([100_000.0], [1000], 6, 64, None, 0.8) == int(0.8 * 95_000 // 64)
     assert costs.steps_per_epoch([100_000.0], [1000], 6, 64, 300) == 300
 
 

@@ -149,7 +149,7 @@ def test_records_carry_the_objective_weights(toy):
     )
 
 
-def test_corrected_protocols_and_episode_disjoint_pairs(toy, monkeypatch):
+def test_corrected_protocols_and_episode_disjoint_pairs(toy, toy_preset, monkeypatch):
     """Moderate/strict run their own clean pairs and predicates and say so in every record;
     a hold asks for consecutive successful steps; `pair_source="test"` takes test episodes."""
     from intact.data.manifest import load_manifest
@@ -175,8 +175,15 @@ def test_corrected_protocols_and_episode_disjoint_pairs(toy, monkeypatch):
 
     ep_len = EpisodeDataset(man.dataset_path).ep_len
     episode_of = np.repeat(np.arange(len(ep_len)), ep_len)
+    # test pairs need a cell that never trained on the test episodes
+    with pytest.raises(ValueError, match="trained on split 'all'"):
+        evaluate_job(**kw, planner="random", pair_source="test")
+    held = train_job(dataset_dir=ctx["root"] / "data", out_dir=ctx["root"] / "held",
+                     preset=toy_preset, objective="goal_intact", seed=0,
+                     train_overrides={"split": "train"})  # fmt: skip
+    kw["checkpoint"] = held.checkpoints[-1].path
     disjoint = evaluate_job(**kw, planner="random", pair_source="test")
-    assert {r["pair_source"] for r in disjoint} == {"test"}
+    assert {(r["pair_source"], r["train_split"]) for r in disjoint} == {("test", "train")}
     assert {int(episode_of[r["start_id"]]) for r in disjoint} <= test_eps
     with pytest.raises(ValueError, match="unavailable"):  # the toy test split is too short
         evaluate_job(**kw, planner="random", protocol="strict", pair_source="test")

@@ -39,6 +39,7 @@ search:
 {search}
   objective: {{planner: direct}}
   confirm: {{top: 2, seeds: [7]}}
+data: {{episodes: 40}}  # 4 validation and 4 test episodes, enough rows for their pairs
 """
 GRID = """\
   space:
@@ -71,6 +72,7 @@ def test_a_grid_visits_each_point_once_and_confirms_on_the_test_pairs(tmp_path):
     assert rep.ran["train"] == 4
     records = store.read_records().to_pylist()
     assert {r["pair_source"] for r in records} == {"validation"}
+    assert {r["train_split"] for r in records} == {"train"}  # trials never see a held-out one
     # a second call: the grid is visited, nothing runs
     again = run_search(loaded, store, "c0", SerialExecutor(), log=lambda _: None)
     assert again.trials == 0 and not again.ran and len(_states(loaded, store)) == 4
@@ -79,6 +81,7 @@ def test_a_grid_visits_each_point_once_and_confirms_on_the_test_pairs(tmp_path):
     assert names == ["default", "candidate_1", "candidate_2"]
     for b in confirm["blocks"]:
         assert b["eval"]["pair_source"] == ["test"] and b["train"]["axes"]["seed"] == [7]
+        assert b["train"]["split"] == "train"
     cand = confirm["blocks"][1]
     best = max(open_study(loaded, store).trials, key=lambda t: (t.value, -t.number))
     assert cand["train"]["overrides"]["lr"] == best.params["train.lr"]
@@ -92,6 +95,37 @@ def test_a_grid_visits_each_point_once_and_confirms_on_the_test_pairs(tmp_path):
     test_rows = [r for r in store.read_records().to_pylist() if r["pair_source"] == "test"]
     assert {r["objective"] for r in test_rows} == {"default", "candidate_1", "candidate_2"}
     assert {r["train_seed"] for r in test_rows} == {7}
+    assert {r["train_split"] for r in test_rows} == {"train"}
+
+
+@pytest.mark.parametrize(
+    "extra, want",
+    [
+        (
+            "train: {split: all}",
+            "train.split: a search's trials and confirmation train on the train",
+        ),
+        (
+            "eval: {pair_source: [test]}",
+            "eval.pair_source: a search scores its trials on validation",
+        ),
+        ("search: {objective: {pairs: test}}", "search.objective.pairs"),
+        ("search: {objective: {pairs: all}}", "search.objective.pairs"),
+    ],
+)
+def test_a_search_that_would_select_on_test_or_training_pairs_is_refused(tmp_path, extra, want):
+    doc = yaml.safe_load(_matrix(tmp_path, GRID).read_text())
+    key, value = next(iter(yaml.safe_load(extra).items()))
+    for k, v in value.items():
+        if isinstance(v, dict):
+            doc[key][k] = {**doc[key][k], **v}
+        else:
+            doc[key][k] = v
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    with pytest.raises(MatrixError) as exc:
+        load_matrix(path)
+    assert want in str(exc.value), str(exc.value)
 
 
 def test_a_bad_search_block_is_refused_with_its_lines(tmp_path):

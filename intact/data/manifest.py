@@ -24,8 +24,10 @@ import numpy as np
 
 from intact.data.hdf5 import EpisodeDataset, atomic_target, canonical_names
 
-MANIFEST_VERSION = 2  # 2: pairs per protocol and per source (all episodes / test episodes)
-PAIR_SOURCES: tuple[str, ...] = ("all", "test")
+# 2: pairs per protocol and per source (all episodes / test episodes); 3: a validation split
+# and pairs drawn inside it
+MANIFEST_VERSION = 3
+PAIR_SOURCES: tuple[str, ...] = ("all", "validation", "test")
 PairFilter = Callable[[int, int], bool]
 
 
@@ -35,12 +37,15 @@ def pair_set_name(protocol: str, source: str = "all") -> str:
 
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
-# The default episode-disjoint split (train, val, test): NOTES' 90/10 (LeWM trains on 90%
-# of the episodes), the held-out 10% being the test episodes of the paper's anti-retrieval
-# audit ("the held-out 10% episode split"). Nothing here selects checkpoints, so there is no
-# validation split by default; a preset's `DataConfig.split` may set one. The manifest
+# The default episode-disjoint split (train, validation, test): 80/10/10, as the paper's
+# fixed PushT manifest (14,948 / 1,868 / 1,869 episodes), in which normalisation,
+# optimisation and checkpoint selection exclude the test episodes. A cell trains on the
+# train split or on every episode (`TrainConfig.split`); selection scores pairs drawn inside
+# the validation episodes, confirmation those inside the test episodes. The manifest
 # records the fractions, the split seed and the episode ids of each split.
-SPLIT_FRACTIONS: tuple[float, float, float] = (0.9, 0.0, 0.1)
+SPLIT_FRACTIONS: tuple[float, float, float] = (0.8, 0.1, 0.1)
+# A pair source's episodes: every episode, or one split's (the manifest's split names).
+SOURCE_SPLIT: dict[str, str | None] = {"all": None, "validation": "val", "test": "test"}
 
 
 # --- Hashing ---------------------------------------------------------------------------------
@@ -228,10 +233,11 @@ def build_manifest(
 
     `pair_filters` maps each corrected protocol (e.g. "moderate", "strict") to the task's
     test of an acceptable (start_row, goal_row) pair; every protocol gets its pairs from all
-    episodes and, for the episode-disjoint evaluation, from the test episodes only."""
+    episodes and, episode-disjoint, from the validation episodes only (what selection
+    scores) and from the test episodes only (what a confirmation reports)."""
     ep_len = np.asarray(ep_len, dtype=np.int64)
     split = split_episodes(int(ep_len.size), split_fractions, list(split_seed))
-    sources: dict[str, Sequence[int] | None] = {"all": None, "test": split["test"]}
+    sources = {src: None if part is None else split[part] for src, part in SOURCE_SPLIT.items()}
     eval_pairs: dict[str, Any] = {}
     filters: dict[str, PairFilter | None] = {"official": None, **(pair_filters or {})}
     for source, episodes in sources.items():
@@ -327,7 +333,7 @@ class Manifest:
 
     def pairs(self, protocol: str = "official", seed: int = 0, source: str = "all") -> np.ndarray:
         """(n, 2) start/goal rows of `protocol` for evaluation seed `seed`, drawn from all
-        episodes or (source "test") from the test split only."""
+        episodes or (source "validation" / "test") from that split only."""
         name = pair_set_name(protocol, source)
         if name not in self.eval_pairs:
             raise KeyError(

@@ -19,9 +19,10 @@ from intact.objectives import Objective
 from intact.train import MetricsCallback, TaskData, TrainConfig, TrainResult, train, train_multitask
 
 
-def task_data(ddir: Path, model: ModelConfig, label: str) -> TaskData:
-    """One dataset directory's train split as `TaskData`, checked against the model's frame
-    size (`label` names the preset in the message)."""
+def task_data(ddir: Path, model: ModelConfig, label: str, split: str = "all") -> TaskData:
+    """One dataset directory's training episodes as `TaskData`: every episode (`split`
+    "all") or the manifest's train split ("train"), checked against the model's frame size
+    (`label` names the preset in the message)."""
     manifest = load_manifest(ddir / MANIFEST_FILE)
     ds = EpisodeDataset(manifest.dataset_path)
     if int(ds.attrs.get("resolution", model.image_size)) != model.image_size:
@@ -35,7 +36,11 @@ def task_data(ddir: Path, model: ModelConfig, label: str) -> TaskData:
         actions=ds["action"],
         ep_len=ds.ep_len,
         ep_offset=ds.ep_offset,
-        train_episodes=np.asarray(manifest.split["train"], dtype=np.int64),
+        train_episodes=(
+            np.arange(ds.ep_len.size, dtype=np.int64)
+            if split == "all"
+            else np.asarray(manifest.split["train"], dtype=np.int64)
+        ),
         provenance={
             "task": manifest.task,
             "dataset_sha256": manifest.dataset_sha256,
@@ -59,9 +64,10 @@ def run(
     threads: int | None = None,
     ranks: TaskRanks | None = None,
 ) -> TrainResult:
-    """Trains on the manifest's train split of `dataset_dir`, or one shared-encoder model over
-    the datasets of `dataset_dirs` (task -> directory). `preset` is the name the checkpoint
-    records (and so part of its bytes). `ranks`: one rank of a task-per-rank group
+    """Trains on `dataset_dir`, or one shared-encoder model over the datasets of
+    `dataset_dirs` (task -> directory), on every episode or the train split
+    (`train_cfg.split`). `preset` is the name the checkpoint records (and so part of its
+    bytes). `ranks`: one rank of a task-per-rank group
     (multitask only)."""
     if (dataset_dir is None) == (dataset_dirs is None):
         raise ValueError("give exactly one of dataset_dir and dataset_dirs")
@@ -80,12 +86,12 @@ def run(
     if dataset_dirs is not None:
         datas = []
         for task, ddir in sorted(dataset_dirs.items()):
-            data = task_data(Path(ddir), model, preset)
+            data = task_data(Path(ddir), model, preset, train_cfg.split)
             if data.name != task:
                 raise ValueError(f"{ddir}: holds task {data.name!r}, given as {task!r}")
             datas.append(data)
         return train_multitask(tasks=datas, provenance={"preset": preset}, ranks=ranks, **common)
-    data = task_data(Path(dataset_dir), model, preset)  # type: ignore[arg-type]
+    data = task_data(Path(dataset_dir), model, preset, train_cfg.split)  # type: ignore[arg-type]
     # each task keeps its own action dimension (the preset describes the architecture)
     return train(
         pixels=data.pixels,

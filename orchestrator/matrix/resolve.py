@@ -142,12 +142,14 @@ def resolve(
         multitask=t.multitask,
         fail=ck.fail,
         model=t.model,
+        split=t.split,
     )
     epochs = named_epochs(("eval", "epochs"), spec.eval.epochs, training.train.epochs, ck)
     planners = EVALUATE.planners(spec.eval.planners, ck.fail)
     values = {a.name: axis_values(spec, a.name) for a in axis_table.of_kind("evaluate")
               if a.source == "list"}  # fmt: skip
     EVALUATE.validate(preset, spec.tasks, values, episodes=spec.eval.episodes, fail=ck.fail)
+    _held_out(spec, values, ck)
     _workers(spec, training.multitask, ck)
     if spec.search is not None:
         check_search(spec, planners, training.train.epochs, ck.fail)
@@ -163,6 +165,18 @@ def resolve(
         epochs=epochs,
         kinds=kinds,
     )
+
+
+def _held_out(spec: MatrixSpec, values: dict[str, list[Any]], ck: _Problems) -> None:
+    """Validation and test pairs lie in episodes held out from training: only cells trained
+    on the train split may be scored on them (a cell trained on every episode has seen
+    them, and a score there is a score on training data)."""
+    held = [v for v in values["pair_source"] if v != "all"]
+    if held and spec.train.split != "train":
+        ck.fail(("eval", "pair_source"),
+                f"pair_source {held[0]!r} needs cells trained without those episodes, and this "
+                f"block's cells train on split {spec.train.split!r} (every episode)",
+                "train.split: train, or pair_source: [all]")  # fmt: skip
 
 
 def _workers(spec: MatrixSpec, multitask: bool, ck: _Problems) -> None:

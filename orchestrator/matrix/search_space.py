@@ -115,6 +115,14 @@ def check(spec: MatrixSpec, planners: dict[str, Any], epochs: int, fail: Fail) -
     if isinstance(epoch, int) and not 1 <= epoch <= epochs:
         fail(("search", "objective", "epoch"), f"epoch {epoch} is never trained",
              f"1 to {epochs}, or last")  # fmt: skip
+    # selection never sees a test pair or a training episode: every trial trains on the
+    # train split and is scored on validation pairs, the confirmation reports test pairs
+    if spec.train.split != "train" and "split" in spec.train.model_fields_set:
+        fail(("train", "split"), "a search's trials and confirmation train on the train "
+             "split (validation and test episodes held out)", "train, or leave it out")  # fmt: skip
+    if "pair_source" in spec.eval.model_fields_set:
+        fail(("eval", "pair_source"), "a search scores its trials on validation pairs and "
+             "confirms on test pairs; the matrix does not choose them", "leave it out")  # fmt: skip
     if len(spec.train.axes.objective) != 1:
         fail(("train", "axes", "objective"), "a search trains one objective (its trials vary it)",
              "one cell or variant")  # fmt: skip

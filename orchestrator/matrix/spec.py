@@ -181,6 +181,10 @@ class TrainSpec(_Model):
     # one shared-encoder model over all tasks per (objective, seed); None: the preset's
     multitask: bool | None = None
     axes: TrainAxes
+    # the episodes every cell of the block trains on: all (the paper's headline cells) or
+    # the manifest's train split (the episode-disjoint audit, search trials), so that
+    # validation and test pairs lie in episodes the cells never saw
+    split: Literal["all", "train"] = "all"
     overrides: dict[str, Scalar] = {}
     # architecture values over the preset's (`intact.builtin_kinds.MODEL_OVERRIDES`)
     model: dict[str, Scalar] = {}

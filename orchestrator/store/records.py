@@ -72,6 +72,7 @@ _COLUMNS: tuple[tuple[str, pa.DataType | None], ...] = (
     ("manifest_sha256", pa.string()),
     ("preset", pa.string()),
     ("architecture", pa.string()),
+    ("train_split", pa.string()),
     ("device", pa.string()),
     ("torch_version", pa.string()),
     ("train_code_version", pa.string()),
