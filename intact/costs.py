@@ -73,8 +73,7 @@ def steps_per_epoch(
     (`fraction` of the episodes train: every one, or the train split's share), capped by
     `max_steps_per_epoch`."""
     windows = [
-        fraction * max(0.0, r - n * (frames - 1))
-        for r, n in zip(task_rows, episodes, strict=True)
+        fraction * max(0.0, r - n * (frames - 1)) for r, n in zip(task_rows, episodes, strict=True)
     ]
     steps = max(1, int(max(windows) // batch))
     return min(steps, cap) if cap else steps

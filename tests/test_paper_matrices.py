@@ -52,6 +52,16 @@ def test_the_single_task_study_has_the_landscape_rows_and_the_clear_table():
     assert ("moderate", "waypoint_intact", 1) not in seen
 
 
+def test_the_episode_disjoint_audit_trains_on_the_train_split_and_scores_test_pairs():
+    graph = expand_matrix(load_matrix(ROOT / "matrices" / "paper-episode-disjoint.yaml"), "c0")
+    assert {t.config["train"]["split"] for t in graph.trains} == {"train"}
+    assert {(t.axes["objective"], t.axes["seed"]) for t in graph.trains} == {
+        (o, s) for o in ("inverse", "goal_intact") for s in (3072, 3073, 3074)
+    }
+    assert {s.config["pair_source"] for s in graph.evals} == {"test"}
+    assert len(graph.evals) == 18 and {s.config["episodes"] for s in graph.evals} == {100}
+
+
 @pytest.mark.parametrize("path", PAPER, ids=lambda p: p.stem)
 def test_a_paper_matrix_says_which_tables_it_feeds_and_plan_lists_them(path):
     loaded = load_matrix(path)

@@ -187,3 +187,20 @@ def test_every_record_of_an_evaluation_carries_its_architecture(tmp_path):
     model, _ = load_checkpoint(ckpt, "cpu")
     assert recs and {r["architecture"] for r in recs} == {architecture(model.cfg)}
     assert architecture(model.cfg).startswith("p16/i32/e32x1h2/")
+
+
+# -- the training split ------------------------------------------------------------------------
+def test_two_training_splits_in_a_cell_are_refused_and_kept_apart_on_request():
+    from orchestrator.store.records import records_schema
+    from results.columns import PROTOCOL
+
+    assert records_schema().field("train_split").type == pa.string()
+    assert "train_split" in PROTOCOL
+    rows = [dict(r, train_split="all") for r in episodes("a", P16, 0.8)]
+    rows += [dict(r, train_split="train") for r in episodes("a", P16, 0.4)]
+    q = load(rows)
+    with pytest.raises(ResultsError, match=r"mix train_split values \['all', 'train'\]"):
+        q.table()
+    apart = q.table(rows=("train_split",), columns=("task",))
+    assert apart.cell(("all",), ("a",)).mean == pytest.approx(75.0)
+    assert apart.cell(("train",), ("a",)).mean == pytest.approx(35.0)

@@ -146,3 +146,15 @@ eval:
     held = {t.id for t in graph.trains if t.config["train"].get("split") == "train"}
     sources = {(s.train_id in held, s.config.get("pair_source", "all")) for s in graph.evals}
     assert sources == {(True, "validation"), (True, "test"), (False, "all")}
+
+
+def test_the_paper_pusht_manifest_sizes_come_out_of_the_split():
+    from intact.data.manifest import split_episodes
+
+    parts = split_episodes(18_685, SPLIT_FRACTIONS, [0])
+    assert [len(parts[s]) for s in ("train", "val", "test")] == [14_948, 1_868, 1_869]
+    assert sorted(parts["train"] + parts["val"] + parts["test"]) == list(range(18_685))
+    assert [len(v) for v in split_episodes(24, SPLIT_FRACTIONS, [0]).values()] == [19, 2, 3]
+    for n in (10, 30, 100, 400, 1000):
+        sizes = [len(v) for v in split_episodes(n, SPLIT_FRACTIONS, [0]).values()]
+        assert sizes == [n - 2 * (n // 10), n // 10, n // 10], n

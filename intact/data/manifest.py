@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -121,16 +122,16 @@ def split_episodes(
 ) -> dict[str, list[int]]:
     """Episode-disjoint train/val/test split by a seeded permutation of episode ids.
 
-    val and test get round(fraction * E) episodes each, train the rest, so every episode is in
-    exactly one split. Ids are sorted inside each split."""
+    train and val get floor(fraction * E) episodes each, test the rest, so every episode is
+    in exactly one split (18,685 PushT episodes at 80/10/10 give the paper's 14,948 / 1,868
+    / 1,869). Ids are sorted inside each split."""
     if len(fractions) != len(SPLITS):
         raise ValueError(f"split_fractions needs {len(SPLITS)} values {SPLITS}, got {fractions}")
     if any(f < 0 for f in fractions) or not np.isclose(sum(fractions), 1.0):
         raise ValueError(f"split_fractions must be non-negative and sum to 1, got {fractions}")
     perm = np.random.default_rng(seed).permutation(num_episodes)
-    n_val = int(round(fractions[1] * num_episodes))
-    n_test = int(round(fractions[2] * num_episodes))
-    n_train = num_episodes - n_val - n_test
+    n_train = math.floor(fractions[0] * num_episodes + 1e-9)
+    n_val = math.floor(fractions[1] * num_episodes + 1e-9)
     parts = (perm[:n_train], perm[n_train : n_train + n_val], perm[n_train + n_val :])
     return {name: sorted(int(e) for e in part) for name, part in zip(SPLITS, parts, strict=True)}
 
