@@ -26,6 +26,7 @@ import torch
 from intact.evaluation import summarize
 from intact.jobs import evaluate_job, train_job
 from intact.models.world import ModelConfig
+from intact.objectives import Objective, resolve_objective
 from intact.presets import get_preset
 from intact.train import TrainConfig
 
@@ -58,6 +59,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--objective", default="goal_intact")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--model", nargs="*", default=[], help="ModelConfig KEY=VALUE")
+    ap.add_argument("--options", nargs="*", default=[], help="objective option KEY=VALUE")
     ap.add_argument("--train", nargs="*", default=[], help="TrainConfig KEY=VALUE")
     ap.add_argument("--from-epoch", type=int, default=1, help="first epoch to evaluate")
     ap.add_argument("--episodes", type=int, default=50)
@@ -96,7 +98,9 @@ def main(argv: list[str] | None = None) -> None:
         out_dir=args.out,
         dataset_dir=args.dataset,
         preset=preset,
-        objective=args.objective,
+        objective=resolve_objective(
+            args.objective, None, base.objective_defaults, _overrides(args.options, Objective)
+        ),
         seed=args.seed,
         threads=1,
     )

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 from dataclasses import replace
 from pathlib import Path
 
@@ -19,6 +18,7 @@ from intact.distributed import TaskRanks
 from intact.jobs import dataset_job, train_job
 from intact.objectives import compute_losses, get_objective, skip_draws
 from intact.presets import SMOKE, Preset
+from orchestrator.executors.train_group import free_port
 
 TASKS = ("pusht", "tworoom")
 
@@ -29,12 +29,6 @@ DROPOUT = replace(SMOKE, model=replace(SMOKE.model, pred_dropout=0.1))
 
 def _rows(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines()]
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _rank(rank: int, world: int, port: int, out: str, dirs: dict[str, str], preset: Preset) -> None:
@@ -107,7 +101,7 @@ def test_dropout_masks_follow_their_key_not_the_global_generator():
 @pytest.mark.parametrize("preset", [SMOKE, DROPOUT], ids=["no-dropout", "dropout-0.1"])
 def test_two_ranks_train_what_one_process_trains(dirs, tmp_path, preset):
     one = train_job(out_dir=tmp_path / "one", dataset_dirs=dirs, preset=preset, seed=0, threads=1)
-    args = (2, _free_port(), str(tmp_path / "two"), dirs, preset)
+    args = (2, free_port(), str(tmp_path / "two"), dirs, preset)
     mp.spawn(_rank, args=args, nprocs=2, join=True)
     rows = [
         [json.loads(line) for line in Path(tmp_path, d, "metrics.jsonl").read_text().splitlines()]
@@ -128,7 +122,7 @@ def test_two_ranks_train_what_one_process_trains(dirs, tmp_path, preset):
 
 
 def test_ranks_whose_shared_state_differs_fail_with_both_hashes(tmp_path):
-    mp.spawn(_drift, args=(2, _free_port(), str(tmp_path)), nprocs=2, join=True)
+    mp.spawn(_drift, args=(2, free_port(), str(tmp_path)), nprocs=2, join=True)
     msgs = {p.read_text() for p in tmp_path.glob("rank*.txt")}
     assert len(msgs) == 1
     (msg,) = msgs
