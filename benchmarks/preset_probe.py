@@ -62,6 +62,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--options", nargs="*", default=[], help="objective option KEY=VALUE")
     ap.add_argument("--train", nargs="*", default=[], help="TrainConfig KEY=VALUE")
     ap.add_argument("--from-epoch", type=int, default=1, help="first epoch to evaluate")
+    ap.add_argument(
+        "--epochs", default="", help="the epochs to evaluate, e.g. 6,9 (instead of --from-epoch)"
+    )
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument(
         "--pairs",
@@ -105,7 +108,9 @@ def main(argv: list[str] | None = None) -> None:
         threads=1,
     )
     print(f"train {time.perf_counter() - t0:.1f} s, {res.steps} steps", flush=True)
-    for ck in res.checkpoints[args.from_epoch - 1 :]:
+    wanted = {int(e) for e in args.epochs.split(",") if e}
+    chosen = [c for c in res.checkpoints if c.epoch in wanted or not wanted]
+    for ck in chosen if wanted else res.checkpoints[args.from_epoch - 1 :]:
         for name in args.planners:
             planner, params = PROBE_PLANNERS[name]
             t1 = time.perf_counter()

@@ -19,9 +19,11 @@ def test_the_probe_selects_on_validation_pairs_and_says_so(tmp_path, capsys):
     _, meta = load_checkpoint(tmp_path / "p" / "epoch_2.pt", "cpu")
     assert meta["train"]["split"] == "train"
     main(["--dataset", str(tmp_path / "data"), "--out", str(tmp_path / "q"), "--preset",
-          "smoke", "--episodes", "2", "--from-epoch", "2", "--pairs", "all",
+          "smoke", "--episodes", "2", "--epochs", "1,2", "--pairs", "all",
           "--options", "goal_weight=0.2"])  # fmt: skip
     out = capsys.readouterr().out
     assert "ALL pairs, the ones a matrix reports: not for a choice" in out
+    lines = [ln for ln in out.splitlines() if ln.startswith("epoch ")]
+    assert [ln.split(":")[0] for ln in lines] == ["epoch 1", "epoch 2"], out
     _, meta = load_checkpoint(tmp_path / "q" / "epoch_2.pt", "cpu")
     assert meta["train"]["split"] == "all" and meta["objective"]["goal_weight"] == 0.2
