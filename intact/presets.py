@@ -90,14 +90,14 @@ LAPTOP = Preset(
         log_every=20,
     ),
     data=DataConfig(episodes=1000, resolution=32),
-    # Sized so the four-task laptop matrix fits 90 minutes on 2 cores (Cube's MuJoCo frames
-    # cost ~36 ms a row, oracle step + render; Reacher's ~2 ms, TwoRoom's ~0.1 ms) and by
-    # Direct success at 2,700 capped steps (`benchmarks.preset_probe`, goal_intact, training
-    # seed 0, official, 3 x 30 episodes): PushT 200 / 400 / 1,200 episodes gave 6.7 / 12.2 /
-    # 2.2%; Cube 100 episodes (954 steps) 47.8% at epoch 8 against 36.7% with 200.
+    # Sizes: Cube's MuJoCo frames cost ~36 ms a row (oracle step + render), Reacher's ~2 ms,
+    # TwoRoom's ~0.1 ms. Cube's episode count is chosen on validation pairs
+    # (`benchmarks.preset_probe`, goal_intact, training seed 0, train split, 9 epochs, Direct
+    # on 3 x 30 validation pairs): 200 episodes 42.22% against 36.67% with 100 (README,
+    # "Choosing the laptop presets on validation pairs").
     task_data={
         "reacher": {"episodes": 1000, "max_steps": 100},
-        "cube": {"episodes": 100, "max_steps": 100, "source": {"style": "play"}},
+        "cube": {"episodes": 200, "max_steps": 100, "source": {"style": "play"}},
         "pusht": {"episodes": 400, "max_steps": 300},  # the expert needs ~125 rows a task
     },
 )
