@@ -137,10 +137,10 @@ def test_stored_frames_equal_rerendered_states(small: GeneratedDataset) -> None:
 def test_split_is_episode_disjoint_and_complete(small: GeneratedDataset) -> None:
     m = load_manifest(small.manifest_path)
     parts = [set(m.split[k]) for k in ("train", "val", "test")]
-    # NOTES' 90/10: train and the held-out test episodes; no validation split by default
+    # the paper's 80/10/10: train, validation and test episodes
     raw = json.loads(small.manifest_path.read_text())["split"]
-    assert raw["fractions"] == list(SPLIT_FRACTIONS) == [0.9, 0.0, 0.1]
-    assert parts[0] and parts[2] and not parts[1]
+    assert raw["fractions"] == list(SPLIT_FRACTIONS) == [0.8, 0.1, 0.1]
+    assert parts[0] and parts[1] and parts[2]
     assert not (parts[0] & parts[1] or parts[0] & parts[2] or parts[1] & parts[2])
     assert set().union(*parts) == set(range(SMALL["episodes"]))
     big = split_episodes(1000, (0.9, 0.05, 0.05), seed=[0, 1])

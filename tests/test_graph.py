@@ -83,8 +83,9 @@ def test_only_rules_and_epoch_lists(tmp_path):
 
 
 def test_training_cells_start_longest_first():
-    """The four-task laptop matrix: PushT's 5,400-step cells first, Cube's 954-step last,
-    each task's cells in the matrix's order (the sort is stable)."""
+    """The four-task laptop matrix: PushT's 3,600-step cells first, TwoRoom's 2,100-step
+    last (Cube's 200 episodes give ~2,660), each task's cells in the matrix's order (the sort
+    is stable)."""
     from pathlib import Path
 
     from orchestrator.matrix.graph import expand_matrix, longest_first
@@ -93,7 +94,7 @@ def test_training_cells_start_longest_first():
     loaded = load_matrix(Path(__file__).parent.parent / "matrices" / "laptop-4task.yaml")
     graph = expand_matrix(loaded, "c0")
     order = [t.axes["task"] for t in longest_first(graph, loaded.blocks)]
-    assert order[:4] == ["pusht"] * 4 and order[-4:] == ["cube"] * 4
+    assert order[:4] == ["pusht"] * 4 and order[-4:] == ["tworoom"] * 4
     assert sorted(order) == sorted(t.axes["task"] for t in graph.trains)
     pusht = [t for t in longest_first(graph, loaded.blocks) if t.axes["task"] == "pusht"]
     assert pusht == [t for t in graph.trains if t.axes["task"] == "pusht"]

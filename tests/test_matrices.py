@@ -15,6 +15,8 @@ MATRICES = Path(__file__).resolve().parent.parent / "matrices"
 EXPECTED = {
     "laptop": (1, 4, 18),
     "laptop-4task": (4, 16, 72),
+    # PushT, inverse and goal_intact x 3 seeds on the train split, Direct on test pairs x 3
+    "paper-episode-disjoint": (1, 6, 18),
     # laptop-4task included as it is, plus analyze on each cell's evaluated checkpoint
     "laptop-4task-analysis": (4, 16, 72),
     # 6 cells x 3 seeds, one shared-encoder cell each; official: (5 Direct + 6 CEM + 5
