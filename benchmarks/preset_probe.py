@@ -109,8 +109,10 @@ def main(argv: list[str] | None = None) -> None:
     )
     print(f"train {time.perf_counter() - t0:.1f} s, {res.steps} steps", flush=True)
     wanted = {int(e) for e in args.epochs.split(",") if e}
-    chosen = [c for c in res.checkpoints if c.epoch in wanted or not wanted]
-    for ck in chosen if wanted else res.checkpoints[args.from_epoch - 1 :]:
+    chosen = [
+        c for c in res.checkpoints if (c.epoch in wanted if wanted else c.epoch >= args.from_epoch)
+    ]
+    for ck in chosen:
         for name in args.planners:
             planner, params = PROBE_PLANNERS[name]
             t1 = time.perf_counter()

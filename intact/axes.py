@@ -120,6 +120,13 @@ COLUMNS: tuple[Column, ...] = (
     Column("eval_seed", "seed"),
 )
 
+# The episodes a cell trains on (a training block's `train.split`, the records'
+# `train_split`): every episode of its dataset (the paper's headline cells, "trained from
+# scratch on its complete dataset"), or the manifest's train split only (the episode-disjoint
+# audit and every search trial: validation and test episodes held out, action statistics
+# from the train split alone).
+TRAIN_SPLITS: tuple[str, ...] = ("all", "train")
+
 BY_NAME: dict[str, Axis] = {a.name: a for a in AXES}
 NAMES: tuple[str, ...] = tuple(a.name for a in AXES)
 

@@ -143,6 +143,9 @@ class Training:
 _POSITIVE_INT = ("epochs", "batch_size", "window_stride", "sigreg_projections", "log_every",
                  "diag_windows", "max_steps_per_epoch")  # fmt: skip
 _CHOICES = {"schedule": ("cosine", "constant"), "precision": ("fp32", "bf16")}
+# TrainConfig fields a training block sets by a key of its own, never by `train.overrides`
+# (nor by a search's `train.<override>` dimension)
+_OWN_KEYS = {"split": ("the training split is a key of its own", "train.split: all | train")}
 
 
 def check_train_overrides(overrides: dict[str, Any], fail: Fail) -> None:
@@ -153,8 +156,8 @@ def check_train_overrides(overrides: dict[str, Any], fail: Fail) -> None:
     for key, v in overrides.items():
         path = ("train", "overrides", key)
         kind = types.get(key)
-        if key == "split":
-            fail(path, "the training split is a key of its own", "train.split: all | train")
+        if key in _OWN_KEYS:
+            fail(path, *_OWN_KEYS[key])
             continue
         if kind is None:
             continue  # TrainConfig.from_dict names the allowed keys
@@ -261,7 +264,7 @@ class TrainKind:
         model: dict[str, Any] | None = None,
         split: str = "all",
     ) -> Training:
-        """`split`: the episodes the cells train on (`intact.train.TRAIN_SPLITS`), the
+        """`split`: the episodes the cells train on (`intact.axes.TRAIN_SPLITS`), the
         block's `train.split`."""
         from intact.train import TrainConfig
 
@@ -332,7 +335,7 @@ class TrainKind:
         """What `train.overrides` may set: the schedule's fields."""
         from intact.train import TrainConfig
 
-        return [f.name for f in fields(TrainConfig)]
+        return [f.name for f in fields(TrainConfig) if f.name not in _OWN_KEYS]
 
     def cells(self) -> list[str]:
         """The objective cells a variant may take as its base."""

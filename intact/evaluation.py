@@ -121,7 +121,7 @@ def evaluate(
     settings.check()
     ckpt_path, manifest_path = Path(checkpoint), Path(manifest)
     man = load_manifest(manifest_path)
-    pairs, budget = _pairs(settings, man, dataset, manifest_path)
+    pairs, budget = _pairs(settings, man, manifest_path)
     model, meta, hist = _load_model(ckpt_path, device, man.task, settings.history)
     split = train_split(meta)
     if settings.pair_source != "all" and split != "train":
@@ -205,7 +205,7 @@ def architecture(cfg: ModelConfig) -> str:
 
 
 def _pairs(
-    settings: EvalSettings, man: Manifest, dataset: str | Path, manifest_path: Path
+    settings: EvalSettings, man: Manifest, manifest_path: Path
 ) -> tuple[list[tuple[int, int]], int]:
     """The (start, goal) rows the job runs, in manifest order, and their step budget."""
     source = settings.pair_source

@@ -31,6 +31,7 @@ from typing import IO, Any, TypedDict, Unpack
 import numpy as np
 import torch
 
+from intact.axes import TRAIN_SPLITS
 from intact.configs import from_dict
 from intact.contract import DIAG_PREFIX, METRICS_FILE, SHA256_SUFFIX, checkpoint_name, state_name
 from intact.data.hdf5 import atomic_target
@@ -49,11 +50,6 @@ STATE_FORMAT = "intact-train-state/1"
 _STATE_NAME = re.compile(r"^epoch_(\d+)\.state\.pt$")
 
 MetricsCallback = Callable[[int, int, dict[str, float]], None]
-# The episodes a cell trains on: every episode of its dataset (the paper's headline cells,
-# "trained from scratch on its complete dataset"), or the manifest's train split only (the
-# episode-disjoint audit and every search trial: validation and test episodes held out,
-# action statistics from the train split alone).
-TRAIN_SPLITS: tuple[str, ...] = ("all", "train")
 
 
 @dataclass(frozen=True)

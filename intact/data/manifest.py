@@ -28,7 +28,6 @@ from intact.data.hdf5 import EpisodeDataset, atomic_target, canonical_names
 # 2: pairs per protocol and per source (all episodes / test episodes); 3: a validation split
 # and pairs drawn inside it
 MANIFEST_VERSION = 3
-PAIR_SOURCES: tuple[str, ...] = ("all", "validation", "test")
 PairFilter = Callable[[int, int], bool]
 
 

@@ -184,7 +184,7 @@ class TrainSpec(_Model):
     # the episodes every cell of the block trains on: all (the paper's headline cells) or
     # the manifest's train split (the episode-disjoint audit, search trials), so that
     # validation and test pairs lie in episodes the cells never saw
-    split: Literal["all", "train"] = "all"
+    split: Literal[axis_table.TRAIN_SPLITS] = "all"  # type: ignore[valid-type]
     overrides: dict[str, Scalar] = {}
     # architecture values over the preset's (`intact.builtin_kinds.MODEL_OVERRIDES`)
     model: dict[str, Scalar] = {}
