@@ -5,7 +5,19 @@ VENV := .venv
 BIN := $(VENV)/bin
 TORCH_CPU := torch==2.13.0
 
-.PHONY: venv demo test lint format bench clean
+# Every target's command line is run at its cheapest setting by tests/test_makefile.py; the
+# variables below are the knobs it turns (and a user may too: `make demo DEMO_CMD=plan`).
+ENV := MUJOCO_GL=egl RAY_USAGE_STATS_ENABLED=0 MLFLOW_DISABLE_TELEMETRY=true
+DEMO_CMD ?= run
+DEMO_MATRIX ?= matrices/laptop.yaml
+PYTEST_ARGS ?=
+# pytest-xdist: the tests on every core
+PYTEST_WORKERS ?= auto
+BENCH_PAIRS ?= 20
+BENCH_LATENCY_ARGS ?= --scaling
+DOCS_ARGS ?= --strict
+
+.PHONY: venv demo test lint format bench docs docs-serve clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -22,7 +34,7 @@ $(BIN)/.installed: $(BIN)/python pyproject.toml
 # The laptop matrix on a local Ray (127.0.0.1): data, four training cells, 30 evaluation
 # jobs, then the success table. A second `make demo` executes nothing and prints the same table.
 demo: venv
-	MUJOCO_GL=egl RAY_USAGE_STATS_ENABLED=0 MLFLOW_DISABLE_TELEMETRY=true $(BIN)/intact run matrices/laptop.yaml
+	$(ENV) $(BIN)/intact $(DEMO_CMD) $(DEMO_MATRIX)
 
 lint: venv
 	$(BIN)/ruff check .
@@ -33,12 +45,19 @@ format: venv
 	$(BIN)/ruff check --fix .
 
 test: lint
-	MUJOCO_GL=egl $(BIN)/python -m pytest -q
+	$(ENV) $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) $(PYTEST_ARGS)
 
 # The planner latencies (every planner, ratios to Direct) and the shape of the code.
 bench: venv
-	MUJOCO_GL=egl $(BIN)/python -m benchmarks.planner_latency --pairs 20 --scaling
-	MUJOCO_GL=egl $(BIN)/python -m benchmarks.code_shape
+	$(ENV) $(BIN)/python -m benchmarks.planner_latency --pairs $(BENCH_PAIRS) $(BENCH_LATENCY_ARGS)
+	$(ENV) $(BIN)/python -m benchmarks.code_shape
+
+# The documentation site (docs/, mkdocs.yml) into site/; `make docs-serve` on 127.0.0.1:8000.
+docs: venv
+	$(BIN)/mkdocs build $(DOCS_ARGS)
+
+docs-serve: venv
+	$(BIN)/mkdocs serve --dev-addr 127.0.0.1:8000
 
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .ruff_cache site

@@ -63,7 +63,8 @@ def settings(matrix: Path) -> dict[str, dict[str, Any]]:
 def build_checkpoint(work: Path, episodes: int, steps: int) -> tuple[Path, Path]:
     """A quickly trained laptop goal-INTACT TwoRoom checkpoint and its dataset, reused when
     `work` already holds them."""
-    from intact.jobs import MANIFEST_FILE, dataset_job, train_job
+    from intact.contract import MANIFEST_FILE
+    from intact.jobs import dataset_job, train_job
 
     data_dir, train_dir = work / "data", work / "train"
     if not (data_dir / MANIFEST_FILE).exists():
@@ -89,9 +90,9 @@ def pair_contexts(model: WorldModel, dataset_dir: Path, n: int) -> list[Planning
     """One batch-1 context per official evaluation-seed-0 pair: the start frame with up to
     `history - 1` earlier frames of its episode, one block apart, and the dataset's actions
     between them; the goal frame."""
+    from intact.contract import MANIFEST_FILE
     from intact.data.hdf5 import EpisodeDataset
     from intact.data.manifest import load_manifest
-    from intact.jobs import MANIFEST_FILE
 
     man = load_manifest(dataset_dir / MANIFEST_FILE)
     ds = EpisodeDataset(man.dataset_path)
@@ -245,7 +246,39 @@ def load() -> str:
     return f"load average {a:.2f} {b:.2f} {c:.2f} on {os.cpu_count()} CPUs"
 
 
+def _time_planners(args: argparse.Namespace, ckpt: Path | None, data_dir: Path | None) -> None:
+    if args.preset == "paper" or ckpt is None or data_dir is None:
+        torch.manual_seed(0)
+        model = WorldModel(get_preset("paper").model).eval()
+        contexts = random_contexts(model, args.paper_repeats)
+        planners = {
+            "direct": make_planner("direct"),
+            "pure_cem_k300_i30": make_planner("pure_cem"),
+        }
+        # a solve of CEM 300x30 takes minutes here: warm up with one iteration of it
+        solve_ms(planners["direct"], contexts[0])
+        solve_ms(make_planner("pure_cem", iterations=1), contexts[0])
+        rows = side_by_side(planners, contexts, warm_up=False)
+        print_table(rows, "CPU, paper preset, random weights, random latents (full history)")
+    else:
+        from intact.train import load_checkpoint
+
+        model, meta = load_checkpoint(ckpt)
+        contexts = pair_contexts(model, data_dir, args.pairs)
+        planners = {n: make_planner(n, **e) for n, e in settings(args.matrix).items()}
+        rows = side_by_side(planners, contexts)
+        label = (
+            f"CPU, {meta.get('preset', '?')} preset, {meta['objective']['name']}, "
+            f"{len(contexts)} official pairs of {data_dir}"
+        )
+        print_table(rows, label)
+        if args.scaling:
+            scaling(model, contexts, args.scaling_repeats)
+
+
 def main() -> None:
+    """Builds (trains) the laptop checkpoint when none is given, then times every planner
+    under inference mode, as an evaluation plans."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", choices=("laptop", "paper"), default="laptop")
     ap.add_argument("--checkpoint", type=Path, default=None)
@@ -265,43 +298,18 @@ def main() -> None:
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, batch 1 per solve")
     print(f"before: {load()}")
     t0 = time.perf_counter()
-    if args.preset == "paper":
-        torch.manual_seed(0)
-        model = WorldModel(get_preset("paper").model).eval()
-        contexts = random_contexts(model, args.paper_repeats)
-        planners = {
-            "direct": make_planner("direct"),
-            "pure_cem_k300_i30": make_planner("pure_cem"),
-        }
-        # a solve of CEM 300x30 takes minutes here: warm up with one iteration of it
-        solve_ms(planners["direct"], contexts[0])
-        solve_ms(make_planner("pure_cem", iterations=1), contexts[0])
-        rows = side_by_side(planners, contexts, warm_up=False)
-        print_table(rows, "CPU, paper preset, random weights, random latents (full history)")
-    else:
-        from intact.train import load_checkpoint
-
+    ckpt = data_dir = None
+    if args.preset == "laptop":
         if args.checkpoint is None:
             ckpt, data_dir = build_checkpoint(args.work_dir, args.build_episodes, args.build_steps)
         elif args.dataset_dir is None:
             raise SystemExit("--checkpoint needs --dataset-dir (its start/goal pairs)")
         else:
             ckpt, data_dir = args.checkpoint, args.dataset_dir
-        with torch.inference_mode():
-            model, meta = load_checkpoint(ckpt)
-            contexts = pair_contexts(model, data_dir, args.pairs)
-        planners = {n: make_planner(n, **e) for n, e in settings(args.matrix).items()}
-        rows = side_by_side(planners, contexts)
-        label = (
-            f"CPU, {meta.get('preset', '?')} preset, {meta['objective']['name']}, "
-            f"{len(contexts)} official pairs of {data_dir}"
-        )
-        print_table(rows, label)
-        if args.scaling:
-            scaling(model, contexts, args.scaling_repeats)
+    with torch.inference_mode():
+        _time_planners(args, ckpt, data_dir)
     print(f"\nafter: {load()}; {time.perf_counter() - t0:.0f} s in all")
 
 
 if __name__ == "__main__":
-    with torch.inference_mode():
-        main()
+    main()

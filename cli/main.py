@@ -10,14 +10,19 @@ the one error path; it holds no logic of its own.
 
 Every user error (a bad option, a malformed matrix, unreadable records) reaches `RootGroup`
 as an exception and leaves as lines on stderr with exit code 2; a bug still shows its
-traceback."""
+traceback.
+
+Start-up is kept short (`intact --help` answers at once): the command modules import
+pydantic, Arrow, DuckDB, torch, Ray, MLflow and Optuna inside the commands that need them,
+and `tests/test_cli.py` holds that budget. `NO_COLOR` (set and not empty) turns off every
+colour and style of the console and of the help."""
 
 from __future__ import annotations
 
 import os
 import sys
 from collections.abc import Sequence
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 # The portable kernels (intact.numerics), set before anything can import torch: every job
 # this process or its local Ray workers run computes the same bytes on AVX2 and AVX-512.
@@ -31,13 +36,41 @@ from rich.console import Console  # noqa: E402
 from intact import commands as science  # noqa: E402
 from orchestrator import commands as matrices  # noqa: E402
 from orchestrator import store_commands, submit  # noqa: E402
-from orchestrator.matrix.spec import MatrixError  # noqa: E402
-from orchestrator.store import StoreError  # noqa: E402
-from results import ResultsError  # noqa: E402
 from results import commands as analysis  # noqa: E402
 
-# The errors a user can fix: each carries a message naming the file, line, key or option.
-USER_ERRORS: tuple[type[Exception], ...] = (MatrixError, ResultsError, StoreError)
+# The errors a user can fix, as (module, class): each carries a message naming the file,
+# line, key or option. Their modules load pydantic, Arrow and DuckDB, so they are looked up
+# when an error is met (`user_errors`), not imported at start-up.
+USER_ERRORS: tuple[tuple[str, str], ...] = (
+    ("orchestrator.matrix.spec", "MatrixError"),
+    ("results.errors", "ResultsError"),
+    ("orchestrator.store.layout", "StoreError"),
+)
+
+
+def user_errors() -> tuple[type[Exception], ...]:
+    """The user-error classes whose modules are imported: one that is not cannot have been
+    raised, and looking it up must not import it (a malformed matrix would then wait for
+    DuckDB)."""
+    found: list[type[Exception]] = [typer.TyperException]
+    for module, name in USER_ERRORS:
+        if module in sys.modules:
+            found.append(getattr(sys.modules[module], name))
+    return tuple(found)
+
+
+def no_color() -> bool:
+    """Whether the environment asks for no colour: `NO_COLOR` set and not empty
+    (https://no-color.org)."""
+    return os.environ.get("NO_COLOR", "") != ""
+
+
+def _plain_help() -> None:
+    """Typer's help without colour or style. Rich alone keeps bold and dim under
+    `NO_COLOR`; no colour system writes no escape code at all."""
+    from typer import rich_utils
+
+    rich_utils.COLOR_SYSTEM = None
 
 
 def _user_error(exc: Exception) -> str:
@@ -64,16 +97,21 @@ class RootGroup(typer.core.TyperGroup):
         standalone_mode: bool = True,
         **extra: Any,
     ) -> Any:
+        if no_color():
+            _plain_help()
+            extra.setdefault("color", False)  # click's echo strips its ANSI codes too
         try:
             rv = super().main(args, "intact", complete_var, standalone_mode=False, **extra)
             code = rv if isinstance(rv, int) else 0
-        except (typer.TyperException, *USER_ERRORS) as exc:
+        except typer.Abort:
+            code = 1
+        except Exception as exc:
+            if not isinstance(exc, user_errors()):
+                raise
             text = _user_error(exc)
             if text:
                 typer.echo(text, err=True)
             code = 2
-        except typer.Abort:
-            code = 1
         if standalone_mode:
             sys.exit(code)
         return code
@@ -86,28 +124,42 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
     help="INTACT world-model experiments, reproducibly, from a laptop to a cluster.",
+    epilog="Shell completion: `intact --install-completion bash` (then open a new shell), or "
+    "`intact --show-completion bash` for the script itself. NO_COLOR=1: no colours.",
 )
 
 
 def _console() -> Console:
     """A terminal gets rich output at its width; a pipe or a log gets long lines unwrapped
-    (rich would hard-wrap them at 80 columns)."""
+    (rich would hard-wrap them at 80 columns). `NO_COLOR` leaves out every style (rich alone
+    would keep bold)."""
+    color: Literal["auto"] | None = None if no_color() else "auto"
     if sys.stdout.isatty():
-        return Console(soft_wrap=True)
-    return Console(width=int(os.environ.get("COLUMNS") or 160), soft_wrap=True)
+        return Console(soft_wrap=True, color_system=color)
+    width = int(os.environ.get("COLUMNS") or 160)
+    return Console(width=width, soft_wrap=True, color_system=color)
+
+
+def science_identity() -> str:
+    """What `intact.provenance.code_identity()` is as a string, the hash of every science
+    file, without the per-kind import closures it also walks (most of a second), which
+    `--version` does not print."""
+    from intact.provenance import _hash_files, science_files
+
+    return _hash_files(science_files())
 
 
 def _version(value: bool) -> None:
     if value:
         from importlib import metadata
 
-        from intact.provenance import code_identity, code_version
+        from intact.provenance import code_version
 
         try:
             pkg = metadata.version("intact-matrix")
         except metadata.PackageNotFoundError:
             pkg = "unknown"
-        typer.echo(f"intact-matrix {pkg} (code {code_version()}, science {code_identity()})")
+        typer.echo(f"intact-matrix {pkg} (code {code_version()}, science {science_identity()})")
         raise typer.Exit()
 
 

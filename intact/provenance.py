@@ -85,11 +85,24 @@ class CodeIdentity(str):
         return obj
 
 
+def _stamp(path: Path) -> tuple[int, int]:
+    """A file's (mtime_ns, size): the cache key that lets an edited file be read again."""
+    st = path.stat()
+    return st.st_mtime_ns, st.st_size
+
+
+@functools.cache
+def _file_digest(path: Path, stamp: tuple[int, int]) -> bytes:
+    return hashlib.sha256(path.read_bytes()).digest()
+
+
 def _hash_files(paths: list[Path]) -> str:
+    # one identity per job kind and task walks the same files again and again: each file is
+    # read and hashed once per process (per version of it)
     h = hashlib.sha256()
     for path in paths:
         h.update(path.relative_to(_ROOT).as_posix().encode() + b"\0")
-        h.update(hashlib.sha256(path.read_bytes()).digest())
+        h.update(_file_digest(path, _stamp(path)))
     return "src-" + h.hexdigest()[:16]
 
 
@@ -115,6 +128,12 @@ def _is_type_checking(test: ast.expr) -> bool:
 
 def imported_modules(path: Path, module: str) -> set[str]:
     """Every module name `path` (the module `module`) may import at run time."""
+    return set(_imported_modules(path, module, _stamp(path)))
+
+
+@functools.cache
+def _imported_modules(path: Path, module: str, stamp: tuple[int, int]) -> frozenset[str]:
+    # parsed once per process (per version of the file): the kinds' closures share most files
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     found: set[str] = set()
 
@@ -137,7 +156,7 @@ def imported_modules(path: Path, module: str) -> set[str]:
             visit(child)
 
     visit(ast.parse(path.read_text(encoding="utf-8"), str(path)))
-    return found
+    return frozenset(found)
 
 
 def import_closure(entries: tuple[str, ...] | list[str]) -> list[Path]:

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # The mechanism analyses (issue 18) of the four-task laptop checkpoints: the cells and
 # evaluations of laptop-4task.yaml, included as they are (the same store and the same job
 # ids, so nothing trains or evaluates again once that matrix has run), plus the `analyze`

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # laptop-4task.yaml with a decide: block (issue 29): its evaluation seeds as three rungs, and
 # goal-INTACT Direct tested against LeWM pure CEM and against the random floor on each task
 # after every rung, at a family-wise alpha of 0.05 (O'Brien-Fleming-type spending over the

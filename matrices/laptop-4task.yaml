@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # The laptop preset on all four tasks: single-task cells, LeWM and goal-INTACT x two training
 # seeds; goal-INTACT evaluated with Direct, LeWM with pure CEM 300x30, and the random floor
 # (on the goal-INTACT checkpoints; the random planner ignores the model), official protocol.

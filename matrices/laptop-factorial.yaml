@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # The multitask factorial at laptop scale: one encoder shared by the four tasks
 # (laptop-multitask preset: 3 epochs x 300 steps of 32 windows per task), the six objective
 # cells x training seed 0; Direct where an actor exists and pure CEM 300x30 for every cell,

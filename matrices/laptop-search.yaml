@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # Search, then confirm, at laptop scale on TwoRoom (issue 19): goal-INTACT's two NLL weights
 # (goal and local) and plan-CEM's radius sigma0 by TPE, 12 trials two at a time on the two
 # cores. A trial trains one cell (training seed 0, 2 epochs) and is scored by plan-CEM

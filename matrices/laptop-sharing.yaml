@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # The actor-sharing study at laptop scale on TwoRoom (where the laptop preset learns; the
 # paper's study is PushT, matrices/paper-sharing.yaml): waypoint training with the two calls
 # in one network, a condition token, two heads on a shared trunk, two parameter-matched or

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # TwoRoom on a 2-core laptop: LeWM and goal-INTACT x two training seeds; goal-INTACT
 # evaluated with Direct and the random floor (on its checkpoints; the random planner ignores
 # the model), LeWM with pure CEM 300x30, on three evaluation seeds x 50 episodes.

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # Single-task controls of appendix `design_selection`, PushT, three training seeds, official
 # Direct: the goal branch (joint goal-intent gradients; the whole branch detached, a
 # negative control), Bernoulli endpoints (one endpoint per transition, p = 1/3 =

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # The paper's episode-disjoint anti-retrieval audit (appendix "Episode-Disjoint Anti-Retrieval
 # Audit", tables `episode_disjoint` and `episode_disjoint_cells`): PushT cells trained on the
 # manifest's train split only (80/10/10, as the paper's fixed 14,948 / 1,868 / 1,869

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # The paper's controlled multitask factorial (section "Multi-Task Protocol", table
 # `multitask_e5`): one shared ViT-Tiny/14 encoder over the four tasks, six objective cells x
 # training seeds 0, 42, 3072, evaluated at every epoch E1-E5 with Direct where an actor

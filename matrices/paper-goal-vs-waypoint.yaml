@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # The single-task study of the intent coordinate: waypoint INTACT against goal-displacement
 # INTACT, one task-specific model per task (paper preset: one epoch, batch 256) x training
 # seeds 0, 42, 3072, on evaluation seeds 0, 1, 42: the landscape's four inference rows for

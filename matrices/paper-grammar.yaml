@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # The intent-coordinate grammar (appendix table `intent_grammar`), PushT, three seeds,
 # official Direct. The waypoint cells default to the paper's endpoint grammar A, so A-D and G
 # spell out their main condition; E and F are goal INTACT (displacement main condition).

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # The latent-linearity stress test (appendix `linearity_control`, table
 # `linearity_control`): a separate four-frame PushT isolation with lr 1e-4, batch 256,
 # inverse weight 0.1 and SIGReg 0.09, seeds 3072-3074; only the linearity term changes.

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # The actor-sharing study (appendix tables `actor_sharing` and
 # `actor_sharing_diagnostics`): matched PushT waypoint training with the two calls served by
 # one network (the default), a condition-token network, a shared trunk with two heads, two

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # The planner matrix at laptop scale: the same 16 planner settings as planner-matrix.yaml on
 # TwoRoom, two goal-INTACT laptop checkpoints (training seeds 0, 42; 3 of the preset's 8
 # epochs, as in laptop.yaml) x 3 evaluation seeds x 30 episodes = 96 evaluation jobs.

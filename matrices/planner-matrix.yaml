@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=../orchestrator/matrix/matrix.schema.json
 # The paper's complete planner matrix (appendix table `planner_matrix_full`): 16 planner
 # settings x 4 tasks x 3 goal-INTACT checkpoints (training seeds 0, 42, 3072, paper preset)
 # x 3 evaluation seeds x 100 episodes, official protocol = 576 evaluation jobs.

@@ -5,32 +5,38 @@ test can import and invoke one alone; the executor a run uses is chosen in one p
 `choose_executor`, through the executors' registry.
 
 Bad input raises `MatrixError` or `typer.BadParameter`; the console script turns either into
-lines on stderr and exit code 2, so no command here prints an error of its own."""
+lines on stderr and exit code 2, so no command here prints an error of its own.
+
+The matrix language, the store and the executors (pydantic, Arrow, DuckDB) are imported
+inside the commands, so `intact --help` builds this module's commands without them.
+`run` and `search` take `-q` (errors and the final table only) and `-v` (a line per stage
+and finished job, on a terminal too, and the debug log of intact's own modules)."""
 
 from __future__ import annotations
 
+import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
 from rich.table import Table
 
 from intact.contract import REPORT_DIR
-from orchestrator.executors import matrix_executor, matrix_options
-from orchestrator.executors.base import Executor, NodeLost, RunOptions, matrix_eval_ids
-from orchestrator.matrix.graph import JobGraph, expand_matrix, steps_per_epoch
-from orchestrator.matrix.load import load_matrix
-from orchestrator.matrix.resolve import ResolvedMatrix
-from orchestrator.matrix.spec import LoadedMatrix, MatrixError
-from orchestrator.monitor import RunProgress
-from orchestrator.status import MatrixState, matrix_state
-from orchestrator.store import Store
-from orchestrator.store.lookup import CheckpointLookup
-from orchestrator.tracking import Tracker
+
+if TYPE_CHECKING:
+    from orchestrator.executors.base import Executor, RunOptions
+    from orchestrator.matrix.graph import JobGraph
+    from orchestrator.matrix.resolve import ResolvedMatrix
+    from orchestrator.matrix.spec import LoadedMatrix
+    from orchestrator.monitor import RunProgress
+    from orchestrator.status import MatrixState
+    from orchestrator.store import Store
+    from orchestrator.tracking import Tracker
 
 MatrixArg = Annotated[Path, typer.Argument(help="The matrix YAML file.")]
 # Text, not a Path: a store may be a URI (`s3://bucket/prefix`), which a Path would mangle.
@@ -54,6 +60,21 @@ AfterConfirm = Callable[[Path, str | None, list[str], str], None]
 PowerHook = Callable[[Path, str | None, Any], None]
 # `decide:` matrices: the results room tests the looks so far (`results.sequential`)
 DecideHook = Callable[[Path, str | None, dict[str, Any]], list[dict[str, Any]]]
+QuietOpt = Annotated[
+    bool, typer.Option("--quiet", "-q", help="Print only errors and the final table.")
+]
+VerboseOpt = Annotated[
+    bool,
+    typer.Option(
+        "--verbose",
+        "-v",
+        help="Also a line per stage and finished job (on a terminal too) and the debug log "
+        "of intact's own modules.",
+    ),
+]
+# The loggers `-q` and `-v` set: intact's own modules (a library's are left as they are).
+OWN_LOGGERS: tuple[str, ...] = ("intact", "orchestrator", "results")
+logger = logging.getLogger(__name__)
 
 
 def _code() -> str:
@@ -86,12 +107,18 @@ class Opened:
     graph: JobGraph = field(init=False)
 
     def __post_init__(self) -> None:
+        from orchestrator.matrix.graph import expand_matrix
+
         self.graph = expand_matrix(self.loaded, self.code)
 
 
 def open_matrix(matrix: Path, store: str | Path | None) -> Opened:
     """A matrix with its store opened for reading: nothing is written. Its `executor:`
     block is checked too (a matrix is valid or not as written)."""
+    from orchestrator.executors import matrix_options
+    from orchestrator.matrix.load import load_matrix
+    from orchestrator.store import Store
+
     loaded = load_matrix(matrix)
     matrix_options(loaded)
     return Opened(loaded, Store(store or loaded.spec.store_path, create=False), _code())
@@ -106,6 +133,7 @@ class StoreMatrices:
 
     def decide_ask(self, matrix: Path) -> dict[str, Any] | None:
         from orchestrator import decide
+        from orchestrator.matrix.load import load_matrix
 
         loaded = load_matrix(matrix)
         if loaded.spec.decide is None:
@@ -123,6 +151,7 @@ class StoreMatrices:
 
     def rows(self, matrix: Path, store: str | None, kind: str) -> Any:
         from intact.kinds import CHECKPOINT_KINDS
+        from orchestrator.store.lookup import CheckpointLookup
 
         if kind not in CHECKPOINT_KINDS:
             raise typer.BadParameter(
@@ -139,6 +168,7 @@ class StoreMatrices:
         return o.store.read_rows(kind, ids & o.store.done_rows(kind))
 
     def store_records(self, uri: str) -> MatrixRecords:
+        from orchestrator.store import Store
         from orchestrator.store.objstore import display
 
         st = Store(uri, create=False)
@@ -157,6 +187,7 @@ def matrix_records(o: Opened) -> MatrixRecords:
     import pyarrow.fs as pafs
 
     from orchestrator.audit import audit_dir, latest_audit
+    from orchestrator.executors.base import matrix_eval_ids
 
     st = o.store
     about = [f"matrix `{o.loaded.spec.name}` ({o.loaded.path})", f"store `{st.root}`"]
@@ -189,6 +220,8 @@ def matrix_records(o: Opened) -> MatrixRecords:
 
 
 def _state(o: Opened) -> MatrixState:
+    from orchestrator.status import matrix_state
+
     epochs = {t.id: o.loaded.blocks[t.block].train.epochs for t in o.graph.trains}
     return matrix_state(o.graph, o.store, o.code, epochs)
 
@@ -215,6 +248,7 @@ def estimates(o: Opened, state: MatrixState) -> dict[str, float | None]:
     None where a job's kind has no measured cost."""
     from intact.builtin_kinds import DATASET, EVALUATE, TRAIN
     from intact.kinds import CHECKPOINT_KINDS
+    from orchestrator.matrix.graph import steps_per_epoch
 
     hours: dict[str, float | None] = {"dataset": 0.0, "train": 0.0, "evaluate": 0.0}
 
@@ -281,7 +315,7 @@ class Hooks:
 
 def _run_decided(
     hooks: Hooks, matrix: Path, store: str | None, loaded: LoadedMatrix, chosen: Executor,
-    st: Store, options: RunOptions,
+    st: Store, options: RunOptions, level: int,
 ) -> Any:  # fmt: skip
     """A `decide:` matrix rung by rung (`orchestrator.decide`): after each, the looks so far
     are tested and the next rung runs only what an open comparison needs."""
@@ -308,7 +342,8 @@ def _run_decided(
         found = hooks.decide(matrix, store, decide.ask(loaded, k))
         decide.write_log(st, loaded.spec.name, k, found)
         decided_at = {d["name"]: d["look"] for d in found if d["decided"]}
-        hooks.console.print(decide.look_text(k, rungs, kept, found), highlight=False)
+        if level >= 0:
+            hooks.console.print(decide.look_text(k, rungs, kept, found), highlight=False)
         if len(decided_at) == len(found):
             break
     # what the last rung found done covers the rungs before it
@@ -362,6 +397,9 @@ def choose_executor(
     """The executor a run uses: the matrix's `executor:` block (checked against the
     executors' registry, a `MatrixError` at its line), or the one a command line names
     (`--executor NAME`, `--local` for `serial`), with `--address` over its address."""
+    from orchestrator.executors import matrix_executor
+    from orchestrator.matrix.spec import MatrixError
+
     if local and executor not in (None, "serial"):
         raise typer.BadParameter(f"--local runs the serial executor, not --executor {executor}")
     try:
@@ -375,8 +413,54 @@ def choose_executor(
 
 def _tracker(loaded: LoadedMatrix, store: Store, log: Any) -> Tracker:
     """The MLflow tracker of a run, as the matrix's `tracking:` block sets it."""
+    from orchestrator.tracking import Tracker
+
     t = loaded.spec.tracking
     return Tracker(store.root, loaded.spec.name, uri=t.uri, log=log, enabled=t.enabled)
+
+
+def verbosity(quiet: bool, verbose: bool) -> int:
+    """-1 for `-q`, 1 for `-v`, 0 for neither; both at once is a usage error."""
+    if quiet and verbose:
+        raise typer.BadParameter("--quiet and --verbose: one or the other")
+    return -1 if quiet else 1 if verbose else 0
+
+
+@contextmanager
+def own_logging(level: int) -> Iterator[None]:
+    """intact's own loggers at ERROR (`-q`) or DEBUG to stderr (`-v`) while a command runs,
+    and back as they were after it (a test's next command starts from the same state)."""
+    if level == 0:
+        yield
+        return
+    loggers = [logging.getLogger(name) for name in OWN_LOGGERS]
+    before = [lg.level for lg in loggers]
+    if level > 0:
+        logging.basicConfig(format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    for lg in loggers:
+        lg.setLevel(logging.DEBUG if level > 0 else logging.ERROR)
+    try:
+        yield
+    finally:
+        for lg, was in zip(loggers, before, strict=True):
+            lg.setLevel(was)
+
+
+def progress_for(console: Console, level: int, bars: bool) -> RunProgress:
+    """A run's progress at a verbosity: nothing when quiet; with `-v` the line per stage,
+    finished job and finished cell that a pipe or a log gets (`RunProgress` prints lines
+    where its console is not a terminal), in place of the bars; else bars when `bars`."""
+    from orchestrator.monitor import RunProgress
+
+    if level > 0:
+        lines = Console(file=console.file, width=console.width, soft_wrap=True,
+                        force_terminal=False)  # fmt: skip
+        return RunProgress(lines, enabled=True)
+    return RunProgress(console, enabled=bars and level == 0)
+
+
+def _silent(_: str) -> None:
+    """A log that keeps its messages to itself (`-q`)."""
 
 
 def search(
@@ -390,15 +474,21 @@ def search(
     confirm: Annotated[
         bool, typer.Option(help="Run the confirmation matrix the search writes.")
     ] = True,
+    quiet: QuietOpt = False,
+    verbose: VerboseOpt = False,
 ) -> None:
     """Search the matrix's `search:` space with Optuna (the study in the store's
     search/ folder; a re-run resumes it), write the best configurations and the default
     as a confirmation matrix on the test pairs under fresh training seeds, run it and
     print the paired tests, Holm-adjusted across the candidates."""
+    from orchestrator.matrix.load import load_matrix
+    from orchestrator.matrix.spec import MatrixError
     from orchestrator.search import journal_path, open_study, run_search
+    from orchestrator.store import Store
     from orchestrator.store.objstore import is_local
 
     hooks = Hooks.of(ctx)
+    level = verbosity(quiet, verbose)
     loaded = load_matrix(matrix)
     spec = loaded.spec
     if spec.search is None:
@@ -414,24 +504,30 @@ def search(
         _search_status(hooks.console, open_study(loaded, st, create=False), spec.search.trials,
                        journal)  # fmt: skip
         return
-    prog = RunProgress(hooks.console, enabled=False)
+    prog = progress_for(hooks.console, level, bars=False)
     t0 = time.perf_counter()
-    rep = run_search(loaded, st, _code(), chosen, log=hooks.console.print, progress=prog,
-                     tracker=lambda ld: _tracker(ld, st, hooks.console.print))  # fmt: skip
-    hooks.console.print(
-        f"search: {rep.trials} trials scored, {rep.pruned} pruned, {rep.failed} failed this "
-        f"call; jobs run {dict(rep.ran)} in {time.perf_counter() - t0:.1f} s"
-    )
+    with own_logging(level):
+        rep = run_search(loaded, st, _code(), chosen, progress=prog,
+                         log=hooks.console.print if level >= 0 else _silent,
+                         tracker=lambda ld: _tracker(ld, st, hooks.console.print))  # fmt: skip
+    if level >= 0:
+        hooks.console.print(
+            f"search: {rep.trials} trials scored, {rep.pruned} pruned, {rep.failed} failed "
+            f"this call; jobs run {dict(rep.ran)} in {time.perf_counter() - t0:.1f} s"
+        )
     _search_status(hooks.console, open_study(loaded, st), spec.search.trials, journal)
     if confirm:
-        _confirm(hooks, loaded, st, chosen, prog, rep.confirm)
+        with own_logging(level):
+            _confirm(hooks, loaded, st, chosen, prog, rep.confirm, level)
 
 
 def _confirm(
     hooks: Hooks, loaded: LoadedMatrix, st: Store, chosen: Executor, prog: RunProgress,
-    written: Path | None,
+    written: Path | None, level: int,
 ) -> None:  # fmt: skip
     """Runs a search's confirmation matrix and prints its paired tests."""
+    from orchestrator.executors.base import RunOptions
+    from orchestrator.matrix.load import load_matrix
     from orchestrator.search import candidates, confirmation_path
 
     search = loaded.spec.search
@@ -440,15 +536,17 @@ def _confirm(
     if not path.exists():
         hooks.console.print("no trial finished: nothing to confirm")
         raise typer.Exit(1)
-    hooks.console.print(f"confirmation matrix: {path}")
+    if level >= 0:
+        hooks.console.print(f"confirmation matrix: {path}")
     t1 = time.perf_counter()
     conf = load_matrix(path)
     tracker = _tracker(conf, st, hooks.console.print)
     report = chosen.run(conf, st, _code(), RunOptions(progress=prog, tracker=tracker))
-    hooks.console.print(
-        f"confirmation: ran {dict(report.ran)}, already done {dict(report.skipped)}, "
-        f"failed {len(report.failed)} in {time.perf_counter() - t1:.1f} s"
-    )
+    if level >= 0:
+        hooks.console.print(
+            f"confirmation: ran {dict(report.ran)}, already done {dict(report.skipped)}, "
+            f"failed {len(report.failed)} in {time.perf_counter() - t1:.1f} s"
+        )
     if hooks.after_confirm is not None:
         hooks.after_confirm(path, None, candidates(path), search.objective.planner)
     if report.failed:
@@ -467,25 +565,38 @@ def run(
         float,
         typer.Option(help="Seconds to wait for another run to release the store."),
     ] = 0.0,
+    quiet: QuietOpt = False,
+    verbose: VerboseOpt = False,
 ) -> None:
     """Run what the store does not hold yet: on the matrix's executor (Ray, a local one on
     127.0.0.1 unless an address is given), or serially in-process with --local. Interrupt
     at any time: what finished is kept and a re-run resumes."""
+    from orchestrator.executors.base import NodeLost, RunOptions
+    from orchestrator.matrix.load import load_matrix
+    from orchestrator.store import Store
+
     hooks = Hooks.of(ctx)
     console = hooks.console
+    level = verbosity(quiet, verbose)
     loaded = load_matrix(matrix)
     chosen = choose_executor(loaded, executor, local, address)
     st = Store(store or loaded.spec.store_path)
-    prog = RunProgress(console, enabled=progress)
+    prog = progress_for(console, level, bars=progress)
     tracker = _tracker(loaded, st, prog.log)
+    if level > 0:
+        console.print(
+            f"matrix {loaded.spec.name!r} ({matrix}), store {st.root}, executor {chosen.name}",
+            highlight=False,
+        )
     t0 = time.perf_counter()
     st.clean_temporaries()
     st.clean_folded()  # what a compaction stopped before its deletions left
     try:
-        with prog.running():
+        with own_logging(level), prog.running():
+            logger.debug("code identity per job kind: %s", getattr(_code(), "kinds", {}))
             options = RunOptions(progress=prog, tracker=tracker, lock_wait_s=wait_for_store)
             if loaded.spec.decide is not None:
-                rep = _run_decided(hooks, matrix, store, loaded, chosen, st, options)
+                rep = _run_decided(hooks, matrix, store, loaded, chosen, st, options, level)
             else:
                 rep = chosen.run(loaded, st, _code(), options)
     except KeyboardInterrupt:
@@ -497,11 +608,12 @@ def run(
     except NodeLost as exc:  # the executor gave up on its nodes
         console.print(f"[red]stopped[/]: {exc}", highlight=False)
         raise typer.Exit(1) from None
-    console.print(
-        f"ran {dict(rep.ran)}, already done {dict(rep.skipped)}, failed {len(rep.failed)}"
-        f"{f', blocked {rep.blocked}' if rep.blocked else ''} "
-        f"in {time.perf_counter() - t0:.1f} s"
-    )
+    if level >= 0:
+        console.print(
+            f"ran {dict(rep.ran)}, already done {dict(rep.skipped)}, failed {len(rep.failed)}"
+            f"{f', blocked {rep.blocked}' if rep.blocked else ''} "
+            f"in {time.perf_counter() - t0:.1f} s"
+        )
     if hooks.after_run is not None:
         hooks.after_run(matrix, store)
     if rep.failed:
@@ -725,11 +837,20 @@ def _audit_tables(console: Console, report: Any) -> None:
         console.print(f"compared, a difference noted but not counted: {env}", highlight=False)
 
 
+def schema() -> None:
+    """Print the matrix file's JSON Schema (for editors' YAML language server)."""
+    import json
+
+    from orchestrator.matrix.schema import matrix_json_schema
+
+    typer.echo(json.dumps(matrix_json_schema(), indent=2, sort_keys=True) + "\n", nl=False)
+
+
 def register(app: typer.Typer, hooks: Hooks) -> None:
-    """Adds run, plan, status, search and audit to `app`, each given `hooks` as its
+    """Adds run, plan, status, search, audit and schema to `app`, each given `hooks` as its
     `ctx.obj`."""
     settings = {"obj": hooks}
-    for command in (search, run, plan, status, audit):
+    for command in (search, run, plan, status, audit, schema):
         app.command(command.__name__, context_settings=settings)(command)
 
 

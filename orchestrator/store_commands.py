@@ -3,20 +3,22 @@
 
 Bad input (a matrix that does not load, matrices on different stores, a path that is not a
 store, a store in use by a run) raises `MatrixError` or `StoreError`: the console script
-prints it on stderr and exits 2, having removed nothing."""
+prints it on stderr and exits 2, having removed nothing. The store's modules (Arrow, DuckDB)
+are imported by the commands, not with this module (`intact --help` builds it)."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
 
 from intact.contract import RECORDS_DIR
-from orchestrator.store import Store, StoreError
-from orchestrator.store.compact import Collected, Referenced, collect, compact
-from orchestrator.store.objstore import display, local_path
+
+if TYPE_CHECKING:
+    from orchestrator.store import Store
+    from orchestrator.store.compact import Collected, Referenced
 
 
 def _mb(n: int) -> str:
@@ -37,6 +39,9 @@ def _is_matrix(path: Path) -> bool:
 def _local_only(root: str) -> Path:
     """The directory of a local store. Compaction and gc rewrite and delete files in
     place, so a store on object storage is refused by name (for now)."""
+    from orchestrator.store import StoreError
+    from orchestrator.store.objstore import display, local_path
+
     path = local_path(root)
     if path is None:
         raise StoreError(
@@ -49,6 +54,8 @@ def _local_only(root: str) -> Path:
 def open_store(target: str) -> Store:
     """A store to maintain: a matrix's (its `store:`), or a store directory that exists.
     `target` is a string as typed: a `Path` would fold an `s3://` URI's `//`."""
+    from orchestrator.store import Store, StoreError
+
     if _is_matrix(Path(target)):
         from orchestrator.matrix.load import load_matrix
 
@@ -66,6 +73,8 @@ def referenced(matrices: list[Path], store: str | None) -> tuple[Store, Referenc
     name the same store."""
     from orchestrator.commands import open_matrix
     from orchestrator.executors.base import matrix_eval_ids
+    from orchestrator.store import Store, StoreError
+    from orchestrator.store.compact import Referenced
 
     if store is not None:
         _local_only(store)
@@ -122,6 +131,8 @@ def build(console: Console) -> typer.Typer:
         (task=<t>/objective=<o>/part-<sha>.parquet), committed by one manifest rename;
         then delete the folded files. Idempotent: a second pass with nothing new writes
         nothing. Refused while a run holds the store."""
+        from orchestrator.store.compact import compact
+
         st = open_store(target)
         before = _records_bytes(st)
         got = compact(st)
@@ -164,6 +175,8 @@ def build(console: Console) -> typer.Typer:
         version: datasets, checkpoints, records (per-job files, and rows of parts, which are
         rewritten), ledger entries, and damaged/ leftovers. Records of an older code version
         count as unreferenced: run with --dry-run first."""
+        from orchestrator.store.compact import collect
+
         st, _ = referenced(list(matrices), store)  # refuses before anything is locked
         got = collect(st, lambda: referenced(list(matrices), store)[1], dry_run=dry_run)
         _print_collection(console, st, got, dry_run)

@@ -25,9 +25,6 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 
-from orchestrator.matrix.load import load_matrix
-from orchestrator.matrix.spec import MatrixError
-
 # What never travels to the cluster: stores, environments, caches, the repository itself.
 EXCLUDES = [".git", ".venv", "runs", "docs", "**/__pycache__", "**/.pytest_cache", "mlruns"]
 ENV_VARS = {"MUJOCO_GL": "egl", "RAY_USAGE_STATS_ENABLED": "0", "MLFLOW_DISABLE_TELEMETRY": "true"}
@@ -74,6 +71,8 @@ def prepare(matrix: Path, store: str | None, cwd: Path) -> Submission:
     """The job for a matrix (validated: a malformed one raises `MatrixError`), which must
     lie under `cwd`, the working directory the job uploads."""
     from orchestrator.executors import matrix_options
+    from orchestrator.matrix.load import load_matrix
+    from orchestrator.matrix.spec import MatrixError
     from orchestrator.store.records import matrix_hash
 
     loaded = load_matrix(matrix)

@@ -6,24 +6,26 @@ and training cells come from a `MatrixSource` the console script hands in (the
 orchestrator's), so this module imports nothing from the other rooms. Bad input raises
 `typer.BadParameter` or `ResultsError`; the console script turns both into one line on stderr
 and exit code 2. The renderers, plots, report and diagnostics are imported by the commands
-that use them, so rich and matplotlib stay out of every other command's start-up."""
+that use them, so rich and matplotlib stay out of every other command's start-up; the query
+layer (DuckDB, Arrow) is imported the same way, so `intact --help` builds these commands
+without it."""
 
 from __future__ import annotations
 
 from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Protocol
+from typing import TYPE_CHECKING, Annotated, Any, Protocol
 
 import typer
 
-from results import ResultsError, load
+from results import ResultsError
 from results.columns import OFFICIAL, PAIR_SOURCE_DEFAULT, PROTOCOL
-from results.correlate import per_checkpoint
-from results.query import Results
-from results.records import quote
 from results.reliable import REPS, STATS
 from results.stats import holm
+
+if TYPE_CHECKING:
+    from results.query import Results
 
 MACHINE_FORMATS = ("csv", "json", "latex", "html")
 
@@ -133,6 +135,8 @@ class Loaded:
 def load_source(source: Path | str, store: str | None, matrices: MatrixSource) -> Loaded:
     """A matrix's records from its store, a store's by URI, or any records file or
     directory, checked (`Results.check`: every problem at once)."""
+    from results import load
+
     source = source_of(source)
     if isinstance(source, str) or is_matrix(source):
         if isinstance(source, str) and store is not None:
@@ -533,6 +537,8 @@ def correlate_command(
     q = records_or_exit(ctx, source, store, empty_code=1)
     side: Any = metrics
     if metrics is not None and not metrics.exists() and is_matrix(source_of(source)):
+        from results.correlate import per_checkpoint
+
         rows = matrices_of(ctx).rows(Path(source), store, str(metrics))
         side = per_checkpoint(rows, str(metrics))
     if estimator == "pooled":
@@ -879,6 +885,8 @@ def _budget(q: Results, ask: dict[str, Any], decisions: list[Any]) -> tuple[Budg
     """(episodes, planning ms) a decide run evaluates against the fixed design: an episode
     of a comparison's side runs if its look came while some comparison it serves was open;
     episodes no comparison names always run."""
+    from results.records import quote
+
     look_of: dict[tuple[int, int], int] = ask["look_of"]
     last = {d.name: (d.look if d.decided else ask["looks"]) for d in decisions}
     sides = [(name, {**c["where"], **side}) for name, c in ask["comparisons"].items()

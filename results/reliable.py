@@ -17,12 +17,14 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from results.aggregate import Table, label_of
 from results.errors import ResultsError
+
+if TYPE_CHECKING:  # `results.aggregate` loads DuckDB: `intact --help` reads STATS and REPS
+    from results.aggregate import Table
 
 STATS: tuple[str, ...] = ("iqm", "mean", "median", "optimality_gap")
 STAT_NAMES: dict[str, str] = {
@@ -201,6 +203,8 @@ def scores_of(t: Table) -> list[Scores]:
     """Each row's score matrix: its training seeds x the table's columns. A row needs every
     seed on every column (the bootstrap resamples a full matrix); one that lacks some is
     refused, naming what is missing."""
+    from results.aggregate import label_of
+
     if t.metric != "success":
         raise ResultsError(f"reliable aggregates are defined on success rates, not {t.metric!r}")
     out: list[Scores] = []
@@ -317,6 +321,8 @@ def improvement_of(
     confidence: float = CONFIDENCE,
 ) -> Improvement:
     """P(a > b) from two one-row tables over the same strata (`a` and `b` label them)."""
+    from results.aggregate import label_of
+
     sa, sb = scores_of(ta), scores_of(tb)
     for side, got in (("a", sa), ("b", sb)):
         if len(got) != 1:

@@ -53,6 +53,7 @@ CASES: list[tuple[str, str | bytes, list[str]]] = [
     ("empty", "", ["a matrix is a YAML mapping"]),
     ("a-list", "- a\n- b\n", ["a matrix is a YAML mapping"]),
     ("a-scalar", "hello\n", ["a matrix is a YAML mapping"]),
+    ("a-range", "range: [0, 3]\n", [":1: <top>: a matrix is a YAML mapping"]),
     ("unclosed-flow", "name: [unclosed\n", ["not valid YAML"]),
     ("bad-indent", "name: x\n  train: 1\n bad: 2\n", ["not valid YAML"]),
     ("tab-indent", "name: x\ntrain:\n\tpreset: smoke\n", ["not valid YAML"]),

@@ -1,5 +1,14 @@
+import io
+import json
+import logging
+import os
+import subprocess
+import sys
+import time
+from collections import Counter
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
@@ -138,8 +147,8 @@ def test_plan_explain_shows_where_a_job_comes_from(tmp_path):
     assert res.exit_code == 0, res.output
     lines = res.stdout.splitlines()
     assert lines[0].startswith("train train-") and lines[0].endswith("0/1 checkpoints")
-    assert "  seed = 42  (matrices/laptop.yaml:14: train.axes.seed[1])" in lines
-    assert "  objective = goal_intact  (matrices/laptop.yaml:15: train.axes.objective[1])" in lines
+    assert "  seed = 42  (matrices/laptop.yaml:15: train.axes.seed[1])" in lines
+    assert "  objective = goal_intact  (matrices/laptop.yaml:16: train.axes.objective[1])" in lines
     train_id = lines[0].split()[1].rstrip(":")
     res = runner.invoke(app, [*args, train_id[:12]])
     assert res.stdout.startswith(f"train {train_id}: ")  # the cell, then its 6 evaluations
@@ -176,18 +185,244 @@ def test_plan_explain_names_the_block_that_declared_a_job(tmp_path):
     assert not (tmp_path / "s").exists()
 
 
-def test_the_console_script_imports_no_heavy_library_until_a_command_needs_it():
-    """The import budget of `intact --help`, `--version` and `plan`: torch (2 s), Ray,
-    MLflow, Optuna and matplotlib load only inside the commands that use them."""
-    import json
-    import subprocess
-    import sys
+# What `import cli.main` (so `intact --help` and `--version`) must not load: each costs from
+# a tenth of a second (pydantic, h5py) to two (torch). numpy and gymnasium are not in it:
+# `import intact` registers the tasks with gymnasium (intact/tasks/__init__.py), and that
+# file and intact/__init__.py are in every job kind's code identity, so moving the import
+# would give every job of every store a new id.
+HEAVY = ("torch", "ray", "mlflow", "optuna", "matplotlib", "duckdb", "pyarrow", "pydantic",
+         "h5py")  # fmt: skip
+INTACT = Path(sys.executable).with_name("intact")  # the console script of this environment
 
+
+def test_the_console_script_imports_no_heavy_library_until_a_command_needs_it():
+    """The import budget of `intact --help` and `--version`: torch, Ray, MLflow, Optuna,
+    matplotlib, DuckDB, Arrow and pydantic load only inside the commands that use them."""
     code = (
         "import sys, json; import cli.main; "
-        "print(json.dumps(sorted(m for m in ('torch', 'ray', 'mlflow', 'optuna', "
-        "'matplotlib') if m in sys.modules)))"
+        f"print(json.dumps(sorted(m for m in {HEAVY!r} if m in sys.modules)))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=120)  # fmt: skip
     assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+
+
+def _wall_s(args: list[str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run([str(INTACT), *args], capture_output=True, check=True, timeout=60)
+    return time.perf_counter() - t0
+
+
+def test_version_and_help_answer_at_once():
+    """The goal is 0.3 s each (issue 31, on a 2-core laptop); the bound here is 1.5 s on the
+    best of three runs, so a machine busy with a training run does not fail the test while
+    an import of torch or DuckDB at start-up (a second or more) still does."""
+    for args in (["--version"], ["--help"]):
+        best = min(_wall_s(args) for _ in range(3))
+        assert best < 1.5, (args, best)
+
+
+def test_version_prints_the_science_identity_jobs_rest_on():
+    from cli.main import science_identity
+    from intact.provenance import code_identity
+
+    assert science_identity() == str(code_identity())
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0 and f"science {science_identity()})" in res.stdout
+
+
+def test_bash_completion_completes_commands_and_installs_its_script(tmp_path):
+    """Click's protocol: the script bash sources runs `intact` with `_INTACT_COMPLETE=
+    complete_bash`, the words typed and the cursor's word; `--install-completion bash`
+    writes that script under a HOME of the test's own (never the user's ~/.bashrc)."""
+    typed = [("intact pl", "1", ["plan"]), ("intact results ta", "2", ["table"]),
+             ("intact run --qu", "2", ["--quiet"])]  # fmt: skip
+    for words, cword, want in typed:
+        env = {**os.environ, "_INTACT_COMPLETE": "complete_bash", "COMP_WORDS": words,
+               "COMP_CWORD": cword}  # fmt: skip
+        got = subprocess.run([str(INTACT)], env=env, capture_output=True, text=True, timeout=60)
+        assert got.returncode == 0 and got.stdout.split() == want, (words, got)
+    shown = subprocess.run([str(INTACT), "--show-completion", "bash"], capture_output=True,
+                           text=True, check=True, timeout=60)  # fmt: skip
+    assert "_INTACT_COMPLETE=complete_bash" in shown.stdout
+    assert "complete -o default -F _intact_completion intact" in shown.stdout
+    home = tmp_path / "home"
+    home.mkdir()
+    subprocess.run([str(INTACT), "--install-completion", "bash"], env={**os.environ,
+                   "HOME": str(home)}, capture_output=True, check=True, timeout=60)  # fmt: skip
+    script = home / ".bash_completions" / "intact.sh"
+    assert script.read_text() == shown.stdout.rstrip("\n")
+    assert f"source '{script}'" in (home / ".bashrc").read_text()
+    # and bash itself completes through the installed script
+    bash = (f"source '{script}'; COMP_WORDS=(intact pl); COMP_CWORD=1; "
+            '_intact_completion intact; echo "${COMPREPLY[@]}"')  # fmt: skip
+    path = f"{INTACT.parent}{os.pathsep}{os.environ.get('PATH', '')}"
+    got = subprocess.run(["bash", "-c", bash], env={**os.environ, "PATH": path},
+                         capture_output=True, text=True, check=True, timeout=60)  # fmt: skip
+    assert got.stdout.split() == ["plan"]
+
+
+def test_no_color_leaves_every_escape_code_out_of_the_help():
+    """Forced to a terminal (FORCE_COLOR), the help is styled; with NO_COLOR it carries no
+    ANSI code at all (rich alone would keep bold and dim)."""
+    env = {k: v for k, v in os.environ.items() if k != "NO_COLOR"}
+    env.update(FORCE_COLOR="1", TERM="xterm-256color")
+    styled = subprocess.run([str(INTACT), "--help"], env=env, capture_output=True, text=True,
+                            check=True, timeout=60)  # fmt: skip
+    assert "\x1b[" in styled.stdout
+    plain = subprocess.run([str(INTACT), "--help"], env={**env, "NO_COLOR": "1"},
+                           capture_output=True, text=True, check=True, timeout=60)  # fmt: skip
+    assert "\x1b[" not in plain.stdout and "Usage: intact" in plain.stdout
+
+
+def test_no_color_leaves_every_escape_code_out_of_the_console(monkeypatch):
+    """The console every command prints to, forced to a terminal: styled tables and markup,
+    and not one escape code under NO_COLOR."""
+    from rich.table import Table
+
+    from cli.main import _console
+
+    def printed() -> str:
+        console = _console()
+        console.file = io.StringIO()
+        table = Table("kind", title="jobs")
+        table.add_row("[red]failed[/] train")
+        console.print(table)
+        console.print("[bold]ran[/] {}")
+        return console.file.getvalue()
+
+    monkeypatch.setenv("FORCE_COLOR", "1")
+    monkeypatch.setenv("TERM", "xterm-256color")
+    monkeypatch.delenv("NO_COLOR", raising=False)
+    assert "\x1b[" in printed()
+    monkeypatch.setenv("NO_COLOR", "1")
+    text = printed()
+    assert "\x1b[" not in text and "failed train" in text and "ran {}" in text
+
+
+TINY = """\
+name: tiny
+store: {store}
+tasks: [tworoom]
+tracking: {{enabled: false}}
+train: {{preset: smoke, axes: {{seed: [0], objective: [goal_intact]}}}}
+eval: {{eval_seed: [0], episodes: 2, planners: {{direct: {{}}}}}}
+"""
+
+
+class Chatty:
+    """An executor that runs nothing and says what a run says (a stage, two finished jobs, a
+    failure, a debug record of an intact logger): the cheapest `intact run` there is."""
+
+    name = "chatty"
+    can_watch = False
+
+    def run(self, loaded, store, code, options=None):
+        from orchestrator.executors.base import RunReport
+
+        prog = options.progress
+        prog.stage("evaluate", 2)
+        prog.advance("evaluate")
+        prog.advance("evaluate")
+        (options.log or prog.log)("[red]failed[/] evaluate e-1: RuntimeError: boom")
+        logging.getLogger("orchestrator.chatty").debug("a debug record of chatty")
+        return RunReport(ran=Counter(evaluate=1), failed=["e-1"])
+
+
+@pytest.fixture
+def chatty(monkeypatch):
+    from orchestrator.executors import EXECUTORS, Registered, SerialOptions
+
+    monkeypatch.setitem(EXECUTORS, "chatty", Registered("chatty", SerialOptions,
+                                                        lambda _: Chatty()))  # fmt: skip
+
+
+def test_run_quiet_prints_errors_and_the_final_table_verbose_adds_the_debug_log(
+    tmp_path, chatty, caplog
+):
+    matrix = tmp_path / "m.yaml"
+    matrix.write_text(TINY.format(store=tmp_path / "s"))
+    args = ["run", str(matrix), "--executor", "chatty"]
+    level = logging.getLogger("orchestrator").level
+    normal = runner.invoke(app, args)
+    assert normal.exit_code == 1, normal.output  # the failure
+    assert "evaluate: 1/2" in normal.stdout and "ran {'evaluate': 1}" in normal.stdout
+    assert "a debug record" not in caplog.text
+    quiet = runner.invoke(app, [*args, "-q"])
+    assert quiet.exit_code == 1
+    assert "evaluate: 1/2" not in quiet.stdout and "ran {" not in quiet.stdout
+    assert "failed evaluate e-1: RuntimeError: boom" in quiet.stdout  # errors are printed
+    assert "no records yet for this matrix" in quiet.stdout  # and the final table
+    assert "failures are listed by" in quiet.stdout
+    verbose = runner.invoke(app, [*args, "--verbose"])
+    assert verbose.exit_code == 1
+    assert f"matrix 'tiny' ({matrix}), store {tmp_path / 's'}, executor chatty" in verbose.stdout
+    assert "evaluate: 1/2" in verbose.stdout and "ran {'evaluate': 1}" in verbose.stdout
+    assert "a debug record of chatty" in caplog.text
+    assert "code identity per job kind" in caplog.text
+    assert logging.getLogger("orchestrator").level == level  # as it was before the command
+    both = runner.invoke(app, [*args, "-q", "-v"])
+    assert both.exit_code == 2 and "--quiet and --verbose: one or the other" in both.stderr
+
+
+def test_verbose_progress_is_lines_on_a_terminal_too():
+    """On a terminal `run` draws bars; `-v` prints the lines a log gets instead, and `-q`
+    nothing."""
+    from rich.console import Console
+
+    from orchestrator.commands import progress_for
+
+    terminal = Console(file=io.StringIO(), force_terminal=True)
+    assert progress_for(terminal, 0, bars=True).plain is False  # bars
+    assert progress_for(terminal, 1, bars=True).plain is True  # a line per event
+    assert progress_for(terminal, 1, bars=False).plain is True
+    assert progress_for(terminal, -1, bars=True).enabled is False
+
+
+SEARCH = (
+    TINY
+    + """\
+data: {{episodes: 40}}
+search:
+  space:
+    objective.goal_weight: {{categorical: [0.1]}}
+  sampler: {{name: grid}}
+  trials: 1
+  objective: {{planner: direct}}
+  confirm: {{top: 1, seeds: [7]}}
+"""
+)
+
+
+def test_search_quiet_prints_the_study_only_verbose_adds_progress_lines(tmp_path, chatty):
+    """Each call on a store of its own: a second call on one store finds its grid visited."""
+    matrix = tmp_path / "m.yaml"
+    matrix.write_text(SEARCH.format(store=tmp_path / "s"))
+
+    def search(*flags: str) -> str:
+        store = tmp_path / f"s{'-'.join(flags)}"
+        args = ["search", str(matrix), "--store", str(store), "--executor", "chatty"]
+        res = runner.invoke(app, [*args, "--no-confirm", *flags])
+        assert res.exit_code == 0, res.output
+        return res.stdout
+
+    normal = search()
+    assert "trials 0-0: " in normal and "trial 0 failed" in normal
+    assert "search: 0 trials scored, 0 pruned, 1 failed" in normal
+    assert "evaluate: 1/2" not in normal  # a search draws no progress
+    assert "failed evaluate e-1" in normal and "study " in normal
+    quiet = search("-q")
+    assert "trials 0-0" not in quiet and "search: " not in quiet
+    assert "failed evaluate e-1" in quiet  # a job's error
+    assert "study " in quiet and "│ fail " in quiet  # and the study: trial 0 failed
+    verbose = search("-v")
+    assert "evaluate: 1/2" in verbose and "search: 0 trials scored" in verbose
+
+
+def test_schema_prints_the_matrix_json_schema():
+    from orchestrator.matrix.schema import matrix_json_schema
+
+    res = runner.invoke(app, ["schema"])
+    assert res.exit_code == 0, res.output
+    assert res.stdout == json.dumps(matrix_json_schema(), indent=2, sort_keys=True) + "\n"
+    assert "Print the matrix file's JSON Schema" in runner.invoke(app, ["--help"]).stdout

@@ -491,6 +491,8 @@ def _document(p: Path, stack: tuple[Path, ...]) -> tuple[dict[str, Any], Lines, 
     if node is None or not isinstance(data, dict):
         raise MatrixError(file, 1, "<top>", "a matrix is a YAML mapping", _allowed_keys(MatrixSpec))
     lines = _line_map(node, file)
+    if set(data) == {"range"}:  # the whole document would expand into a list
+        raise MatrixError(file, 1, "<top>", "a matrix is a YAML mapping", _allowed_keys(MatrixSpec))
     data = _expand_ranges(data, lines, file)
     mine: Origins = {path: file for path in lines} if stack[1:] else {}
     include = data.pop("include", None)

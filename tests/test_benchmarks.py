@@ -1,0 +1,121 @@
+"""Every benchmark at its smallest size, so none can rot: each runs as a user runs it (its own
+process, `python -m benchmarks.NAME`), must exit 0 and must print its table's header and at
+least one row. (code_shape, numerics_cost, preset_probe, results_scale and sequential_rule
+run at their smallest in their own test files.)"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+# The smallest matrix a store benchmark can run: one TwoRoom cell of the smoke preset.
+TINY_MATRIX = """\
+name: bench-tiny
+tasks: [tworoom]
+store: {store}
+train:
+  preset: smoke
+  axes: {{seed: [0], objective: [goal_intact]}}
+eval:
+  epochs: last
+  eval_seed: [0]
+  episodes: 2
+  planners:
+    direct: {{}}
+"""
+
+
+def _run(module: str, *args: str, cwd: Path = ROOT, timeout: float = 600) -> str:
+    env = {
+        **os.environ,
+        "MUJOCO_GL": "egl",
+        "RAY_USAGE_STATS_ENABLED": "0",
+        "MLFLOW_DISABLE_TELEMETRY": "true",
+    }
+    done = subprocess.run(
+        [sys.executable, "-m", f"benchmarks.{module}", *args],
+        cwd=cwd,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    assert done.returncode == 0, f"benchmarks.{module} failed:\n{done.stdout}\n{done.stderr}"
+    return done.stdout
+
+
+def _row_after(out: str, header: str) -> list[str]:
+    """The lines after the header line that holds `header` (the table's rows)."""
+    lines = out.splitlines()
+    at = next((i for i, ln in enumerate(lines) if header in ln), None)
+    assert at is not None, f"no header {header!r} in:\n{out}"
+    rows = [ln for ln in lines[at + 1 :] if ln.strip()]
+    assert rows, f"a header {header!r} and no row in:\n{out}"
+    return rows
+
+
+def test_train_step():
+    out = _run(
+        "train_step", "--preset", "smoke", "--batches", "2", "--steps", "1", "--threads", "1"
+    )
+    (row,) = _row_after(out, "s/step")[:1]
+    assert row.split()[0] == "2"
+
+
+def test_distributed_train(tmp_path):
+    args = ["--preset", "laptop-multitask", "--batch", "1", "--steps", "1", "--workers", "1,2"]
+    out = _run("distributed_train", *args, "--cores", "2")
+    rows = _row_after(out, "threads/worker")
+    assert [r.split()[0] for r in rows[:2]] == ["1", "2"]
+    assert "GFLOP per step" in out
+
+
+def test_env_throughput():
+    out = _run(
+        "env_throughput", "--tasks", "tworoom,reacher", "--seconds", "0.2", "--resolutions", "16"
+    )
+    rows = _row_after(out, "steps/s")
+    assert [r.split()[0] for r in rows] == ["tworoom", "reacher"]
+
+
+def test_plan_scale():
+    out = _run("plan_scale", "--sizes", "10", "--resume-max", "10")
+    assert _row_after(out, "plan s")
+
+
+def test_store_scale(tmp_path):
+    out = _run("store_scale", "--evals", "2", "--rows-per-eval", "10", "--out", str(tmp_path / "s"))
+    rows = _row_after(out, "per-job files")
+    assert rows[0].startswith("results table (s)")
+    assert "the table is the same text" in out
+
+
+def test_protocol_floors(tmp_path):
+    args = ["--generate", str(tmp_path / "data"), "--tasks", "tworoom"]
+    out = _run("protocol_floors", *args, "--episodes", "2", "--seeds", "0")
+    assert _row_after(out, "solved at start")[0].startswith("tworoom")
+
+
+def test_planner_latency(tmp_path):
+    args = ["--build-episodes", "4", "--build-steps", "2", "--pairs", "1", "--scaling"]
+    out = _run("planner_latency", *args, "--scaling-repeats", "1", "--work-dir", str(tmp_path))
+    assert "official pairs of" in out
+    assert "s in all" in out
+
+
+def test_orchestration_overhead():
+    out = _run("orchestration_overhead", "--jobs", "3", "--episodes", "1", "--cpus", "2")
+    assert "plain Ray" in out
+
+
+def test_object_store_overhead(tmp_path):
+    matrix = tmp_path / "tiny.yaml"
+    matrix.write_text(TINY_MATRIX.format(store=tmp_path / "unused"))
+    out = _run("object_store_overhead", "--matrix", str(matrix), "--out", str(tmp_path / "o"))
+    rows = _row_after(out, "bucket s")
+    assert rows[0].startswith("run")
+    assert "same table: True" in out
