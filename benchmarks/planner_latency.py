@@ -223,9 +223,14 @@ def print_table(rows: list[Row], label: str) -> None:
         )
 
 
-def scaling(model: WorldModel, contexts: list[PlanningContext], repeats: int) -> None:
+def scaling(
+    model: WorldModel,
+    contexts: list[PlanningContext],
+    repeats: int,
+    ks: tuple[int, ...] = (32, 128, 300),
+    its: tuple[int, ...] = (1, 3, 10, 30),
+) -> None:
     """Pure CEM's median ms per solve over samples K x iterations I (elites K/10)."""
-    ks, its = (32, 128, 300), (1, 3, 10, 30)
     print("\npure CEM scaling: median ms per solve (ms per 1,000 candidates)")
     corner = "K \\ I"
     print(f"{corner:<8}" + "".join(f"{i:>18}" for i in its))
@@ -273,7 +278,9 @@ def _time_planners(args: argparse.Namespace, ckpt: Path | None, data_dir: Path |
         )
         print_table(rows, label)
         if args.scaling:
-            scaling(model, contexts, args.scaling_repeats)
+            ks = tuple(int(k) for k in args.scaling_samples.split(","))
+            its = tuple(int(i) for i in args.scaling_iterations.split(","))
+            scaling(model, contexts, args.scaling_repeats, ks, its)
 
 
 def main() -> None:
@@ -291,6 +298,8 @@ def main() -> None:
     ap.add_argument("--paper-repeats", type=int, default=3)
     ap.add_argument("--scaling", action="store_true")
     ap.add_argument("--scaling-repeats", type=int, default=5)
+    ap.add_argument("--scaling-samples", default="32,128,300", help="the grid's K values")
+    ap.add_argument("--scaling-iterations", default="1,3,10,30", help="the grid's I values")
     ap.add_argument("--threads", type=int, default=None)
     args = ap.parse_args()
     if args.threads:

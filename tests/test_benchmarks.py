@@ -1,7 +1,8 @@
 """Every benchmark at its smallest size, so none can rot: each runs as a user runs it (its own
 process, `python -m benchmarks.NAME`), must exit 0 and must print its table's header and at
 least one row. (code_shape, numerics_cost, preset_probe, results_scale and sequential_rule
-run at their smallest in their own test files.)"""
+run at their smallest in their own test files, and planner_latency through `make bench` in
+tests/test_makefile.py.)"""
 
 from __future__ import annotations
 
@@ -12,11 +13,13 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 
-# The smallest matrix a store benchmark can run: one TwoRoom cell of the smoke preset.
+# The smallest matrix a store benchmark can run: one TwoRoom cell of the smoke preset, on the
+# serial executor (the benchmark compares stores, not executors).
 TINY_MATRIX = """\
 name: bench-tiny
 tasks: [tworoom]
 store: {store}
+executor: {{serial: {{}}}}
 train:
   preset: smoke
   axes: {{seed: [0], objective: [goal_intact]}}
@@ -98,13 +101,6 @@ def test_protocol_floors(tmp_path):
     args = ["--generate", str(tmp_path / "data"), "--tasks", "tworoom"]
     out = _run("protocol_floors", *args, "--episodes", "2", "--seeds", "0")
     assert _row_after(out, "solved at start")[0].startswith("tworoom")
-
-
-def test_planner_latency(tmp_path):
-    args = ["--build-episodes", "4", "--build-steps", "2", "--pairs", "1", "--scaling"]
-    out = _run("planner_latency", *args, "--scaling-repeats", "1", "--work-dir", str(tmp_path))
-    assert "official pairs of" in out
-    assert "s in all" in out
 
 
 def test_orchestration_overhead():

@@ -242,14 +242,18 @@ def test_bash_completion_completes_commands_and_installs_its_script(tmp_path):
                "COMP_CWORD": cword}  # fmt: skip
         got = subprocess.run([str(INTACT)], env=env, capture_output=True, text=True, timeout=60)
         assert got.returncode == 0 and got.stdout.split() == want, (words, got)
-    shown = subprocess.run([str(INTACT), "--show-completion", "bash"], capture_output=True,
-                           text=True, check=True, timeout=60)  # fmt: skip
+    # in process (the script is the same text the console script prints; a subprocess here
+    # once exited 1 in CI with nothing to show for it)
+    shown = runner.invoke(app, ["--show-completion", "bash"], prog_name="intact")
+    assert shown.exit_code == 0, shown.output
     assert "_INTACT_COMPLETE=complete_bash" in shown.stdout
     assert "complete -o default -F _intact_completion intact" in shown.stdout
     home = tmp_path / "home"
     home.mkdir()
-    subprocess.run([str(INTACT), "--install-completion", "bash"], env={**os.environ,
-                   "HOME": str(home)}, capture_output=True, check=True, timeout=60)  # fmt: skip
+    install = [str(INTACT), "--install-completion", "bash"]
+    env = {**os.environ, "HOME": str(home)}
+    done = subprocess.run(install, env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, (done.stdout, done.stderr)
     script = home / ".bash_completions" / "intact.sh"
     assert script.read_text() == shown.stdout.rstrip("\n")
     assert f"source '{script}'" in (home / ".bashrc").read_text()

@@ -23,7 +23,9 @@ CHEAPEST: dict[str, dict[str, str] | None] = {
     "test": {"PYTEST_ARGS": "--collect-only -q tests/test_makefile.py", "PYTEST_WORKERS": "0"},
     "bench": {
         "BENCH_PAIRS": "1",
-        "BENCH_LATENCY_ARGS": "--build-episodes 4 --build-steps 2 --work-dir {tmp}",
+        # planner_latency at its smallest, its CEM scaling grid included (one cell)
+        "BENCH_LATENCY_ARGS": "--build-episodes 4 --build-steps 2 --work-dir {tmp} --scaling"
+        " --scaling-repeats 1 --scaling-samples 32 --scaling-iterations 1",
     },
     "docs": {"DOCS_ARGS": "--help"},
     "format": None,  # would rewrite files
@@ -64,6 +66,7 @@ def test_a_target_runs_at_its_cheapest(target, tmp_path):
         assert "jobs" in done.stdout  # the plan of matrices/laptop.yaml
     if target == "bench":
         assert "official pairs of" in done.stdout and "functions over" in done.stdout
+        assert "pure CEM scaling" in done.stdout
 
 
 @pytest.mark.parametrize("target", [t for t, v in CHEAPEST.items() if v is None])
