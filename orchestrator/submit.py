@@ -18,6 +18,7 @@ import re
 import shlex
 import shutil
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any
@@ -116,6 +117,27 @@ def submit(client: Any, job: Submission, extra_env: dict[str, str]) -> Submitted
     return Submitted(sid, "PENDING", new=True)
 
 
+# Right after a cluster starts, its head may refuse a job with a 500 "No available agent to
+# submit job, please try again later" until the job agent has registered: `submit` is
+# asked again (it first looks the id up, so an attempt that did land is never duplicated).
+AGENT_WAIT_S = 60.0
+
+
+def _submit_when_an_agent_is_up(
+    client: Any, job: Submission, extra_env: dict[str, str], wait_s: float = AGENT_WAIT_S
+) -> Submitted:
+    deadline = time.monotonic() + wait_s
+    pause = 0.5
+    while True:
+        try:
+            return submit(client, job, extra_env)
+        except RuntimeError as exc:
+            if "No available agent" not in str(exc) or time.monotonic() + pause > deadline:
+                raise
+        time.sleep(pause)
+        pause = min(2 * pause, 5.0)
+
+
 def _package(cwd: Path, tmp: Path, sid: str) -> Path:
     """A copy of the working directory (without `EXCLUDES`) marked with the submission id.
 
@@ -162,7 +184,7 @@ def register(app: typer.Typer, console: Console) -> None:
             raise typer.BadParameter(
                 f"--address {address}: no Ray Jobs API there ({exc})"
             ) from None
-        got = submit(client, job, extra)
+        got = _submit_when_an_agent_is_up(client, job, extra)
         verb = "submitted" if got.new else f"already submitted ({got.status.lower()})"
         console.print(f"{verb}: {got.submission_id}", highlight=False)
         console.print(

@@ -141,6 +141,37 @@ def test_after_a_failed_or_stopped_attempt_the_next_one_is_submitted(tmp_path):
     assert len(jobs.submitted) == 1
 
 
+class _AgentLate(_Jobs):
+    """A head whose job agent registers only after `late` refusals (Ray's 500)."""
+
+    def __init__(self, late: int) -> None:
+        super().__init__({})
+        self.late = late
+
+    def submit_job(self, **kw):
+        if self.late:
+            self.late -= 1
+            raise RuntimeError(
+                "Request failed with status code 500: No available agent to submit job, "
+                "please try again later.."
+            )
+        return super().submit_job(**kw)
+
+
+def test_a_head_without_a_job_agent_yet_is_asked_again_within_a_bound(tmp_path):
+    """Right after a cluster starts its head may have no job agent: the submission is asked
+    again (once landed, never twice); past the bound, the refusal reaches the user."""
+    from orchestrator.submit import _submit_when_an_agent_is_up, prepare
+
+    (tmp_path / "m.yaml").write_text(MATRIX.format(store=tmp_path / "store"))
+    job = prepare(tmp_path / "m.yaml", None, tmp_path)
+    late = _AgentLate(2)
+    got = _submit_when_an_agent_is_up(late, job, {}, wait_s=10)
+    assert got.new and got.submission_id == job.base_id and len(late.submitted) == 1
+    with pytest.raises(RuntimeError, match="No available agent"):
+        _submit_when_an_agent_is_up(_AgentLate(100), job, {}, wait_s=1)
+
+
 def test_bad_submissions_exit_2_and_submit_nothing(tmp_path, monkeypatch):
     work = tmp_path / "work"
     work.mkdir()
