@@ -8,13 +8,18 @@
 # patches (16 tokens of its 32 px frames, not 4). The PushT patch, the Cube episode count and
 # these epochs were chosen on validation pairs (cells trained on the train split, scored on
 # pairs inside the validation episodes: `benchmarks.preset_probe`), never on the pairs this
-# matrix reports: README, "Choosing the laptop presets on validation pairs".
+# matrix reports, and so were Reacher's goal-INTACT actor weights (10x the paper's, in its
+# block below): docs/results/presets.md.
 name: laptop-4task
 store: runs/laptop-4task
 executor:
   ray: {address: null}
 blocks:
-  - tasks: [cube, reacher]
+  - tasks: [cube]
+  - tasks: [reacher]
+    # goal-INTACT's two actor calls weighted 10x on Reacher (local 1.0, goal 0.5): chosen on
+    # validation pairs (docs/results/presets.md), LeWM (no actor) unchanged
+    train: {objective_overrides: {goal_intact: {local_weight: 1.0, goal_weight: 0.5}}}
   - tasks: [tworoom]
     train: {overrides: {epochs: 7}}
   - tasks: [pusht]
