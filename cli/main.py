@@ -124,8 +124,8 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
     help="INTACT world-model experiments, reproducibly, from a laptop to a cluster.",
-    epilog="Shell completion: `intact --install-completion bash` (then open a new shell), or "
-    "`intact --show-completion bash` for the script itself. NO_COLOR=1: no colours.",
+    epilog="Shell completion: `intact --install-completion` from your shell (then open a new "
+    "one), or `intact --show-completion` for the script itself. NO_COLOR=1: no colours.",
 )
 
 

@@ -233,7 +233,7 @@ def test_version_prints_the_science_identity_jobs_rest_on():
 
 def test_bash_completion_completes_commands_and_installs_its_script(tmp_path):
     """Click's protocol: the script bash sources runs `intact` with `_INTACT_COMPLETE=
-    complete_bash`, the words typed and the cursor's word; `--install-completion bash`
+    complete_bash`, the words typed and the cursor's word; `--install-completion` (from bash)
     writes that script under a HOME of the test's own (never the user's ~/.bashrc)."""
     typed = [("intact pl", "1", ["plan"]), ("intact results ta", "2", ["table"]),
              ("intact run --qu", "2", ["--quiet"])]  # fmt: skip
@@ -242,15 +242,17 @@ def test_bash_completion_completes_commands_and_installs_its_script(tmp_path):
                "COMP_CWORD": cword}  # fmt: skip
         got = subprocess.run([str(INTACT)], env=env, capture_output=True, text=True, timeout=60)
         assert got.returncode == 0 and got.stdout.split() == want, (words, got)
-    # in process (the script is the same text the console script prints; a subprocess here
-    # once exited 1 in CI with nothing to show for it)
-    shown = runner.invoke(app, ["--show-completion", "bash"], prog_name="intact")
-    assert shown.exit_code == 0, shown.output
+    # typer detects the shell from the process tree (the option takes no value): run from
+    # bash, as a user types it (under `make` the parent is sh, which typer does not support)
+    # (`; exit $?` keeps bash from exec'ing the command in its own place)
+    show = ["bash", "-c", f"'{INTACT}' --show-completion; exit $?"]
+    shown = subprocess.run(show, capture_output=True, text=True, timeout=60)
+    assert shown.returncode == 0, (shown.stdout, shown.stderr)
     assert "_INTACT_COMPLETE=complete_bash" in shown.stdout
     assert "complete -o default -F _intact_completion intact" in shown.stdout
     home = tmp_path / "home"
     home.mkdir()
-    install = [str(INTACT), "--install-completion", "bash"]
+    install = ["bash", "-c", f"'{INTACT}' --install-completion; exit $?"]
     env = {**os.environ, "HOME": str(home)}
     done = subprocess.run(install, env=env, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, (done.stdout, done.stderr)

@@ -38,6 +38,26 @@ eval:
 """
 
 
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _agent_listens_on(port: int, monkeypatch) -> None:
+    """Every local Ray's dashboard agent listens on 52365 unless told otherwise, and
+    `ray.init` has no option for it: another test's Ray on the machine (the suite runs on
+    several workers) would hold the port and this head would answer "No available agent".
+    The default of Ray's own node parameters is pointed at a free port for this test."""
+    from ray._private import parameter
+
+    init = parameter.RayParams.__init__
+    names = init.__code__.co_varnames[1 : init.__code__.co_argcount]
+    defaults = list(init.__defaults__)
+    defaults[names.index("dashboard_agent_listen_port") - (len(names) - len(defaults))] = port
+    monkeypatch.setattr(init, "__defaults__", tuple(defaults))
+
+
 @pytest.fixture
 def jobs_api(monkeypatch):
     """A local Ray with its dashboard (the Jobs API) on a free loopback port; the job
@@ -47,9 +67,8 @@ def jobs_api(monkeypatch):
     bin_dir = str(Path(sys.executable).parent)
     monkeypatch.setenv("PATH", f"{bin_dir}{os.pathsep}{os.environ.get('PATH', '')}")
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port, agent_port = _free_port(), _free_port()
+    _agent_listens_on(agent_port, monkeypatch)
     ray.init(
         address="local",
         num_cpus=2,
