@@ -140,20 +140,11 @@ def _console() -> Console:
     return Console(width=width, soft_wrap=True, color_system=color)
 
 
-def science_identity() -> str:
-    """What `intact.provenance.code_identity()` is as a string, the hash of every science
-    file, without the per-kind import closures it also walks (most of a second), which
-    `--version` does not print."""
-    from intact.provenance import _hash_files, science_files
-
-    return _hash_files(science_files())
-
-
 def _version(value: bool) -> None:
     if value:
         from importlib import metadata
 
-        from intact.provenance import code_version
+        from intact.provenance import code_version, science_identity
 
         try:
             pkg = metadata.version("intact-matrix")

@@ -195,6 +195,12 @@ def kind_files(kind: str, task: str | None = None) -> list[Path]:
     return import_closure(entries)
 
 
+def science_identity() -> str:
+    """The hash of every science file: `code_identity()`'s value without the per-kind import
+    closures it also walks (what `intact --version` prints)."""
+    return _hash_files(science_files())
+
+
 @functools.cache
 def code_identity() -> CodeIdentity:
     """What job ids rest on: hashes of the science code (`.py` files under `intact/`, by path
@@ -211,7 +217,7 @@ def code_identity() -> CodeIdentity:
     for kind in TASK_ENTRIES:
         for task in REGISTRY:
             kinds[f"{kind}/{task}"] = _hash_files(kind_files(kind, task))
-    return CodeIdentity(_hash_files(science_files()), kinds)
+    return CodeIdentity(science_identity(), kinds)
 
 
 @functools.cache

@@ -374,10 +374,11 @@ def _power(
     else:  # every comparison the decide: block declares (a per-task one, per task)
         from orchestrator import decide
 
-        asked = []
-        for c in decide.comparisons(o.loaded):
-            text = lambda d: {k: str(v) for k, v in d.items()}  # noqa: E731
-            asked.append((c.name, text(c.a), text(c.b), {**narrow, **text(c.where)}))
+        def text(d: dict[str, Any]) -> dict[str, str]:
+            return {k: str(v) for k, v in d.items()}
+
+        asked = [(c.name, text(c.a), text(c.b), {**narrow, **text(c.where)})
+                 for c in decide.comparisons(o.loaded)]  # fmt: skip
     if hooks.power is None:
         raise typer.BadParameter("--power needs the results room (run it through `intact`)")
     tasks = sorted({str(s.axes["task"]) for s in o.graph.evals})
@@ -839,11 +840,9 @@ def _audit_tables(console: Console, report: Any) -> None:
 
 def schema() -> None:
     """Print the matrix file's JSON Schema (for editors' YAML language server)."""
-    import json
+    from orchestrator.matrix.schema import schema_text
 
-    from orchestrator.matrix.schema import matrix_json_schema
-
-    typer.echo(json.dumps(matrix_json_schema(), indent=2, sort_keys=True) + "\n", nl=False)
+    typer.echo(schema_text(), nl=False)
 
 
 def register(app: typer.Typer, hooks: Hooks) -> None:

@@ -223,8 +223,7 @@ def test_version_and_help_answer_at_once():
 
 
 def test_version_prints_the_science_identity_jobs_rest_on():
-    from cli.main import science_identity
-    from intact.provenance import code_identity
+    from intact.provenance import code_identity, science_identity
 
     assert science_identity() == str(code_identity())
     res = runner.invoke(app, ["--version"])
