@@ -21,14 +21,16 @@ DOCS_ARGS ?= --strict
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet --upgrade pip uv
 
 venv: $(BIN)/.installed
 
 $(BIN)/.installed: $(BIN)/python pyproject.toml
 	# The local CPU wheel (seconds, no network); elsewhere fall back to the normal resolver.
+	# pip looks on this disk for it (uv does not); uv then installs the rest in parallel,
+	# keeping the torch already there (a fresh venv in about 30 s here, 76 s with pip alone).
 	$(BIN)/pip install --quiet $(TORCH_CPU) || echo "no local $(TORCH_CPU); torch comes from the index"
-	$(BIN)/pip install --quiet -e ".[dev,sim]"
+	$(BIN)/uv pip install --quiet --python $(BIN)/python -e ".[dev,sim]"
 	touch $@
 
 # The laptop matrix on a local Ray (127.0.0.1): data, four training cells, 30 evaluation
@@ -45,7 +47,7 @@ format: venv
 	$(BIN)/ruff check --fix .
 
 test: lint
-	$(ENV) $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) $(PYTEST_ARGS)
+	$(ENV) $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist worksteal $(PYTEST_ARGS)
 
 # The planner latencies (every planner, ratios to Direct) and the shape of the code.
 bench: venv

@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from benchmarks.train_step import ACTION_DIMS, _task
-from intact.objectives import resolve_objective
+from intact.cells import resolve_objective
 from intact.presets import get_preset
 
 

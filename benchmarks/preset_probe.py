@@ -23,12 +23,12 @@ from typing import Any
 
 import torch
 
+from intact.cells import Objective, resolve_objective
 from intact.evaluation import summarize
 from intact.jobs import evaluate_job, train_job
-from intact.models.world import ModelConfig
-from intact.objectives import Objective, resolve_objective
+from intact.models.config import ModelConfig
 from intact.presets import get_preset
-from intact.train import TrainConfig
+from intact.train_config import TrainConfig
 
 # The planners of the laptop matrices, as `matrices/laptop-4task.yaml` sets them.
 PROBE_PLANNERS: dict[str, tuple[str, dict[str, Any]]] = {

@@ -23,7 +23,7 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from intact.objectives import resolve_objective
+from intact.cells import resolve_objective
 from intact.presets import get_preset
 from intact.train import TaskData, train, train_multitask
 

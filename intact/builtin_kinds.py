@@ -25,10 +25,10 @@ from typing import TYPE_CHECKING, Any
 from intact.kinds import Fail, Path_, each_once
 
 if TYPE_CHECKING:
+    from intact.cells import Objective
     from intact.data.collect import GeneratedDataset
     from intact.data.config import DataConfig
     from intact.distributed import TaskRanks
-    from intact.objectives import Objective
     from intact.presets import Preset
     from intact.train import MetricsCallback, TrainConfig, TrainResult
 
@@ -180,7 +180,7 @@ _OWN_KEYS = {"split": ("the training split is a key of its own", "train.split: a
 
 def check_train_overrides(overrides: dict[str, Any], fail: Fail) -> None:
     """Types, ranges and choices of `train.overrides` (unknown keys are TrainConfig's)."""
-    from intact.train import TrainConfig
+    from intact.train_config import TrainConfig
 
     types = {f.name: str(f.type) for f in fields(TrainConfig)}
     for key, v in overrides.items():
@@ -232,7 +232,7 @@ def _model_overrides(preset: Preset, model: dict[str, Any], fail: Fail) -> Prese
     types, whole patches); its name stays, the model values are in every job's config."""
     from dataclasses import fields, replace
 
-    from intact.models.world import ModelConfig
+    from intact.models.config import ModelConfig
 
     if not model:
         return preset
@@ -296,7 +296,7 @@ class TrainKind:
     ) -> Training:
         """`split`: the episodes the cells train on (`intact.axes.TRAIN_SPLITS`), the
         block's `train.split`."""
-        from intact.train import TrainConfig
+        from intact.train_config import TrainConfig
 
         preset = _model_overrides(preset, model or {}, fail)
         each_once(fail, ("train", "axes", "seed"), seeds, None)
@@ -363,13 +363,13 @@ class TrainKind:
 
     def override_keys(self) -> list[str]:
         """What `train.overrides` may set: the schedule's fields."""
-        from intact.train import TrainConfig
+        from intact.train_config import TrainConfig
 
         return [f.name for f in fields(TrainConfig) if f.name not in _OWN_KEYS]
 
     def cells(self) -> list[str]:
         """The objective cells a variant may take as its base."""
-        from intact.objectives import CELLS
+        from intact.cells import CELLS
 
         return list(CELLS)
 
@@ -381,9 +381,9 @@ class TrainKind:
 
     def arguments(self, config: dict[str, Any]) -> dict[str, Any]:
         """The resolved values a config stands for: `intact.jobs.train.run`'s arguments."""
-        from intact.models.world import ModelConfig
-        from intact.objectives import resolve_objective
-        from intact.train import TrainConfig
+        from intact.cells import resolve_objective
+        from intact.models.config import ModelConfig
+        from intact.train_config import TrainConfig
 
         name = config["objective"]
         base = config.get("objective_base", name)
@@ -447,7 +447,7 @@ class TrainKind:
 
     def objective_class(self) -> type:
         """The dataclass every objective is (its fields are a record column's struct)."""
-        from intact.objectives import Objective
+        from intact.cells import Objective
 
         return Objective
 
@@ -461,7 +461,7 @@ def _objectives(
 ) -> dict[str, ObjectiveSetting]:
     """Every objective on the axis as cell + options + resolved objective: the cells, the
     named variants and `objective_overrides`, checked."""
-    from intact.objectives import CELLS, resolve_objective
+    from intact.cells import CELLS, resolve_objective
 
     for name, variant in variants.items():
         path = ("train", "variants", name)
@@ -582,7 +582,7 @@ class EvaluateKind:
         known, the history within the model's, each task's protocols its own."""
         import intact.axes as axis_table
         from intact.data.collect import OFFICIAL_EVAL_SEEDS
-        from intact.evaluation import EVALUATOR_VERSIONS
+        from intact.protocols import EVALUATOR_VERSIONS
         from intact.tasks import TASKS
 
         known = {"eval_seed": {s: s for s in OFFICIAL_EVAL_SEEDS}, "protocol": EVALUATOR_VERSIONS}

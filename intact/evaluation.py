@@ -29,21 +29,11 @@ from intact.planners import (
     make_planner,
     resolve_setting,
 )
+from intact.protocols import EVALUATOR_VERSIONS
 from intact.provenance import code_version
 from intact.tasks import TASKS
 from intact.train import load_checkpoint
 
-# Bumped whenever a protocol's predicate or pair rule changes, so old records never pool
-# silently with new ones.
-# The named, versioned evaluators. A protocol fixes the pairs (see intact.data.manifest:
-# official = row-uniform with initially solved pairs kept; the CLEAR ones episode-uniform,
-# clean pairs only), the task's per-step predicate and how many consecutive successful steps
-# count (the task's HOLDS). Bump a version whenever any of that changes.
-EVALUATOR_VERSIONS: dict[str, str] = {
-    "official": "official/1",
-    "moderate": "clear-moderate/1",
-    "strict": "clear-strict/1",
-}
 PAIR_SOURCES: tuple[str, ...] = tuple(axes.axis("pair_source").allowed or ())
 
 

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from intact.data.config import DataConfig
-from intact.models.world import ModelConfig
-from intact.train import TrainConfig
+from intact.models.config import ModelConfig
+from intact.train_config import TrainConfig
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ import random
 import re
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any, TypedDict, Unpack
 
@@ -32,8 +32,6 @@ import numpy as np
 import torch
 
 from intact import numerics
-from intact.axes import TRAIN_SPLITS
-from intact.configs import from_dict
 from intact.contract import DIAG_PREFIX, METRICS_FILE, SHA256_SUFFIX, checkpoint_name, state_name
 from intact.data.hdf5 import atomic_target
 from intact.data.manifest import sha256_file, write_text_atomic
@@ -45,44 +43,13 @@ from intact.models.multitask import MultiTaskWorldModel, head_config, head_state
 from intact.models.world import ModelConfig, WorldModel
 from intact.objectives import Objective, compute_losses, skip_draws
 from intact.provenance import code_identity, sha256_bytes
+from intact.train_config import TrainConfig
 
 CHECKPOINT_FORMAT = "intact-checkpoint/1"
 STATE_FORMAT = "intact-train-state/1"
 _STATE_NAME = re.compile(r"^epoch_(\d+)\.state\.pt$")
 
 MetricsCallback = Callable[[int, int, dict[str, float]], None]
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    epochs: int = 1
-    batch_size: int = 256
-    lr: float = 5e-4
-    weight_decay: float = 1e-3
-    warmup_frac: float = 0.01
-    schedule: str = "cosine"  # or "constant" (multitask)
-    grad_clip: float = 1.0
-    frames: int = 6  # window of H + 1 frames (paper H = 5)
-    window_stride: int = 1
-    sigreg_projections: int = 1024
-    precision: str = "fp32"  # or "bf16" autocast
-    log_every: int = 10
-    max_steps_per_epoch: int | None = None
-    # sharing diagnostics (intact.diagnostics) on this many fixed windows per epoch end
-    diagnostics: bool = True
-    diag_windows: int = 64
-    split: str = "all"  # one of TRAIN_SPLITS
-
-    def __post_init__(self) -> None:
-        if self.split not in TRAIN_SPLITS:
-            raise ValueError(f"split must be one of {list(TRAIN_SPLITS)}, got {self.split!r}")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> TrainConfig:
-        return from_dict(cls, d)
 
 
 @dataclass(frozen=True)

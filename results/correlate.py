@@ -208,7 +208,7 @@ def correlate(
 
 CHECKPOINT_KEY: tuple[str, ...] = ("task", "objective", "train_seed", "epoch")
 # The column an analyze row marks its cell's membership of the paper's headline mechanism
-# cohort with (`intact.analysis.kind` writes it under the same name; this room cannot import
+# cohort with (`intact.analysis.measure` writes it under the same name; this room cannot import
 # that module, so a test holds the two names together).
 HEADLINE_COHORT = "cohort_headline"
 

@@ -115,3 +115,10 @@ def test_object_store_overhead(tmp_path):
     rows = _row_after(out, "bucket s")
     assert rows[0].startswith("run")
     assert "same table: True" in out
+
+
+def test_startup():
+    out = _run("startup", "--runs", "1")
+    rows = _row_after(out, "budget s")
+    assert [r.split()[0] for r in rows] == ["--version", "--help", "refusal", "plan"]
+    assert not any("torch" in r or "ray" in r for r in rows), rows  # the budgets' reason

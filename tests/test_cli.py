@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 from cli.main import app
 
 runner = CliRunner()
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_bad_options_exit_2_on_stderr_all_at_once_and_write_nothing(tmp_path):
@@ -205,6 +206,43 @@ def test_the_console_script_imports_no_heavy_library_until_a_command_needs_it():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, timeout=120)  # fmt: skip
     assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+
+
+# What reading a matrix must not load: `intact plan` and a refused matrix resolve every
+# job (planners, objectives, model and training configurations) without torch, Ray, MLflow
+# or Optuna; each of those would cost from half a second to two (issue 31's budgets: a
+# refusal <= 1 s, the demo's plan <= 1.5 s).
+MATRIX_HEAVY = ("torch", "ray", "mlflow", "optuna", "matplotlib")
+
+
+def _modules_after(args: list[str], cwd: Path) -> tuple[int, list[str]]:
+    code = (
+        "import sys, json\n"
+        "from cli.main import main\n"
+        f"try:\n    rc = main({args!r})\nexcept SystemExit as e:\n    rc = e.code\n"
+        f"print(json.dumps([rc, sorted(m for m in {MATRIX_HEAVY!r} if m in sys.modules)]),"
+        " file=sys.stderr)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, cwd=cwd)  # fmt: skip
+    rc, loaded = json.loads(out.stderr.strip().splitlines()[-1])
+    return rc, loaded
+
+
+@pytest.mark.parametrize("case", ["plan", "refusal"])
+def test_reading_a_matrix_imports_no_torch_ray_or_mlflow(tmp_path, case):
+    """The import budget of the commands that only read a matrix: the demo's `plan`, and a
+    matrix refused for an unknown key, load none of MATRIX_HEAVY."""
+    if case == "plan":
+        args = ["plan", str(ROOT / "matrices" / "laptop.yaml"), "--store", str(tmp_path / "s")]
+        want_rc = 0
+    else:
+        bad = tmp_path / "bad.yaml"
+        bad.write_text((ROOT / "matrices" / "laptop.yaml").read_text() + "bogus: 1\n")
+        args, want_rc = ["plan", str(bad)], 2
+    rc, loaded = _modules_after(args, tmp_path)
+    assert rc == want_rc
+    assert loaded == []
 
 
 def _wall_s(args: list[str]) -> float:

@@ -166,7 +166,7 @@ def test_mixed_conditions_and_bad_options_are_refused():
 
 
 def test_the_analyze_rows_carry_the_mark_into_the_per_checkpoint_table():
-    from intact.analysis import kind
+    from intact.analysis import measure as kind
     from results.correlate import HEADLINE_COHORT, per_checkpoint
 
     assert kind.HEADLINE_COHORT == HEADLINE_COHORT  # the writer and the reader agree

@@ -17,13 +17,13 @@ from pathlib import Path
 from typing import Any
 
 from intact import numerics
+from intact.cells import Objective, resolve_objective
 from intact.data.collect import GeneratedDataset
 from intact.distributed import TaskRanks
 from intact.evaluation import EvalSettings
 from intact.jobs import dataset as _dataset
 from intact.jobs import evaluate as _evaluate
 from intact.jobs import train as _train
-from intact.objectives import Objective, resolve_objective
 from intact.presets import Preset, get_preset
 from intact.train import MetricsCallback, TrainResult
 

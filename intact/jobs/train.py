@@ -10,12 +10,12 @@ from pathlib import Path
 
 import numpy as np
 
+from intact.cells import Objective
 from intact.contract import MANIFEST_FILE
 from intact.data.hdf5 import EpisodeDataset
 from intact.data.manifest import load_manifest
 from intact.distributed import TaskRanks
 from intact.models.world import ModelConfig
-from intact.objectives import Objective
 from intact.train import MetricsCallback, TaskData, TrainConfig, TrainResult, train, train_multitask
 
 

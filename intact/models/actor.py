@@ -31,6 +31,7 @@ import torch
 from torch import Tensor, nn
 
 from intact.models.action import ActionEmbedder
+from intact.models.config import CONDITIONS, GOAL_INTENTS, INTERACTIONS, SHARING  # noqa: F401
 
 LOG_STD_MIN = -5.0
 LOG_STD_MAX = 2.0
@@ -41,17 +42,6 @@ Sharing = Literal[
 Condition = Literal["displacement", "endpoint"]
 Interaction = Literal["matched", "centred", "omitted"]
 Call = Literal["local", "goal"]
-
-SHARING: tuple[str, ...] = (
-    "shared",
-    "condition_token",
-    "two_outputs",
-    "independent_matched",
-    "independent_double",
-)
-CONDITIONS: tuple[str, ...] = ("displacement", "endpoint")
-INTERACTIONS: tuple[str, ...] = ("matched", "centred", "omitted")
-GOAL_INTENTS: tuple[str, ...] = ("displacement", "waypoint")
 
 
 def check_goal_intent(kind: str) -> str:

@@ -1,13 +1,11 @@
-"""The LeWM world model with the optional INTACT Predictor, and its configuration."""
+"""The LeWM world model with the optional INTACT Predictor (its configuration,
+`ModelConfig`, lives in `intact.models.config`, which imports no torch)."""
 
 from __future__ import annotations
-
-from dataclasses import asdict, dataclass
 
 import torch
 from torch import Tensor, nn
 
-from intact.configs import from_dict
 from intact.models.action import ActionEmbedder
 from intact.models.actor import (
     Call,
@@ -16,48 +14,9 @@ from intact.models.actor import (
     goal_coordinate,
     steps_left,
 )
+from intact.models.config import ModelConfig
 from intact.models.encoder import Projector, ViTEncoder
 from intact.models.predictor import ForwardPredictor
-
-
-@dataclass(frozen=True)
-class ModelConfig:
-    """Every architectural choice; the paper preset is ViT-Tiny/14 at 224."""
-
-    image_size: int = 224
-    patch: int = 14
-    enc_width: int = 192
-    enc_depth: int = 12
-    enc_heads: int = 3
-    latent_dim: int = 192
-    proj_hidden: int = 2048
-    history: int = 3
-    pred_depth: int = 6
-    pred_heads: int = 16
-    pred_dim_head: int = 64
-    pred_mlp: int = 2048
-    pred_dropout: float = 0.1
-    action_dim: int = 2
-    action_block: int = 5
-    actor_width: int = 1024
-    actor_layers: int = 3
-    has_actor: bool = True
-    # the actor ablations (see intact.models.actor); the defaults are the paper's final model
-    actor_sharing: str = "shared"
-    actor_condition: str = "displacement"
-    actor_interaction: str = "matched"
-
-    @property
-    def block_dim(self) -> int:
-        return self.action_dim * self.action_block
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> ModelConfig:
-        return from_dict(cls, d)
-
 
 # Candidate rows per imagination chunk (see `WorldModel.imagine`).
 IMAGINE_ROWS = 512

@@ -19,17 +19,21 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, TypeAlias
 
 import numpy as np
-import torch
-from torch import Tensor
 
-from intact.models.world import WorldModel
+# torch is imported inside the functions that compute: resolving a matrix constructs
+# planners (their parameters and budgets) and must not load it
+if TYPE_CHECKING:
+    import torch
+    from torch import Tensor
+
+    from intact.models.world import WorldModel
 
 # A penalty added to the latent cost: (candidates (B, K, H, block), predicted latents
 # (B, K, H, d)) -> (B, K). Trust regions around a reference plan are penalties.
-Penalty = Callable[[Tensor, Tensor], Tensor]
+Penalty: TypeAlias = "Callable[[Tensor, Tensor], Tensor]"
 
 
 class InferenceIdentityError(RuntimeError):
@@ -86,6 +90,8 @@ def episode_generator(
 ) -> torch.Generator:
     """A fresh torch generator on `device` seeded by `episode_seed`: one per episode,
     created once and drawn from by every planning call of that episode."""
+    import torch
+
     seed = episode_seed(eval_seed, episode, planner_seed)
     return torch.Generator(device=device).manual_seed(seed)
 
@@ -142,6 +148,8 @@ class PlanningContext:
 
     def _per_row(self, draw: Callable[..., Tensor], shape: tuple[int, ...]) -> Tensor:
         """(B, *shape): row b drawn by `draw` from generators[b] alone."""
+        import torch
+
         dev = self.z_hist.device
         if not self.generators:
             return torch.empty(0, *shape, device=dev)
@@ -151,6 +159,8 @@ class PlanningContext:
         """Standard-normal noise for k sequences per episode, (B, k, horizon, block), each
         episode's (k, horizon, block) drawn from its own generator; counts k sampled
         sequences."""
+        import torch
+
         out = self._per_row(torch.randn, (k, horizon, self.block))
         self.trace.sampled += k
         return out
@@ -159,6 +169,8 @@ class PlanningContext:
         """U[0, 1) draws of `shape` per episode, (B, *shape), each episode's from its own
         generator. Counts nothing: no search distribution is sampled (the random policy's
         floor draws its actions here and declares a zero budget)."""
+        import torch
+
         return self._per_row(torch.rand, tuple(shape))
 
     def clip(self, blocks: Tensor) -> Tensor:
@@ -194,6 +206,8 @@ def actor_rollout(
     With `noise` (N, H, block) every row samples its own action from the actor's Gaussian
     at its own imagined state (actor particles); without, the plan is the sequence of means
     (Direct). Each step is one batched actor call and one batched Forward call."""
+    import torch
+
     hist = model.cfg.history
     zs, acts = z_hist, a_hist
     z_tilde = zs[:, -1]
@@ -235,6 +249,7 @@ def actor_nll_trust(ctx: PlanningContext, weight: float) -> Penalty:
     judged at the state the candidate itself reaches (z~_k from its own imagined rollout,
     m_k = the model's goal intent at step k, the candidate's previous block): a trust region
     in the actor's own coordinates. One batched actor call over all B x K x H blocks."""
+    import torch
 
     def penalty(candidates: Tensor, z_pred: Tensor) -> Tensor:
         b, k, h, blk = candidates.shape
@@ -336,14 +351,16 @@ class Planner:
                 f"and {got[2]} sampled (expected {want[0]}, {want[1]}, {want[2]})"
             )
 
-    @torch.inference_mode()
     def plan(self, ctx: PlanningContext) -> Tensor:
+        import torch
+
         if self.needs_actor and ctx.model.actor is None:
             raise InferenceIdentityError(
                 f"planner {self.name!r} needs an actor; this checkpoint has none"
             )
         t0 = time.perf_counter()
-        out = self._plan(ctx)
+        with torch.inference_mode():
+            out = self._plan(ctx)
         ctx.trace.planner_calls += 1
         ctx.trace.ms += (time.perf_counter() - t0) * 1000.0
         self.check_trace(ctx.trace)

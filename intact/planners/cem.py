@@ -17,10 +17,7 @@ penalty). One cost call scores all K candidates of all episodes in one batched r
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar
-
-import torch
-from torch import Tensor
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from intact.planners.base import (
     Budget,
@@ -34,6 +31,9 @@ from intact.planners.base import (
     direct_rollout,
     l2_trust,
 )
+
+if TYPE_CHECKING:
+    from torch import Tensor
 
 TRUSTS: tuple[str, ...] = ("none", "l2", "actor_nll")
 STD_SOURCES: tuple[str, ...] = ("fixed", "actor")
@@ -79,6 +79,8 @@ def cem_search(
     everything scored. `smoothing` s blends the refit with the previous distribution
     (new = s * old + (1 - s) * elite statistic). `rescore_mean` scores the final mean once
     more so it can become the best observed. Scored in order, ties keep the earlier one."""
+    import torch
+
     b, horizon, blk = mean.shape
     best, best_cost = mean, torch.full((b,), float("inf"), device=mean.device)
     rows = torch.arange(b, device=mean.device)
@@ -190,6 +192,8 @@ class PureCEMPlanner(_CEMBase):
         return {**super().params(), "init_std": self.init_std, "min_std": self.min_std}
 
     def _plan(self, ctx: PlanningContext) -> Tensor:
+        import torch
+
         mean = torch.zeros(ctx.batch, self.horizon, ctx.block, device=ctx.z_hist.device)
         std = torch.full_like(mean, self.init_std)
         return cem_search(
@@ -230,6 +234,8 @@ class ActorCEMPlanner(PureCEMPlanner):
         return {**super().params(), "std_source": self.std_source}
 
     def _plan(self, ctx: PlanningContext) -> Tensor:
+        import torch
+
         ref = direct_rollout(ctx, self.horizon)
         if self.std_source == "actor":
             std = ref.log_stds.exp()
@@ -279,6 +285,8 @@ class PlanCEMPlanner(_CEMBase):
         }
 
     def _plan(self, ctx: PlanningContext) -> Tensor:
+        import torch
+
         plan = direct_rollout(ctx, self.horizon).actions
         return cem_search(
             ctx,

@@ -8,11 +8,12 @@ observation; 2 and 5 execute more of the imagined plan open-loop.
 
 from __future__ import annotations
 
-from typing import ClassVar
-
-from torch import Tensor
+from typing import TYPE_CHECKING, ClassVar
 
 from intact.planners.base import Budget, Planner, PlanningContext, direct_rollout
+
+if TYPE_CHECKING:
+    from torch import Tensor
 
 
 class DirectPlanner(Planner):

@@ -18,10 +18,7 @@ scored once; the cheapest is returned.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
-
-import torch
-from torch import Tensor
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from intact.planners.base import (
     Budget,
@@ -33,6 +30,9 @@ from intact.planners.base import (
     direct_rollout,
 )
 from intact.planners.cem import STD_SOURCES, cem_search, trust_penalty
+
+if TYPE_CHECKING:
+    from torch import Tensor
 
 # Each variant's settings; a parameter given explicitly overrides its variant's value.
 VARIANTS: dict[str, dict[str, Any]] = {
@@ -132,6 +132,8 @@ class GuardedPlanner(Planner):
         )
 
     def _plan(self, ctx: PlanningContext) -> Tensor:
+        import torch
+
         ref = direct_rollout(ctx, self.horizon)
         plan = ref.actions
         if self.std_source == "actor":
@@ -178,6 +180,8 @@ class OneShotPlanner(Planner):
         return Budget(candidates=self.samples + 1, cost_calls=1, sampled=self.samples)
 
     def _plan(self, ctx: PlanningContext) -> Tensor:
+        import torch
+
         plan = direct_rollout(ctx, self.horizon).actions
         local = ctx.clip(plan.unsqueeze(1) + self.sigma * ctx.noise(self.samples, self.horizon))
         cand = torch.cat([plan.unsqueeze(1), local], dim=1)

@@ -11,10 +11,7 @@ The paper's K128-I1 and K128-I3 are `samples: 128` with `iterations: 1` and `3`.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
-
-import torch
-from torch import Tensor
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from intact.planners.base import (
     Budget,
@@ -24,6 +21,9 @@ from intact.planners.base import (
     check_int,
 )
 from intact.planners.cem import elite_std
+
+if TYPE_CHECKING:
+    from torch import Tensor
 
 
 class ActorParticlesPlanner(Planner):
@@ -60,6 +60,8 @@ class ActorParticlesPlanner(Planner):
         return Budget(candidates=n, cost_calls=self.iterations, sampled=n)
 
     def _plan(self, ctx: PlanningContext) -> Tensor:
+        import torch
+
         b, k, h, blk = ctx.batch, self.samples, self.horizon, ctx.block
         dev = ctx.z_hist.device
         rows = torch.arange(b, device=dev)

@@ -3,11 +3,12 @@ episode's actions come from its own stream (`PlanningContext.uniform`)."""
 
 from __future__ import annotations
 
-from typing import ClassVar
-
-from torch import Tensor
+from typing import TYPE_CHECKING, ClassVar
 
 from intact.planners.base import Planner, PlanningContext
+
+if TYPE_CHECKING:
+    from torch import Tensor
 
 
 class RandomPlanner(Planner):

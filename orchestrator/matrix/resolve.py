@@ -40,7 +40,7 @@ from orchestrator.matrix.spec import (
 
 if TYPE_CHECKING:
     from intact.presets import DataConfig, Preset
-    from intact.train import TrainConfig
+    from intact.train_config import TrainConfig
 
 
 @dataclass(frozen=True)
