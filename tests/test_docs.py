@@ -15,6 +15,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 DOCS = ROOT / "docs"
 README = ROOT / "README.md"
@@ -236,3 +238,21 @@ def test_the_tutorials_planner_kind_and_task_run_as_their_pages_say(tmp_path):
         timeout=300,
     )
     assert run.returncode == 0 and "tutorials ok" in run.stdout, run.stdout + run.stderr
+
+
+CHROMIUM = Path("/usr/bin/chromium")
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="no /usr/bin/chromium (apt-get install chromium)")
+def test_the_screenshots_render_from_the_built_site(tmp_path):
+    """docs/screenshots/capture.py as a user runs it, into a folder of the test's own: three
+    PNG pages of a real render (a blank or failed page is a few kilobytes)."""
+    run = subprocess.run(
+        [sys.executable, str(DOCS / "screenshots" / "capture.py"), "--out", str(tmp_path)],
+        cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stdout + run.stderr
+    for name in ("home.png", "matrix-reference.png", "tutorial-search-then-confirm.png"):
+        data = (tmp_path / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 50_000, (name, len(data))
+        assert (DOCS / "screenshots" / name).is_file(), f"docs/screenshots/{name} not committed"
