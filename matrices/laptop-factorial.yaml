@@ -2,7 +2,7 @@
 # The multitask factorial at laptop scale: one encoder shared by the four tasks
 # (laptop-multitask preset: 3 epochs x 300 steps of 32 windows per task), the six objective
 # cells x training seed 0; Direct where an actor exists and pure CEM 300x30 for every cell,
-# evaluation seed 0 x 20 episodes, official protocol. About 35 minutes on 2 cores (README).
+# evaluation seed 0 x 20 episodes, official protocol. About 35 min on 2 cores (docs/results).
 name: laptop-factorial
 store: runs/laptop-factorial
 executor:

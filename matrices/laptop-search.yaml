@@ -7,7 +7,7 @@
 # the default are then confirmed under fresh training seeds 100 and 101 on the test pairs,
 # with paired McNemar tests Holm-adjusted across the two candidates:
 #   intact search matrices/laptop-search.yaml
-# Timed in the README, "Searching, then confirming".
+# Timed in docs/results/laptop-search.md.
 name: laptop-search
 store: runs/laptop-search
 executor:

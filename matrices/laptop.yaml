@@ -10,7 +10,7 @@ tasks: [tworoom]
 data: {seed: 0}
 train:
   preset: laptop
-  overrides: {epochs: 7}        # 7 of the preset's 8 epochs: the 15-minute budget (README)
+  overrides: {epochs: 7}        # 7 of the preset's 8 epochs (docs/results/laptop.md)
   axes:
     seed: [0, 42]
     objective: [lewm, goal_intact]

@@ -16,7 +16,7 @@ tables:
   - "tab:multitask_inference_decomp (E5: pure CEM, Guarded A, CLEAR Moderate)"
   - "tab:multitask_theory_evidence, tab:metric_correlations (with its analyze block)"
 executor:
-  ray: {address: null}          # a cluster: --address ray://head:10001 (README)
+  ray: {address: null}          # a cluster: --address ray://head:10001 (docs/guides/cluster.md)
 tasks: [pusht, cube, reacher, tworoom]
 data:
   seed: 0

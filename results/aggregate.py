@@ -316,7 +316,9 @@ def _completeness(
     ]
     for g in groups.to_pylist():
         label = label_of(tuple(g[a] for a in axes)) or "all records"
-        missing = [s for s in all_seeds if s not in set(g["seeds"])]
+        # a table by training seed holds one seed per group by construction: a seed that
+        # is missing there is a missing row, not an incomplete group
+        missing = [] if SEED in axes else [s for s in all_seeds if s not in set(g["seeds"])]
         if missing:
             out.append(f"{label}: missing training seeds {missing}")
         if "epochs" in g and len(g["epochs"]) > 1:

@@ -74,6 +74,10 @@ def test_missing_cells_stay_missing_and_incomplete_groups_warn():
     assert "l/pure_cem/a: missing training seeds [1]" in t.warnings
     assert "l/pure_cem/a: missing evaluation seeds (train seed 0: [1])" in t.warnings
     assert not any(w.startswith("g/") for w in t.warnings)
+    # by training seed, each group holds one seed: no group lacks one
+    by_seed = load(recs).table(rows=("objective", "planner", "train_seed"))
+    assert not any("missing training seeds" in w for w in by_seed.warnings), by_seed.warnings
+    assert any("missing evaluation seeds" in w for w in by_seed.warnings)
 
 
 def test_protocols_are_never_pooled_unless_asked():

@@ -9,7 +9,7 @@ eval:
   epochs: all
   eval_seed: [0]
   episodes: 2
-  planners: {random: {}}
+  planners: {pure_cem: {samples: 16, iterations: 2, elites: 4}}
 weights:
   epochs: all
   norms: [l2, max_abs]
