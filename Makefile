@@ -47,7 +47,7 @@ format: venv
 	$(BIN)/ruff check --fix .
 
 test: lint
-	$(ENV) $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist worksteal $(PYTEST_ARGS)
+	$(ENV) $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) $(PYTEST_ARGS)
 
 # The planner latencies (every planner, ratios to Direct) and the shape of the code.
 bench: venv

@@ -18,22 +18,6 @@ numerics.pin_portable()
 
 from intact.models.config import ModelConfig  # noqa: E402
 
-# The modules whose tests start Ray clusters, kill processes or run whole matrices in
-# subprocesses (17-60 s each, most of the suite's time): they are collected first, so that
-# under pytest-xdist (`make test` runs `-n auto --dist worksteal`) the long tests start at
-# once on every worker and the short ones fill the gaps at the end (longest first), instead
-# of one long test starting last while the other workers sit idle.
-LONG_FIRST: tuple[str, ...] = (
-    "test_interrupts", "test_ray_run", "test_s3_kills", "test_ray_train", "test_search",
-    "test_benchmarks", "test_decide", "test_executor_determinism", "test_makefile",
-    "test_s3_store", "test_kinds", "test_submit", "test_docs_commands", "test_validation_pairs",
-)  # fmt: skip
-
-
-def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    rank = {name: i for i, name in enumerate(LONG_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.stem, len(rank)))  # stable: file order kept
-
 
 @pytest.fixture(scope="session")
 def tiny_cfg() -> ModelConfig:
