@@ -1,4 +1,5 @@
-"""The objective as one explicit definition of which calls and weights are on.
+"""The losses of the objective, one explicit definition of which calls and weights are on
+(`Objective` and the paper's cells live in `intact.cells`, which imports no torch).
 
 A cell of the paper's factorial is a named `Objective`; the loss code reads only its fields,
 so a cell or an ablation (actor sharing, intent grammar, a linearity penalty, Bernoulli

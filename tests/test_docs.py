@@ -99,9 +99,16 @@ def _check_records_reference(page: str) -> None:
         assert f"<code>{name}</code>" in page, f"records column {name!r} missing"
 
 
-def test_the_site_builds_with_strict_and_its_reference_pages_hold_the_code(tmp_path):
-    """One build (also under pytest-xdist), into a temporary folder, never into the tree."""
-    _build(tmp_path)
+@pytest.fixture(scope="module")
+def built_site(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One strict build per test process, into a temporary folder, never into the tree."""
+    site = tmp_path_factory.mktemp("site")
+    _build(site)
+    return site
+
+
+def test_the_site_builds_with_strict_and_its_reference_pages_hold_the_code(built_site):
+    tmp_path = built_site
     assert not (DOCS / "reference" / "cli.md").exists()  # generated in the build only
     for uri in ("getting-started", "fidelity", "reference/api/results"):
         assert (tmp_path / uri / "index.html").is_file(), uri
@@ -244,11 +251,13 @@ CHROMIUM = Path("/usr/bin/chromium")
 
 
 @pytest.mark.skipif(not CHROMIUM.exists(), reason="no /usr/bin/chromium (apt-get install chromium)")
-def test_the_screenshots_render_from_the_built_site(tmp_path):
-    """docs/screenshots/capture.py as a user runs it, into a folder of the test's own: three
-    PNG pages of a real render (a blank or failed page is a few kilobytes)."""
+def test_the_screenshots_render_from_the_built_site(tmp_path, built_site):
+    """docs/screenshots/capture.py as a user runs it (on the strict build above), into a
+    folder of the test's own: three PNG pages of a real render (a blank or failed page is a
+    few kilobytes)."""
+    script = DOCS / "screenshots" / "capture.py"
     run = subprocess.run(
-        [sys.executable, str(DOCS / "screenshots" / "capture.py"), "--out", str(tmp_path)],
+        [sys.executable, str(script), "--site", str(built_site), "--out", str(tmp_path)],
         cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=600,
     )  # fmt: skip
     assert run.returncode == 0, run.stdout + run.stderr

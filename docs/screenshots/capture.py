@@ -76,13 +76,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=HERE, help="folder for the PNG files")
     ap.add_argument("--chromium", default=shutil.which("chromium") or "/usr/bin/chromium")
+    ap.add_argument("--site", type=Path, help="an existing build to render (default: build one)")
     args = ap.parse_args()
     if not Path(args.chromium).exists():
         raise SystemExit(f"no Chromium at {args.chromium} (Debian: apt-get install chromium)")
     args.out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
-        site = Path(tmp) / "site"
-        build(site)
+        site = args.site or Path(tmp) / "site"
+        if args.site is None:
+            build(site)
         for path in capture(site, args.out, args.chromium):
             print(path)
 
