@@ -91,16 +91,19 @@ def test_killed_workers_on_a_bucket_are_retried_and_resumed_without_duplicates(
     _check_rows(Store(f"s3://{root}"))
 
 
-def _intact(path: Path, cache: Path) -> subprocess.Popen:
-    """`intact run` in its own session (its local Ray with it), with its own node cache."""
+def _intact(path: Path, cache: Path, *args: str) -> subprocess.Popen:
+    """`intact run` in its own session (its local Ray with it), with its own node cache and
+    a bucket lease of 5 s (`orchestrator.store.lease`), so a killed driver's lease expires
+    within the test."""
     env = {
         **os.environ,
         "RAY_USAGE_STATS_ENABLED": "0",
         "MLFLOW_DISABLE_TELEMETRY": "true",
         "INTACT_CACHE": str(cache),
+        "INTACT_LEASE_TTL_S": "5",
     }
     return subprocess.Popen(
-        [sys.executable, "-m", "cli", "run", str(path), "--no-progress"],
+        [sys.executable, "-m", "cli", "run", str(path), "--no-progress", *args],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -136,8 +139,11 @@ def test_a_killed_driver_resumes_from_the_bucket_alone(aws, tmp_path):
     partial = _records(fs, root)
     assert 2 <= partial < JOBS, partial
 
-    again = _intact(path, tmp_path / "machine-2")
+    # the dead driver's lease is still fresh: the new one waits for it to expire, takes it
+    # over and says whose it was
+    again = _intact(path, tmp_path / "machine-2", "--wait-for-store", "60")
     out, _ = again.communicate(timeout=600)
     assert again.returncode == 0, out
+    assert "took over the expired lease of pid" in out, out
     _check_rows(Store(f"s3://{root}"))
     assert f"'evaluate': {JOBS - partial}" in out, out  # only what was missing ran

@@ -114,7 +114,8 @@ def test_the_serial_executor_on_a_bucket_writes_what_a_local_store_holds(aws, re
     assert any(k.startswith("datasets/") and k.endswith("/manifest.json") for k in keys)
     assert not any(p.name.startswith("s3") for p in tmp_path.iterdir())
     nodes = sorted(p.name for p in (tmp_path / "cache").iterdir())
-    assert nodes == ["locks", "node-local"]  # the driver's lock; the serial "node"
+    assert nodes == ["node-local"]  # the serial "node"; the driver's lease is in the bucket
+    assert fs.get_file_info(f"{bucket}/stores/toy/.lease").type == pafs.FileType.NotFound
     assert not any((tmp_path / "cache" / "node-local" / "work").iterdir())  # cleaned up
 
     again = run_matrix(loaded, Store(uri), code="c0")

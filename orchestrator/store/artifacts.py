@@ -111,6 +111,7 @@ class Artifacts(Verify):
         (`orchestrator.store.records`); the job id, and the `matrix` and `matrix_hash` of `meta`
         when given, travel in every row and in the file's metadata. Writing the same id
         twice keeps exactly one file."""
+        self.check_lease()
         if not records:
             raise ValueError(f"evaluation {eval_id}: no records to write")
         table = records_table(records, {"job_id": eval_id, **meta})
@@ -150,6 +151,7 @@ class Artifacts(Verify):
         columns of evaluation records (`job_id`, `matrix`, `matrix_hash`, the checkpoint's
         SHA-256, its cell's `task`, `objective`, `train_seed` and `epoch` from `axes` unless
         the kind wrote them) and `meta` as JSON (`job_meta`)."""
+        self.check_lease()
         if not rows:
             raise ValueError(f"{kind} {job_id}: no rows to write")
         a = axes or {}

@@ -24,6 +24,7 @@ from __future__ import annotations
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import pyarrow.fs as pafs
 
@@ -49,6 +50,14 @@ class StoreError(ValueError):
 class Layout:
     """A store's root and paths. `create=False` opens a store for reading (plan, status,
     results): nothing is written, and a store that does not exist yet reads as empty."""
+
+    # the driver's lease of a store on S3 while it holds one (`orchestrator.store.lease`)
+    lease: Any = None
+
+    def check_lease(self) -> None:
+        """Refuses to commit once the driver's lease of its bucket store was lost."""
+        if self.lease is not None:
+            self.lease.check()
 
     def __init__(self, root: str | os.PathLike[str], *, create: bool = True) -> None:
         self.writable = create

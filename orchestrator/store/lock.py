@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from orchestrator.store.layout import Layout, StoreError
-from orchestrator.store.objstore import lock_path
+from orchestrator.store.lease import BucketLease
+from orchestrator.store.objstore import is_s3, lock_path
 
 LOCK_FILE = ".lock"  # held by the driver of a run
 
@@ -29,10 +30,21 @@ class Lock(Layout):
         """Holds the store for one driver: a second `intact run` on the same store is
         refused while the first runs (an advisory `flock`, released by the kernel when the
         holder dies, so a killed driver leaves no stale lock), after waiting up to `wait_s`
-        for it (a stopped job's driver can take a while to exit). A store on object storage
-        has no disk to lock on: its lock is a local file keyed by the store's URI
-        (`objstore.lock_path`), so it keeps out a second driver on the same machine only;
-        run one driver per remote store."""
+        for it (a stopped job's driver can take a while to exit). An `s3://` store is leased
+        through conditional writes of one object in the bucket (`orchestrator.store.lease`),
+        so a second driver on any host is refused. Another object store has no conditional
+        writes here: its lock is a local file keyed by the store's URI
+        (`objstore.lock_path`), which keeps out a second driver on the same machine only."""
+        if is_s3(self.root):
+            lease = BucketLease(self.root)
+            lease.acquire(wait_s)
+            self.lease = lease
+            try:
+                yield
+            finally:
+                self.lease = None
+                lease.release()
+            return
         path = Path(self._p(LOCK_FILE)) if self.local else lock_path(self.root)
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
         deadline = time.monotonic() + wait_s

@@ -132,6 +132,12 @@ def is_local(root: str) -> bool:
     return scheme is None or scheme in LOCAL_SCHEMES
 
 
+def is_s3(root: str) -> bool:
+    """Whether a root is an `s3://` bucket store (the one kind leased by conditional
+    writes, `orchestrator.store.lease`)."""
+    return _scheme(root) == "s3"
+
+
 def local_path(root: str) -> Path | None:
     """The absolute directory a local root names; None for a store on object storage,
     which has no directory on this machine."""
