@@ -106,3 +106,18 @@ def test_the_store_lock_on_a_bucket_holds_across_node_caches(aws, tmp_path, monk
     assert first.lease is None
     with Store(uri).lock():  # released on exit
         pass
+
+
+def test_a_holder_whose_renewals_fail_for_a_whole_ttl_stops_writing(aws):
+    """Renewals that fail (the endpoint unreachable) for longer than the ttl: another driver
+    may hold the lease by then, so `check()` refuses although no renewal was refused."""
+    _, bucket = aws
+    a = BucketLease(f"s3://{bucket}/runs/m", ttl_s=60)
+    a.acquire()
+    try:
+        a.check()
+        a.renewed -= 61  # as if every renewal of the last minute had failed
+        with pytest.raises(StoreError, match="not renewed for 60 s"):
+            a.check()
+    finally:
+        a.release()

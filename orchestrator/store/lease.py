@@ -18,7 +18,8 @@ clock: the `Date` of the read against the object's `Last-Modified`, so clocks th
 between hosts change nothing.
 
 A holder whose renewal is refused has lost its lease, because another driver took it over
-after a stall longer than `ttl`. It says so on the log and in `lost`. From then on
+after a stall longer than `ttl`. So has one whose renewals failed for a whole `ttl`, because
+another driver may hold the lease by then. It says so on the log and in `lost`. From then on
 `check()` raises, and the store calls it before every record and row write, so that driver
 writes no more results."""
 
@@ -103,6 +104,7 @@ class BucketLease:
         )
         self.etag: str | None = None
         self.lost: str | None = None
+        self.renewed = 0.0  # time.monotonic() of the last write the server accepted
         self.took_over: str | None = None  # the dead holder whose expired lease this took
         self._stop = threading.Event()
         self._beat: threading.Thread | None = None
@@ -140,6 +142,7 @@ class BucketLease:
         while True:
             try:
                 self.etag = self._put(IfNoneMatch="*")
+                self.renewed = time.monotonic()
                 break
             except Exception as exc:
                 if _code(exc) not in ("PreconditionFailed", "412", "ConditionalRequestConflict"):
@@ -151,6 +154,7 @@ class BucketLease:
             if age > self.ttl_s:
                 try:
                     self.etag = self._put(IfMatch=etag)
+                    self.renewed = time.monotonic()
                 except Exception as exc:
                     if _code(exc) not in ("PreconditionFailed", "412"):
                         raise
@@ -180,6 +184,7 @@ class BucketLease:
         """One renewal; False once the lease is lost (another driver took it over)."""
         try:
             self.etag = self._put(IfMatch=str(self.etag))
+            self.renewed = time.monotonic()
         except Exception as exc:
             if _code(exc) in ("PreconditionFailed", "412"):
                 self.lost = "another driver took the lease over after it expired"
@@ -191,6 +196,10 @@ class BucketLease:
 
     def check(self) -> None:
         """Raises if the lease was lost (call before committing)."""
+        if not self.lost and time.monotonic() - self.renewed > self.ttl_s:
+            # renewals failed for a whole ttl (the endpoint unreachable): another driver may
+            # have taken the lease over by now, so this one must not write as its holder
+            self.lost = f"the lease was not renewed for {self.ttl_s:g} s and may be another's"
         if self.lost:
             raise StoreError(f"store {display(self.uri)}: {self.lost}; this run stops")
 
