@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -31,6 +32,17 @@ def _rows(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines()]
 
 
+def _leave() -> None:
+    """A rank's exit once its work is written and its process group destroyed, without the
+    interpreter's finalization. Under a loaded suite, gloo's threads once aborted that
+    finalization (SIGABRT, "terminate called without an active exception") after every
+    collective had returned: one crash in seven full runs, none in twelve runs of this file
+    alone. What the test compares is on disk by then."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
 def _rank(rank: int, world: int, port: int, out: str, dirs: dict[str, str], preset: Preset) -> None:
     os.environ["MASTER_ADDR"], os.environ["MASTER_PORT"] = "127.0.0.1", str(port)
     dist.init_process_group("gloo", rank=rank, world_size=world)
@@ -49,6 +61,7 @@ def _rank(rank: int, world: int, port: int, out: str, dirs: dict[str, str], pres
         dist.barrier()  # no rank tears gloo down while another still has work in flight
     finally:
         dist.destroy_process_group()
+    _leave()
 
 
 @pytest.fixture(scope="module")
@@ -140,3 +153,4 @@ def _drift(rank: int, world: int, port: int, out: str) -> None:
             Path(out, f"rank{rank}.txt").write_text(str(exc))
     finally:
         dist.destroy_process_group()
+    _leave()
