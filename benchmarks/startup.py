@@ -51,16 +51,22 @@ def _wall(args: list[str], rc: int) -> float:
     return wall
 
 
-def _loaded(args: list[str]) -> list[str]:
+def loaded_modules(
+    args: list[str], names: tuple[str, ...] = HEAVY, cwd: Path | None = None
+) -> tuple[int, list[str]]:
+    """(exit code, which of `names` were imported) of `intact ARGS` run in a fresh
+    interpreter (`tests/test_cli.py` holds the import budgets with it)."""
     code = (
         "import sys, json\n"
         "from cli.main import main\n"
-        f"try:\n    main({args!r})\nexcept SystemExit:\n    pass\n"
-        f"print(json.dumps(sorted(m for m in {HEAVY!r} if m in sys.modules)), file=sys.stderr)\n"
+        f"try:\n    rc = main({args!r})\nexcept SystemExit as e:\n    rc = e.code\n"
+        f"print(json.dumps([rc, sorted(m for m in {names!r} if m in sys.modules)]),"
+        " file=sys.stderr)\n"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=120)  # fmt: skip
-    return json.loads(done.stderr.strip().splitlines()[-1])
+                          timeout=120, cwd=cwd)  # fmt: skip
+    rc, loaded = json.loads(done.stderr.strip().splitlines()[-1])
+    return int(rc), list(loaded)
 
 
 def main() -> None:
@@ -80,7 +86,7 @@ def main() -> None:
             best, median = min(walls), statistics.median(walls)
             budget = BUDGETS[name]
             within = "yes" if median <= budget else "no"
-            loaded = ", ".join(_loaded(argv)) or "-"
+            loaded = ", ".join(loaded_modules(argv)[1]) or "-"
             print(f"{name:<10} {best:>7.3f} {median:>9.3f} {budget:>9.1f} {within:>7}  {loaded}")
 
 

@@ -26,17 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from intact.cells import (  # noqa: F401  (the cells are named here by the losses' callers too)
-    CELLS,
-    MODEL_FIELDS,
-    WAYPOINT_GRAMMAR,
-    GoalBranch,
-    GoalIntent,
-    Linearity,
-    Objective,
-    get_objective,
-    resolve_objective,
-)
+from intact.cells import GoalBranch, GoalIntent, Linearity, Objective
 from intact.models.actor import (
     gaussian_nll,
     goal_coordinate,

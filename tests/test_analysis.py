@@ -204,7 +204,7 @@ def test_the_headline_cohort_is_the_cells_whose_transitions_make_both_calls_to_o
     are out, as are variants whose transitions do not evaluate both likelihoods through the
     same actor (Bernoulli endpoints, independent actors)."""
     from intact.analysis.measure import headline_cohort
-    from intact.objectives import CELLS, get_objective
+    from intact.cells import CELLS, get_objective
 
     marked = {name for name, o in CELLS.items() if headline_cohort(o.to_dict())}
     assert marked == {"waypoint_intact", "goal_intact"}

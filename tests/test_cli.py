@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from benchmarks.startup import loaded_modules
 from cli.main import app
 
 runner = CliRunner()
@@ -215,20 +216,6 @@ def test_the_console_script_imports_no_heavy_library_until_a_command_needs_it():
 MATRIX_HEAVY = ("torch", "ray", "mlflow", "optuna", "matplotlib")
 
 
-def _modules_after(args: list[str], cwd: Path) -> tuple[int, list[str]]:
-    code = (
-        "import sys, json\n"
-        "from cli.main import main\n"
-        f"try:\n    rc = main({args!r})\nexcept SystemExit as e:\n    rc = e.code\n"
-        f"print(json.dumps([rc, sorted(m for m in {MATRIX_HEAVY!r} if m in sys.modules)]),"
-        " file=sys.stderr)\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=120, cwd=cwd)  # fmt: skip
-    rc, loaded = json.loads(out.stderr.strip().splitlines()[-1])
-    return rc, loaded
-
-
 @pytest.mark.parametrize("case", ["plan", "refusal"])
 def test_reading_a_matrix_imports_no_torch_ray_or_mlflow(tmp_path, case):
     """The import budget of the commands that only read a matrix: the demo's `plan`, and a
@@ -240,7 +227,7 @@ def test_reading_a_matrix_imports_no_torch_ray_or_mlflow(tmp_path, case):
         bad = tmp_path / "bad.yaml"
         bad.write_text((ROOT / "matrices" / "laptop.yaml").read_text() + "bogus: 1\n")
         args, want_rc = ["plan", str(bad)], 2
-    rc, loaded = _modules_after(args, tmp_path)
+    rc, loaded = loaded_modules(args, MATRIX_HEAVY, cwd=tmp_path)
     assert rc == want_rc
     assert loaded == []
 

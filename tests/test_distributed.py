@@ -15,9 +15,10 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
+from intact.cells import get_objective
 from intact.distributed import TaskRanks
 from intact.jobs import dataset_job, train_job
-from intact.objectives import compute_losses, get_objective, skip_draws
+from intact.objectives import compute_losses, skip_draws
 from intact.presets import SMOKE, Preset
 from orchestrator.executors.train_group import free_port
 

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 import torch
 
+from intact.cells import CELLS
 from intact.models.multitask import MultiTaskWorldModel
-from intact.objectives import CELLS, compute_losses
+from intact.objectives import compute_losses
 from intact.train import TaskData, TrainConfig, load_checkpoint, train_multitask
 
 

@@ -15,10 +15,10 @@ import numpy as np
 import pytest
 import torch  # before any MuJoCo GL context (the reverse order crashed)
 
+from intact.cells import CELLS
 from intact.data.collect import generate_dataset
 from intact.jobs.train import task_data
 from intact.models.multitask import MultiTaskWorldModel, head_config
-from intact.objectives import CELLS
 from intact.presets import SMOKE
 from intact.tasks import source_factory
 from intact.train import TrainConfig, load_checkpoint, train, train_multitask

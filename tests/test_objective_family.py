@@ -8,18 +8,17 @@ from dataclasses import replace
 import pytest
 import torch
 
+from intact.cells import CELLS, resolve_objective
 from intact.diagnostics import actor_diagnostics
 from intact.models.actor import SHARING, IntactPredictor
 from intact.models.world import WorldModel
 from intact.objectives import (
-    CELLS,
     Objective,
     compute_losses,
     endpoint_nll,
     intent_inputs,
     linearity_loss,
     local_intent,
-    resolve_objective,
 )
 from intact.presets import get_preset
 

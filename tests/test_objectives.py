@@ -3,8 +3,9 @@ from dataclasses import replace
 import pytest
 import torch
 
+from intact.cells import CELLS, get_objective
 from intact.models.world import WorldModel
-from intact.objectives import CELLS, Objective, compute_losses, get_objective
+from intact.objectives import Objective, compute_losses
 
 
 def _window(cfg, b=4, w=6):

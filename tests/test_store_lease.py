@@ -24,9 +24,14 @@ def _other_host(lease: BucketLease, host: str = "host-b", pid: int = 4242) -> Bu
     return lease
 
 
-def test_a_second_driver_on_another_host_is_refused_with_the_holder(aws):
+@pytest.fixture
+def uri(aws) -> str:
+    """A store root in the test's own fresh bucket."""
     _, bucket = aws
-    uri = f"s3://{bucket}/runs/m"
+    return f"s3://{bucket}/runs/m"
+
+
+def test_a_second_driver_on_another_host_is_refused_with_the_holder(uri):
     a = BucketLease(uri, ttl_s=60)
     a.acquire()
     try:
@@ -46,9 +51,7 @@ def test_a_second_driver_on_another_host_is_refused_with_the_holder(aws):
     b.release()
 
 
-def test_the_heartbeat_keeps_a_live_holders_lease_past_its_ttl(aws):
-    _, bucket = aws
-    uri = f"s3://{bucket}/runs/m"
+def test_the_heartbeat_keeps_a_live_holders_lease_past_its_ttl(uri):
     a = BucketLease(uri, ttl_s=TTL)
     a.acquire()
     try:
@@ -60,9 +63,7 @@ def test_the_heartbeat_keeps_a_live_holders_lease_past_its_ttl(aws):
         a.release()
 
 
-def test_a_dead_holders_lease_expires_and_is_taken_over_and_the_stalled_holder_stops(aws):
-    _, bucket = aws
-    uri = f"s3://{bucket}/runs/m"
+def test_a_dead_holders_lease_expires_and_is_taken_over_and_the_stalled_holder_stops(uri):
     a = BucketLease(uri, ttl_s=TTL)
     a.acquire()
     a._stop.set()  # the holder stalls (or dies): no more renewals
@@ -87,11 +88,9 @@ def test_a_dead_holders_lease_expires_and_is_taken_over_and_the_stalled_holder_s
     assert b.read() is None
 
 
-def test_the_store_lock_on_a_bucket_holds_across_node_caches(aws, tmp_path, monkeypatch):
+def test_the_store_lock_on_a_bucket_holds_across_node_caches(uri, tmp_path, monkeypatch):
     """Two drivers with their own `INTACT_CACHE` (as on two hosts): the first holds the
     store, the second is refused, and a record write after a lost lease is refused."""
-    _, bucket = aws
-    uri = f"s3://{bucket}/runs/m"
     monkeypatch.setenv("INTACT_CACHE", str(tmp_path / "host-a"))
     first = Store(uri)
     with first.lock():
@@ -108,11 +107,10 @@ def test_the_store_lock_on_a_bucket_holds_across_node_caches(aws, tmp_path, monk
         pass
 
 
-def test_a_holder_whose_renewals_fail_for_a_whole_ttl_stops_writing(aws):
+def test_a_holder_whose_renewals_fail_for_a_whole_ttl_stops_writing(uri):
     """Renewals that fail (the endpoint unreachable) for longer than the ttl: another driver
     may hold the lease by then, so `check()` refuses although no renewal was refused."""
-    _, bucket = aws
-    a = BucketLease(f"s3://{bucket}/runs/m", ttl_s=60)
+    a = BucketLease(uri, ttl_s=60)
     a.acquire()
     try:
         a.check()

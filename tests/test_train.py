@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 
+from intact.cells import get_objective
 from intact.data.windows import build_windows, gather_window
-from intact.objectives import get_objective
 from intact.train import TrainConfig, load_checkpoint, lr_factor, train
 
 

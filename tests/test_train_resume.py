@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 import torch
 
+from intact.cells import get_objective
 from intact.contract import METRICS_FILE
-from intact.objectives import get_objective
 from intact.train import TrainConfig, state_path, train
 
 EPOCHS = 3

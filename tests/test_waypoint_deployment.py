@@ -9,8 +9,9 @@ from __future__ import annotations
 import pytest
 import torch
 
+from intact.cells import get_objective
 from intact.jobs import dataset_job, train_job
-from intact.objectives import get_objective, goal_intent
+from intact.objectives import goal_intent
 from intact.planners import PlanningContext, make_planner
 from intact.planners.base import actor_nll_trust
 from intact.train import load_checkpoint

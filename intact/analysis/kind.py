@@ -30,9 +30,9 @@ jobs for them, as the paper excludes such cells. Every choice is seeded by the
 job's `seed`, so a job id means one set of numbers.
 
 Every row also says whether its cell belongs to the paper's headline mechanism cohort
-(`cohort_headline`, `headline_cohort`), which `intact results correlate --estimator pooled`
-keeps by default: intent-only, inverse-only and LeWM cells compute family metrics too, but
-the paper leaves them out of that figure.
+(the column `cohort_headline`, set by `intact.analysis.measure.headline_cohort`), which
+`intact results correlate --estimator pooled` keeps by default: intent-only, inverse-only
+and LeWM cells compute family metrics too, but the paper leaves them out of that figure.
 """
 
 from __future__ import annotations

@@ -31,7 +31,7 @@ import torch
 from torch import Tensor, nn
 
 from intact.models.action import ActionEmbedder
-from intact.models.config import CONDITIONS, GOAL_INTENTS, INTERACTIONS, SHARING  # noqa: F401
+from intact.models.config import CONDITIONS, GOAL_INTENTS, INTERACTIONS, SHARING
 
 LOG_STD_MIN = -5.0
 LOG_STD_MAX = 2.0

@@ -35,10 +35,9 @@ import uuid
 from dataclasses import dataclass
 from email.utils import parsedate_to_datetime
 from typing import Any
-from urllib.parse import parse_qsl, urlsplit
 
 from orchestrator.store.layout import StoreError
-from orchestrator.store.objstore import display
+from orchestrator.store.objstore import display, s3_root
 
 logger = logging.getLogger(__name__)
 
@@ -61,31 +60,23 @@ class Holder:
 
 
 def _client(uri: str) -> tuple[Any, str, str]:
-    """(boto3 S3 client, bucket, lease key) for an `s3://bucket/prefix?...` root, with the
-    endpoint, region and credentials the store's filesystem uses (`objstore`)."""
+    """(boto3 S3 client, bucket, lease key) for an `s3://bucket/prefix?...` root, connected
+    as the store's filesystem is (`objstore.s3_root`)."""
     import boto3
     from botocore.config import Config
 
-    parts = urlsplit(uri)
-    opts = dict(parse_qsl(parts.query, keep_blank_values=True))
-    endpoint = opts.get("endpoint_override") or os.environ.get(
-        "AWS_ENDPOINT_URL_S3", os.environ.get("AWS_ENDPOINT_URL")
-    )
-    if endpoint and "://" not in endpoint:
-        endpoint = f"{opts.get('scheme', 'https')}://{endpoint}"
-    region = opts.get("region") or os.environ.get(
-        "AWS_REGION", os.environ.get("AWS_DEFAULT_REGION", "us-east-1")
-    )
-    keys: dict[str, str] = {}
-    if "access_key" in opts:
-        keys = {"aws_access_key_id": opts["access_key"],
-                "aws_secret_access_key": opts.get("secret_key", "")}  # fmt: skip
-    config = Config(connect_timeout=3, read_timeout=10, retries={"max_attempts": 3})
-    client = boto3.client(
-        "s3", endpoint_url=endpoint or None, region_name=region, config=config, **keys
-    )
-    prefix = parts.path.strip("/")
-    return client, parts.netloc, f"{prefix}/{LEASE_OBJECT}" if prefix else LEASE_OBJECT
+    root = s3_root(uri)
+    endpoint = root.endpoint
+    if endpoint and "://" not in endpoint:  # pyarrow's host:port, with its `scheme` option
+        endpoint = f"{root.options.get('scheme', 'https')}://{endpoint}"
+    names = {"access_key": "aws_access_key_id", "secret_key": "aws_secret_access_key",
+             "session_token": "aws_session_token"}  # fmt: skip
+    keys = {boto: str(root.options[ours]) for ours, boto in names.items() if ours in root.options}
+    config = Config(connect_timeout=root.connect_timeout, retries={"max_attempts": root.retries})
+    client = boto3.client("s3", endpoint_url=endpoint, region_name=root.region, config=config,
+                          **keys)  # fmt: skip
+    key = f"{root.prefix}/{LEASE_OBJECT}" if root.prefix else LEASE_OBJECT
+    return client, root.bucket, key
 
 
 def _code(exc: Exception) -> str:

@@ -62,7 +62,23 @@ def _flag(text: str) -> bool:
     raise ValueError(f"not a boolean: {text!r}")
 
 
-def _s3(uri: str) -> tuple[pafs.FileSystem, str]:
+@dataclass(frozen=True)
+class S3Root:
+    """An `s3://bucket/prefix?...` root as written, its options checked, with the endpoint
+    and region from the URI or else the AWS environment: what the store's filesystem and
+    its lease (`orchestrator.store.lease`) both connect with."""
+
+    bucket: str
+    prefix: str
+    endpoint: str | None
+    region: str
+    connect_timeout: float
+    retries: int
+    # the other options, as pyarrow's `S3FileSystem` names them (scheme, keys, ...)
+    options: dict[str, object]
+
+
+def s3_root(uri: str) -> S3Root:
     parts = urlsplit(uri)
     if not parts.netloc:
         raise StoreURIError(f"{uri}: no bucket (write s3://bucket/prefix)")
@@ -81,15 +97,27 @@ def _s3(uri: str) -> tuple[pafs.FileSystem, str]:
     region = opts.pop("region", None) or os.environ.get(
         "AWS_REGION", os.environ.get("AWS_DEFAULT_REGION", "us-east-1")
     )
-    retries = int(opts.pop("retries", RETRIES))  # type: ignore[call-overload]
-    fs = pafs.S3FileSystem(
-        endpoint_override=endpoint or None,
-        region=region,
+    return S3Root(
+        bucket=parts.netloc,
+        prefix=parts.path.strip("/"),
+        endpoint=str(endpoint) if endpoint else None,
+        region=str(region),
         connect_timeout=float(opts.pop("connect_timeout", CONNECT_TIMEOUT_S)),  # type: ignore[arg-type]
-        retry_strategy=pafs.AwsStandardS3RetryStrategy(max_attempts=max(1, retries)),
-        **opts,  # type: ignore[arg-type]
+        retries=max(1, int(opts.pop("retries", RETRIES))),  # type: ignore[call-overload]
+        options=opts,
     )
-    return fs, f"{parts.netloc}/{parts.path.strip('/')}".rstrip("/")
+
+
+def _s3(uri: str) -> tuple[pafs.FileSystem, str]:
+    root = s3_root(uri)
+    fs = pafs.S3FileSystem(
+        endpoint_override=root.endpoint,
+        region=root.region,
+        connect_timeout=root.connect_timeout,
+        retry_strategy=pafs.AwsStandardS3RetryStrategy(max_attempts=root.retries),
+        **root.options,  # type: ignore[arg-type]
+    )
+    return fs, f"{root.bucket}/{root.prefix}".rstrip("/")
 
 
 ENV_KEYS = ("AWS_ENDPOINT_URL_S3", "AWS_ENDPOINT_URL", "AWS_REGION", "AWS_DEFAULT_REGION")

@@ -9,7 +9,7 @@ every file the store writes has the same columns with the same types, in this or
   and a hash of its loaded spec) and `code_version`;
 - the design, provenance and per-episode columns of `intact.contract.RECORD_FIELDS` and the
   others the evaluator emits, each with its Arrow type;
-- `objective_config` as a struct of the objective's fields (`intact.objectives.Objective`)
+- `objective_config` as a struct of the objective's fields (`intact.cells.Objective`)
   and `planner_params` as a struct over the union of every registered planner's parameter
   names (`intact.planners.PLANNERS`): the same struct type in every file, so DuckDB's
   `union_by_name` reads a store as one table; a parameter a planner does not take is null;
@@ -146,7 +146,7 @@ def planner_struct() -> pa.StructType:
 
 @functools.cache
 def objective_struct() -> pa.StructType:
-    """The objective's fields (the dataclass `intact.objectives.Objective`), sorted."""
+    """The objective's fields (the dataclass `intact.cells.Objective`), sorted."""
     import dataclasses
 
     from intact.builtin_kinds import TRAIN
