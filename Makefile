@@ -30,6 +30,7 @@ $(BIN)/.installed: $(BIN)/python pyproject.toml
 	# pip looks on this disk for it (uv does not); uv then installs the rest in parallel,
 	# keeping the torch already there (a fresh venv in about 30 s here, 76 s with pip alone).
 	$(BIN)/pip install --quiet $(TORCH_CPU) || echo "no local $(TORCH_CPU); torch comes from the index"
+	test -x $(BIN)/uv || $(BIN)/pip install --quiet uv  # a .venv made before uv was used
 	$(BIN)/uv pip install --quiet --python $(BIN)/python -e ".[dev,sim]"
 	touch $@
 
