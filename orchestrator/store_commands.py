@@ -27,45 +27,70 @@ def _mb(n: int) -> str:
 
 def _records_bytes(store: Store) -> tuple[int, int]:
     """(files, bytes) under `records/`: what a query or a listing walks."""
-    folder = Path(store.base) / RECORDS_DIR
-    files = [p for p in folder.rglob("*") if p.is_file()] if folder.is_dir() else []
-    return len(files), sum(p.stat().st_size for p in files)
+    import pyarrow.fs as pafs
+
+    sel = pafs.FileSelector(store.records_dir(), recursive=True, allow_not_found=True)
+    files = [i for i in store.fs.get_file_info(sel) if i.type == pafs.FileType.File]
+    return len(files), sum(int(i.size or 0) for i in files)
 
 
 def _is_matrix(path: Path) -> bool:
     return path.suffix.lower() in (".yaml", ".yml")
 
 
-def _local_only(root: str) -> Path:
-    """The directory of a local store. Compaction and gc rewrite and delete files in
-    place, so a store on object storage is refused by name (for now)."""
+def _maintainable(root: str) -> str:
+    """A store root compaction and gc can work on: a local directory (made absolute), or
+    an `s3://` bucket, whose parts manifest is replaced by a conditional write. Any other
+    object store is refused by name, before anything is opened: it has no such write here,
+    so a second writer's manifest could be overwritten."""
     from orchestrator.store import StoreError
-    from orchestrator.store.objstore import display, local_path
+    from orchestrator.store.objstore import display, is_s3, local_path
 
     path = local_path(root)
-    if path is None:
-        raise StoreError(
-            f"store {display(root)}: compaction and gc work on a local store only; a store "
-            "on object storage is read and resumed as it is"
-        )
-    return path
+    if path is not None:
+        return str(path)
+    if is_s3(root):
+        return root
+    raise StoreError(
+        f"store {display(root)}: compaction and gc work on a local store or an s3:// bucket "
+        "only (they commit by a conditional write); this store is read and resumed as it is"
+    )
+
+
+def _name(store: Store) -> str:
+    """The store as messages print it: a bucket's URI without its query (credentials)."""
+    from orchestrator.store.objstore import display
+
+    return store.root if store.local else display(store.root)
+
+
+def _with_records(root: str) -> Store:
+    """The store at `root`, refused (nothing created) unless it holds `records/`."""
+    import pyarrow.fs as pafs
+
+    from orchestrator.store import Store, StoreError
+    from orchestrator.store.objstore import is_s3
+
+    local = None if is_s3(root) else Path(root)
+    if local is not None and not (local / RECORDS_DIR).is_dir():
+        what = "does not exist" if not local.exists() else f"holds no {RECORDS_DIR}/ folder"
+        raise StoreError(f"store {root}: {what}; give a store directory or a matrix YAML")
+    st = Store(root)  # a bucket: checks that it answers and exists
+    records = st.fs.get_file_info(st.records_dir())
+    if records.type != pafs.FileType.Directory:
+        raise StoreError(f"store {_name(st)}: holds no {RECORDS_DIR}/ yet; nothing to maintain")
+    return st
 
 
 def open_store(target: str) -> Store:
-    """A store to maintain: a matrix's (its `store:`), or a store directory that exists.
-    `target` is a string as typed: a `Path` would fold an `s3://` URI's `//`."""
-    from orchestrator.store import Store, StoreError
-
+    """A store to maintain: a matrix's (its `store:`), or a store directory that exists, or
+    an `s3://` bucket store. `target` is a string as typed: a `Path` would fold an `s3://`
+    URI's `//`."""
     if _is_matrix(Path(target)):
         from orchestrator.matrix.load import load_matrix
 
-        root = _local_only(load_matrix(Path(target)).spec.store_path)
-    else:
-        root = _local_only(target)
-    if not (root / RECORDS_DIR).is_dir():
-        what = "does not exist" if not root.exists() else f"holds no {RECORDS_DIR}/ folder"
-        raise StoreError(f"store {root}: {what}; give a store directory or a matrix YAML")
-    return Store(root)
+        return _with_records(_maintainable(load_matrix(Path(target)).spec.store_path))
+    return _with_records(_maintainable(target))
 
 
 def referenced(matrices: list[Path], store: str | None) -> tuple[Store, Referenced]:
@@ -73,32 +98,32 @@ def referenced(matrices: list[Path], store: str | None) -> tuple[Store, Referenc
     name the same store."""
     from orchestrator.commands import open_matrix
     from orchestrator.executors.base import matrix_eval_ids
-    from orchestrator.store import Store, StoreError
+    from orchestrator.store import StoreError
     from orchestrator.store.compact import Referenced
 
     if store is not None:
-        _local_only(store)
+        _maintainable(store)
     opened = [open_matrix(m, store) for m in matrices]
-    roots = {_local_only(o.store.root) for o in opened}
+    roots = {_maintainable(o.store.root) for o in opened}
     if len(roots) > 1:
-        named = ", ".join(f"{m} -> {o.store.root}" for m, o in zip(matrices, opened, strict=True))
+        named = ", ".join(f"{m} -> {_name(o.store)}" for m, o in zip(matrices, opened, strict=True))
         raise StoreError(f"the matrices use different stores ({named}); gc one store at a time")
-    root = roots.pop()
-    if not (root / RECORDS_DIR).is_dir():
-        raise StoreError(f"store {root}: does not exist or holds no {RECORDS_DIR}/ folder")
+    st = _with_records(roots.pop())
     ref = Referenced(
         frozenset(j.id for o in opened for j in o.graph.datasets),
         frozenset(j.id for o in opened for j in o.graph.trains),
         frozenset(e for o in opened for e in matrix_eval_ids(o.graph, o.store, o.code)),
     )
-    return Store(root), ref
+    return st, ref
 
 
 def _print_collection(console: Console, store: Store, got: Collected, dry_run: bool) -> None:
-    base = Path(store.base)
+    base = store.base.rstrip("/") + "/"
     verb = "would remove" if dry_run else "removed"
+    if got.strays:
+        console.print(f"removed {got.strays} uncommitted part files of an interrupted pass")
     for r in got.removals:
-        line = f"{verb} {r.path.relative_to(base)} ({_mb(r.bytes)}): {r.why}"
+        line = f"{verb} {r.path.removeprefix(base)} ({_mb(r.bytes)}): {r.why}"
         console.print(line, highlight=False)
     for part, rows, evals in got.rewrites:
         action = "would rewrite" if dry_run else "rewrote"
@@ -113,7 +138,7 @@ def _print_collection(console: Console, store: Store, got: Collected, dry_run: b
     console.print(
         f"{'dry run: ' if dry_run else ''}{verb} {len(got.removals)} files or folders "
         f"({_mb(got.bytes)}) and {dropped_rows} rows from {len(got.rewrites)} parts "
-        f"in store {store.root}",
+        f"in store {_name(store)}",
         highlight=False,
     )
 
@@ -124,12 +149,16 @@ def build(console: Console) -> typer.Typer:
     @app.command("compact")
     def compact_cmd(
         target: Annotated[
-            str, typer.Argument(metavar="STORE_OR_MATRIX", help="A store, or a matrix YAML.")
+            str,
+            typer.Argument(
+                metavar="STORE_OR_MATRIX", help="A store directory or s3:// URI, or a matrix YAML."
+            ),
         ],
     ) -> None:
         """Fold the per-job records files into partitioned parts under records/parts/
-        (task=<t>/objective=<o>/part-<sha>.parquet), committed by one manifest rename;
-        then delete the folded files. Idempotent: a second pass with nothing new writes
+        (task=<t>/objective=<o>/part-<sha>.parquet), committed by one write of the
+        manifest (a rename on a local disk, a conditional PUT on an s3:// bucket); then
+        delete the folded files. Idempotent: a second pass with nothing new writes
         nothing. Refused while a run holds the store."""
         from orchestrator.store.compact import compact
 
@@ -138,7 +167,7 @@ def build(console: Console) -> typer.Typer:
         got = compact(st)
         after = _records_bytes(st)
         console.print(
-            f"store {st.root}: folded {got.folded} records files ({_mb(got.bytes_before)}) "
+            f"store {_name(st)}: folded {got.folded} records files ({_mb(got.bytes_before)}) "
             f"into {len(got.parts)} parts ({_mb(got.bytes_after)}), {got.rows} rows",
             highlight=False,
         )
@@ -165,7 +194,8 @@ def build(console: Console) -> typer.Typer:
             list[Path], typer.Argument(metavar="MATRIX...", help="Every matrix to keep.")
         ],
         store: Annotated[
-            str | None, typer.Option(help="Store directory (default: the matrices').")
+            str | None,
+            typer.Option(help="Store directory or s3:// URI (default: the matrices')."),
         ] = None,
         dry_run: Annotated[
             bool, typer.Option("--dry-run", help="List what would go, with sizes; remove nothing.")

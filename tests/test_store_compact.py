@@ -260,11 +260,11 @@ def test_a_crash_after_the_commit_counts_each_id_once_and_the_next_pass_cleans(
     csv = table_csv(tmp_path / "s")
     real = compaction.remove_files
 
-    def crash(paths):
+    def crash(store, paths):
         paths = list(paths)
         if paths:
             raise OSError("killed between the commit and the deletions")
-        real(paths)
+        real(store, paths)
 
     monkeypatch.setattr(compaction, "remove_files", crash)
     with pytest.raises(OSError, match="killed"):
@@ -288,7 +288,7 @@ def test_a_crash_before_the_commit_leaves_the_store_as_it_was(tmp_path, monkeypa
     ids = fill(store)
     before = content(store.read_records())
 
-    def crash(self, parts):
+    def crash(self, parts, over):
         raise OSError("killed before the manifest rename")
 
     monkeypatch.setattr(Store, "write_parts", crash)
@@ -490,16 +490,18 @@ def test_store_commands_refuse_bad_input_with_exit_2_and_remove_nothing(tmp_path
     assert res.exit_code == 0 and "folded 4 records files" in res.stdout
 
 
-def test_compact_and_gc_refuse_a_store_on_object_storage(tmp_path):
-    res = runner.invoke(app, ["store", "compact", "s3://bucket/stores/x"])
+def test_compact_and_gc_refuse_an_object_store_without_conditional_writes(tmp_path):
+    """An s3:// bucket is compacted (tests/test_store_bucket_compact.py); any other object
+    store is refused by name before anything is opened."""
+    res = runner.invoke(app, ["store", "compact", "gs://bucket/stores/x"])
     assert res.exit_code == 2 and res.stdout == ""
-    assert "s3://bucket/stores/x" in res.stderr and "local store only" in res.stderr
+    assert "gs://bucket/stores/x" in res.stderr and "local store or an s3:// bucket" in res.stderr
     m = tmp_path / "m.yaml"
-    m.write_text(MATRIX.format(name="m", store="s3://bucket/stores/x", seed=0))
+    m.write_text(MATRIX.format(name="m", store="gs://bucket/stores/x", seed=0))
     res = runner.invoke(app, ["store", "compact", str(m)])
-    assert res.exit_code == 2 and "local store only" in res.stderr
-    res = runner.invoke(app, ["store", "gc", str(m), "--store", "s3://bucket/stores/x"])
-    assert res.exit_code == 2 and "local store only" in res.stderr
+    assert res.exit_code == 2 and "local store or an s3:// bucket" in res.stderr
+    res = runner.invoke(app, ["store", "gc", str(m), "--store", "gs://bucket/stores/x"])
+    assert res.exit_code == 2 and "local store or an s3:// bucket" in res.stderr
 
 
 def test_a_file_that_does_not_fit_the_schema_stops_compaction_before_the_commit(tmp_path):

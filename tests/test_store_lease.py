@@ -7,6 +7,7 @@ conditional writes (`If-None-Match`, `If-Match`)."""
 from __future__ import annotations
 
 import re
+import socket
 import threading
 import time
 
@@ -107,15 +108,55 @@ def test_the_store_lock_on_a_bucket_holds_across_node_caches(uri, tmp_path, monk
         pass
 
 
-def test_a_holder_whose_renewals_fail_for_a_whole_ttl_stops_writing(uri):
-    """Renewals that fail (the endpoint unreachable) for longer than the ttl: another driver
-    may hold the lease by then, so `check()` refuses although no renewal was refused."""
+def test_a_holder_whose_renewals_failed_for_a_whole_ttl_renews_before_it_writes(uri):
+    """Renewals that failed (the endpoint away) for longer than the ttl: another driver may
+    hold the lease by then, so `check()` renews at once; an If-Match that succeeds proves
+    nobody wrote the lease in between, and the holder goes on."""
     a = BucketLease(uri, ttl_s=60)
     a.acquire()
     try:
-        a.check()
+        a._stop.set()  # no heartbeat: only check() can renew
         a.renewed -= 61  # as if every renewal of the last minute had failed
-        with pytest.raises(StoreError, match="not renewed for 60 s"):
-            a.check()
+        a.check()
+        assert a.lost is None
+        assert time.monotonic() - a.renewed < 5  # renewed by the check itself
     finally:
         a.release()
+
+
+def test_a_holder_whose_endpoint_stays_away_past_the_outage_limit_stops(uri, monkeypatch):
+    """The endpoint does not answer the renewal either: the holder waits with backoff up to
+    the outage limit, then counts its lease as lost and refuses to write."""
+    from orchestrator.store.lease import _client
+
+    monkeypatch.setenv("INTACT_STORE_OUTAGE_S", "2")
+    a = BucketLease(uri, ttl_s=60)
+    a.acquire()
+    try:
+        with socket.socket() as s:  # a loopback port nobody listens on
+            s.bind(("127.0.0.1", 0))
+            dead = s.getsockname()[1]
+        monkeypatch.setenv("AWS_ENDPOINT_URL", f"http://127.0.0.1:{dead}")
+        a.client = _client(uri)[0]
+        a.renewed -= 61
+        t0 = time.monotonic()
+        with pytest.raises(StoreError, match="not renewed for 60 s"):
+            a.check()
+        assert 1.0 <= time.monotonic() - t0 < 30
+    finally:
+        a.lost = "released by the test"  # the lease object stays; the bucket is the test's
+        a.release()
+
+
+def test_a_stale_holder_whose_lease_was_taken_over_stops_at_its_next_write(uri):
+    a = BucketLease(uri, ttl_s=TTL)
+    a.acquire()
+    a._stop.set()  # its heartbeat stalls
+    b = _other_host(BucketLease(uri, ttl_s=TTL))
+    try:
+        time.sleep(TTL + 1.5)
+        b.acquire()  # takes the expired lease over
+        with pytest.raises(StoreError, match="took the lease over"):
+            a.check()
+    finally:
+        b.release()

@@ -14,8 +14,10 @@ its config names, which `orchestrator.executors.serial` uses too, so both write 
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import time
+from collections.abc import Callable
 from typing import Any
 
 import ray
@@ -68,6 +70,16 @@ EVAL_RETRIES = 2
 TRAIN_RESTARTS = 2
 NODE_RESTARTS = 2  # restarts of a lost Ray node (or reconnections to a cluster) per run
 NODE_CHECK_S = 30.0  # how long a system error waits for the cluster to report a live node
+# A job lost with its host on a cluster (other nodes alive) is sent again, after a pause
+# that grows with each loss: Ray marks a silent node dead only after its missed heartbeats,
+# so a job sent at once may land on the dead node again.
+HOST_LOSS_RESENDS = 4
+HOST_LOSS_PAUSE_S = (2.0, 4.0, 8.0, 16.0)
+# Jobs sent but none running while every CPU of the cluster stays free this long are stuck
+# (Ray can leave a task waiting forever on a lease from a node that died unannounced) and
+# are sent again; the store keeps a job's result once however many copies ran.
+STALL_S = 30.0
+PROBE_S = 5.0  # how often a driver on a bucket store checks that its endpoint answers
 
 # What a job raises when the machinery under it failed rather than its own code. Ray has
 # already retried the job (EVAL_RETRIES, TRAIN_RESTARTS); if no node is left, the job is
@@ -183,7 +195,7 @@ def _eval_task(
 
     torch.set_num_threads(threads)
     recs = remote.evaluate_job(config, threads=threads, device=usable_device(gpus), **kwargs)
-    Store(store_root).write_records(job_id, recs, meta)
+    Store(store_root, waits=True).write_records(job_id, recs, meta)
     return EVALUATE.summarize(recs)
 
 
@@ -200,7 +212,7 @@ def _kind_task(
     rows = remote.kind_job(
         kind, config, checkpoint=checkpoint, **inputs, threads=threads, device=usable_device(gpus)
     )
-    Store(store_root).write_rows(name, job_id, rows, meta, axes)
+    Store(store_root, waits=True).write_rows(name, job_id, rows, meta, axes)
     return kind.summarize(rows)
 
 
@@ -322,6 +334,12 @@ class _Pass:
             self.kinds_of.setdefault((k.train_id, k.epoch), []).append(k)
         self.submitted: set[tuple[str, int]] = set()
         self.watcher: Watcher | None = None
+        # job id -> how to send it again (a job lost with its host), and the losses so far
+        self.resend: dict[str, Callable[[], ray.ObjectRef]] = {}
+        self.losses: dict[str, int] = {}
+        self.deferred: list[tuple[float, str, str, Any]] = []  # (when, kind, id, extra)
+        self.idle_since: float | None = None  # since when every CPU was free, jobs pending
+        self.probed = time.monotonic()
 
     def fail(self, kind: str, job_id: str, exc: BaseException) -> None:
         if _node_lost(exc):
@@ -367,25 +385,28 @@ class _Pass:
             if ready is None:
                 continue
             job, checkpoint = ready
-            ref = _kind_task.options(
-                num_cpus=slot.resources.cpus, num_gpus=slot.resources.gpus
-            ).remote(
+            send = functools.partial(
+                _kind_task.options(
+                    num_cpus=slot.resources.cpus, num_gpus=slot.resources.gpus
+                ).remote,
                 torch_threads(slot.resources), slot.resources.gpus, store.root,
                 CHECKPOINT_KINDS[slot.kind], slot.kind, job.id,
                 records_meta(slot, job, self.identity), slot.axes, slot.config,
                 remote.job_arg(checkpoint),
                 kind_inputs(CHECKPOINT_KINDS[slot.kind], slot, train, self.ds_dir),
             )  # fmt: skip
-            self.pending[ref] = (slot.kind, job.id, (slot, job))
+            self.resend[job.id] = send
+            self.pending[send()] = (slot.kind, job.id, (slot, job))
         evals = sorted(self.evals_of.get((train.id, epoch), []), key=lambda s: -s.cost)
         for slot in evals:
             ready_e = ready_evaluation(slot, store, code, self.done_evals, self.report)
             if ready_e is None:
                 continue
             job, checkpoint = ready_e
-            ref = _eval_task.options(
-                num_cpus=slot.resources.cpus, num_gpus=slot.resources.gpus
-            ).remote(
+            send = functools.partial(
+                _eval_task.options(
+                    num_cpus=slot.resources.cpus, num_gpus=slot.resources.gpus
+                ).remote,
                 torch_threads(slot.resources),
                 slot.resources.gpus,
                 store.root,
@@ -395,7 +416,8 @@ class _Pass:
                 checkpoint=remote.job_arg(checkpoint),
                 dataset_dir=remote.job_arg(eval_dataset_dir(slot, train, self.ds_dir)),
             )
-            self.pending[ref] = ("evaluate", job.id, (slot, job))
+            self.resend[job.id] = send
+            self.pending[send()] = ("evaluate", job.id, (slot, job))
 
     def start_training(self) -> None:
         """An actor per cell still to train, longest first; a trained cell's checkpoints
@@ -414,18 +436,24 @@ class _Pass:
             self.trk.start_train(
                 tr.id, train_name(tr), train_params(self.loaded.blocks[tr.block], tr), train_tags()
             )
-            res, workers = tr.resources, TRAIN.workers(tr.config)
-            if workers > 1:
-                actor = GroupTrainActor.remote()
-                ref = actor.train.remote(tr.id, workers, res.cpus, res.gpus, **kw)
-            else:
-                actor = TrainActor.options(num_cpus=res.cpus, num_gpus=res.gpus).remote(
-                    TRAIN.threads(tr.config), res.gpus
-                )
-                ref = actor.train.remote(**kw)
-            self.pending[ref] = ("train", tr.id, tr)
-            self.actors[tr.id] = actor
+            send = functools.partial(self._train_actor, tr, kw)
+            self.resend[tr.id] = send
+            self.pending[send()] = ("train", tr.id, tr)
             self.tails[tr.id] = (tr, remote.metrics_tail(store, tr.id))
+
+    def _train_actor(self, tr: Job, kw: dict[str, Any]) -> ray.ObjectRef:
+        """A new actor for a cell, training it (from its last committed epoch, if any)."""
+        res, workers = tr.resources, TRAIN.workers(tr.config)
+        if workers > 1:
+            actor = GroupTrainActor.remote()
+            ref = actor.train.remote(tr.id, workers, res.cpus, res.gpus, **kw)
+        else:
+            actor = TrainActor.options(num_cpus=res.cpus, num_gpus=res.gpus).remote(
+                TRAIN.threads(tr.config), res.gpus
+            )
+            ref = actor.train.remote(**kw)
+        self.actors[tr.id] = actor
+        return ref
 
     def watch(self) -> None:
         """Metrics to the bar and MLflow; the jobs of every epoch checkpoint that landed."""
@@ -443,21 +471,98 @@ class _Pass:
 
     def drain(self) -> None:
         """As each job lands, count it and release what it unblocks."""
-        while self.pending:
+        while self.pending or self.deferred:
+            self.send_deferred()
+            if not self.pending:
+                time.sleep(min(TICK_S, max(0.0, self.deferred[0][0] - time.monotonic())))
+                continue
             ready, _ = ray.wait(list(self.pending), num_returns=1, timeout=TICK_S)
             self.watch()
+            if time.monotonic() - self.probed > PROBE_S:
+                self.store.probe()  # waits (and says so) while a bucket's endpoint is away
+                self.probed = time.monotonic()
             if not ready:
+                self.check_stall()
                 continue
+            self.idle_since = None
             kind, job_id, extra = self.pending.pop(ready[0])
             try:
                 result = ray.get(ready[0])
             except Exception as exc:
+                if self.lost_with_its_host(kind, job_id, extra, exc):
+                    continue
                 self.fail(kind, job_id, exc)
                 self.failed(kind, job_id)
                 continue
             self.store.clear_failure(job_id)
             self.report.ran[kind] += 1
             self.landed(kind, job_id, extra, result)
+
+    def lost_with_its_host(self, kind: str, job_id: str, extra: Any, exc: BaseException) -> bool:
+        """Whether a job's failure was its host's (a system error while other nodes of the
+        cluster live on) and it will be sent again after a pause; the store decides what it
+        still has to do (a cell resumes from its last committed epoch). Bounded by
+        HOST_LOSS_RESENDS per job, after which it fails as any job does."""
+        if not isinstance(exc, _SYSTEM_ERRORS) or isinstance(
+            exc, ray.exceptions.LocalRayletDiedError
+        ):
+            return False
+        tries = self.losses.get(job_id, 0)
+        if tries >= HOST_LOSS_RESENDS or job_id not in self.resend or not _nodes_alive():
+            return False
+        self.losses[job_id] = tries + 1
+        pause = HOST_LOSS_PAUSE_S[min(tries, len(HOST_LOSS_PAUSE_S) - 1)]
+        if kind == "train" and job_id in self.actors:
+            with contextlib.suppress(Exception):  # its node may be gone with it
+                ray.kill(self.actors.pop(job_id))
+        self.say(
+            f"[yellow]lost with its host[/] {kind} {job_id} ({type(exc).__name__}); sending "
+            f"it again in {pause:g} s ({tries + 1} of {HOST_LOSS_RESENDS})"
+        )
+        self.deferred.append((time.monotonic() + pause, kind, job_id, extra))
+        self.deferred.sort(key=lambda d: d[0])
+        return True
+
+    def check_stall(self) -> None:
+        """Sends again every pending job once none has run for STALL_S while the whole
+        cluster's CPUs were free (see STALL_S)."""
+        try:
+            total = ray.cluster_resources().get("CPU", 0.0)
+            free = ray.available_resources().get("CPU", 0.0)
+        except Exception:  # the GCS is away: the node-loss path decides
+            return
+        now = time.monotonic()
+        if total <= 0 or free < total:
+            self.idle_since = None
+            return
+        if self.idle_since is None:
+            self.idle_since = now
+            return
+        if now - self.idle_since < STALL_S:
+            return
+        self.idle_since = None
+        stuck = [(ref, v) for ref, v in self.pending.items() if v[1] in self.resend]
+        self.say(
+            f"[yellow]{len(stuck)} job(s) sent but none running for {STALL_S:g} s while every "
+            "CPU of the cluster is free[/]: sending them again"
+        )
+        for ref, (kind, job_id, extra) in stuck:
+            self.pending.pop(ref)
+            with contextlib.suppress(Exception):
+                ray.cancel(ref, force=True)
+            if kind == "train" and job_id in self.actors:
+                with contextlib.suppress(Exception):
+                    ray.kill(self.actors.pop(job_id))
+            self.pending[self.resend[job_id]()] = (kind, job_id, extra)
+
+    def send_deferred(self) -> None:
+        now = time.monotonic()
+        while self.deferred and self.deferred[0][0] <= now:
+            _, kind, job_id, extra = self.deferred.pop(0)
+            train_id = job_id if kind == "train" else getattr(extra[0], "train_id", None)
+            if train_id in self.report.stopped:
+                continue
+            self.pending[self.resend[job_id]()] = (kind, job_id, extra)
 
     def stop(self, train_id: str) -> None:
         """Stops a training job on a watcher's word: its actor killed, its checkpoints'

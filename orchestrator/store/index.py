@@ -2,10 +2,11 @@
 completed jobs of a registered kind, the files holding their rows, and those rows.
 
 Completion is decided by what the store holds, never by a controller's memory: an
-evaluation is done when its Parquet file exists under its id and hashes to its sidecar, or
-when its id is listed in the parts manifest under a part that hashes to the manifest's
-digest (`orchestrator.store.parts`). An id found in both counts once. A damaged file is
-never counted: a writable store moves it under `damaged/`, so the next run recomputes it."""
+evaluation is done when its Parquet file exists under its id and hashes to its sidecar (on a
+bucket: exists), or when its id is listed in the parts manifest under a part that checks out
+against it (its digest; on a bucket its size: `orchestrator.store.parts`). An id found in
+both counts once. A damaged file is never counted: a writable store moves it under
+`damaged/`, so the next run recomputes it."""
 
 from __future__ import annotations
 
@@ -70,8 +71,7 @@ class Index(Parts, Artifacts):
                 if side_info is not None:
                     verified[name] = (*key, digest)
             done.add(eval_id)
-        if self.local:
-            done |= self._done_parts(known, verified)
+        done |= self._done_parts(known, verified)
         if self.local and self.writable and verified != known:
             self._write_verified(verified)
         return done
@@ -106,7 +106,7 @@ class Index(Parts, Artifacts):
         for part in self.verified_parts():
             held = ids.intersection(part.evals)
             if held:
-                files.append(str(self.parts_dir() / part.path))
+                files.append(self.parts_path(part.path))
                 folded |= held
                 mixed = mixed or len(held) < len(part.evals)
         files += [self.records_path(i) for i in sorted(ids - folded)]

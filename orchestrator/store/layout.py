@@ -37,6 +37,7 @@ from orchestrator.store.objstore import (
     is_local,
     open_filesystem,
 )
+from orchestrator.store.outage import impatient
 
 # damaged/<kind>/...: artefacts that failed their hash, moved aside for inspection (the
 # orchestrator's own folder: no job writes or reads it)
@@ -59,7 +60,9 @@ class Layout:
         if self.lease is not None:
             self.lease.check()
 
-    def __init__(self, root: str | os.PathLike[str], *, create: bool = True) -> None:
+    def __init__(
+        self, root: str | os.PathLike[str], *, create: bool = True, waits: bool = False
+    ) -> None:
         self.writable = create
         self.root = canonical(root)
         try:
@@ -68,7 +71,7 @@ class Layout:
             raise StoreError(f"store {exc}") from None
         self.local = is_local(self.root)
         if not self.local:
-            self._check_remote()
+            self._check_remote(waits)
             return
         self._check_root()
         if create:
@@ -89,12 +92,15 @@ class Layout:
                     raise StoreError(f"store {self.root}: {what}; give a directory")
                 return
 
-    def _check_remote(self) -> None:
+    def _check_remote(self, waits: bool) -> None:
         """A store on object storage must answer and its bucket must exist: one line naming
-        the problem now, rather than a traceback from the first job that writes."""
+        the problem now, rather than a traceback from the first job that writes. A worker's
+        store (`waits`) was checked by its driver, so it waits out an outage here as in
+        every later call (`orchestrator.store.outage`)."""
         bucket = self.base.split("/", 1)[0]
+        fs = self.fs if waits else impatient(self.fs)
         try:
-            info = self.fs.get_file_info(bucket)
+            info = fs.get_file_info(bucket)
         except OSError as exc:
             why = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise StoreError(f"store {display(self.root)}: cannot reach it: {why}") from None
@@ -103,6 +109,13 @@ class Layout:
                 f"store {display(self.root)}: the bucket {bucket!r} does not exist; create it "
                 "first (intact never creates buckets)"
             )
+
+    def probe(self) -> None:
+        """One cheap call to a store on object storage: a driver whose workers wait out an
+        outage of the endpoint waits it out too, and says so (`orchestrator.store.outage`),
+        instead of sitting silent. Nothing on a local store."""
+        if not self.local:
+            self.fs.get_file_info(self.base)
 
     def _p(self, *parts: str) -> str:
         """A path of the store's filesystem, under the root."""

@@ -18,10 +18,11 @@ clock: the `Date` of the read against the object's `Last-Modified`, so clocks th
 between hosts change nothing.
 
 A holder whose renewal is refused has lost its lease, because another driver took it over
-after a stall longer than `ttl`. So has one whose renewals failed for a whole `ttl`, because
-another driver may hold the lease by then. It says so on the log and in `lost`. From then on
-`check()` raises, and the store calls it before every record and row write, so that driver
-writes no more results."""
+after a stall longer than `ttl`. It says so on the log and in `lost`. From then on `check()`
+raises, and the store calls it before every record and row write, so that driver writes no
+more results. A holder whose renewals failed for a whole `ttl` (its endpoint away) renews at
+once before it writes again, waiting while the endpoint does not answer: an `If-Match` that
+succeeds proves nobody else wrote the lease in between."""
 
 from __future__ import annotations
 
@@ -37,9 +38,23 @@ from email.utils import parsedate_to_datetime
 from typing import Any
 
 from orchestrator.store.layout import StoreError
-from orchestrator.store.objstore import display, s3_root
+from orchestrator.store.objstore import (
+    PRECONDITION_FAILED,
+    display,
+    s3_client,
+    s3_error_code,
+    s3_root,
+)
+from orchestrator.store.outage import patiently
 
 logger = logging.getLogger(__name__)
+
+
+def _overloaded(exc: Exception) -> bool:
+    """A 5xx answer (the endpoint busy or failing): worth waiting for, like no answer."""
+    status = getattr(exc, "response", {}).get("ResponseMetadata", {}).get("HTTPStatusCode", 0)
+    return int(status or 0) >= 500
+
 
 LEASE_OBJECT = ".lease"
 TTL_VARIABLE = "INTACT_LEASE_TTL_S"  # the lease's lifetime without a renewal (tests shorten it)
@@ -61,26 +76,10 @@ class Holder:
 
 def _client(uri: str) -> tuple[Any, str, str]:
     """(boto3 S3 client, bucket, lease key) for an `s3://bucket/prefix?...` root, connected
-    as the store's filesystem is (`objstore.s3_root`)."""
-    import boto3
-    from botocore.config import Config
-
+    as the store's filesystem is (`objstore.s3_client`)."""
     root = s3_root(uri)
-    endpoint = root.endpoint
-    if endpoint and "://" not in endpoint:  # pyarrow's host:port, with its `scheme` option
-        endpoint = f"{root.options.get('scheme', 'https')}://{endpoint}"
-    names = {"access_key": "aws_access_key_id", "secret_key": "aws_secret_access_key",
-             "session_token": "aws_session_token"}  # fmt: skip
-    keys = {boto: str(root.options[ours]) for ours, boto in names.items() if ours in root.options}
-    config = Config(connect_timeout=root.connect_timeout, retries={"max_attempts": root.retries})
-    client = boto3.client("s3", endpoint_url=endpoint, region_name=root.region, config=config,
-                          **keys)  # fmt: skip
     key = f"{root.prefix}/{LEASE_OBJECT}" if root.prefix else LEASE_OBJECT
-    return client, root.bucket, key
-
-
-def _code(exc: Exception) -> str:
-    return str(getattr(exc, "response", {}).get("Error", {}).get("Code", ""))
+    return s3_client(uri), root.bucket, key
 
 
 class BucketLease:
@@ -98,6 +97,7 @@ class BucketLease:
         self.renewed = 0.0  # time.monotonic() of the last write the server accepted
         self.took_over: str | None = None  # the dead holder whose expired lease this took
         self._stop = threading.Event()
+        self._renewing = threading.Lock()  # one If-Match renewal at a time (beat or check)
         self._beat: threading.Thread | None = None
 
     def _body(self) -> bytes:
@@ -116,7 +116,7 @@ class BucketLease:
         try:
             got = self.client.get_object(Bucket=self.bucket, Key=self.key)
         except Exception as exc:
-            if _code(exc) in ("NoSuchKey", "404"):
+            if s3_error_code(exc) in ("NoSuchKey", "404"):
                 return None
             raise
         body = json.loads(got["Body"].read())
@@ -136,7 +136,7 @@ class BucketLease:
                 self.renewed = time.monotonic()
                 break
             except Exception as exc:
-                if _code(exc) not in ("PreconditionFailed", "412", "ConditionalRequestConflict"):
+                if s3_error_code(exc) not in PRECONDITION_FAILED:
                     raise
             current = self.read()
             if current is None:
@@ -147,7 +147,7 @@ class BucketLease:
                     self.etag = self._put(IfMatch=etag)
                     self.renewed = time.monotonic()
                 except Exception as exc:
-                    if _code(exc) not in ("PreconditionFailed", "412"):
+                    if s3_error_code(exc) not in ("PreconditionFailed", "412"):
                         raise
                     continue  # another driver took it over first: read it again
                 self.took_over = holder.describe(age)
@@ -174,25 +174,55 @@ class BucketLease:
     def _heartbeat_once(self) -> bool:
         """One renewal; False once the lease is lost (another driver took it over)."""
         try:
-            self.etag = self._put(IfMatch=str(self.etag))
-            self.renewed = time.monotonic()
+            self._renew()
         except Exception as exc:
-            if _code(exc) in ("PreconditionFailed", "412"):
-                self.lost = "another driver took the lease over after it expired"
-                logger.error("store %s: lease lost: %s", display(self.uri), self.lost)
+            if self.lost:
                 return False
             logger.warning("store %s: lease renewal failed (%s); retrying",
                            display(self.uri), exc)  # fmt: skip
         return True
 
+    def _renew(self) -> None:
+        """One If-Match renewal; a refusal means another driver took the lease over."""
+        with self._renewing:
+            if self.lost:
+                return
+            try:
+                self.etag = self._put(IfMatch=str(self.etag))
+                self.renewed = time.monotonic()
+            except Exception as exc:
+                if s3_error_code(exc) in ("PreconditionFailed", "412"):
+                    self.lost = "another driver took the lease over after it expired"
+                    logger.error("store %s: lease lost: %s", display(self.uri), self.lost)
+                raise
+
     def check(self) -> None:
-        """Raises if the lease was lost (call before committing)."""
+        """Raises if the lease was lost (call before committing).
+
+        A lease not renewed for a whole ttl (its endpoint away) may be another's by now, so
+        before this driver writes again it renews at once: an If-Match that succeeds proves
+        nobody else wrote the lease meanwhile. While the endpoint does not answer it waits
+        with backoff, as every call of the store does (`orchestrator.store.outage`)."""
         if not self.lost and time.monotonic() - self.renewed > self.ttl_s:
-            # renewals failed for a whole ttl (the endpoint unreachable): another driver may
-            # have taken the lease over by now, so this one must not write as its holder
-            self.lost = f"the lease was not renewed for {self.ttl_s:g} s and may be another's"
+            try:
+                patiently("renewing the store's lease", display(self.uri), self._renew_or_oserror)
+            except Exception as exc:
+                if not self.lost:
+                    self.lost = (
+                        f"the lease was not renewed for {self.ttl_s:g} s and may be another's "
+                        f"({type(exc).__name__}: {exc})"
+                    )
         if self.lost:
             raise StoreError(f"store {display(self.uri)}: {self.lost}; this run stops")
+
+    def _renew_or_oserror(self) -> None:
+        """`_renew`, its network failures raised as the OSError `patiently` waits out."""
+        try:
+            self._renew()
+        except Exception as exc:
+            if self.lost or getattr(exc, "response", None) is not None and not _overloaded(exc):
+                raise
+            raise OSError(f"NETWORK_CONNECTION: {type(exc).__name__}: {exc}") from exc
 
     def release(self) -> None:
         """Stops the heartbeat and deletes the lease if it is still this driver's."""

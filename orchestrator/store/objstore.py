@@ -24,6 +24,7 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 from urllib.parse import parse_qsl, urlsplit
 
 import pyarrow.fs as pafs
@@ -42,6 +43,7 @@ S3_OPTIONS: dict[str, type] = {
     "force_virtual_addressing": bool,
     "allow_bucket_creation": bool,
     "connect_timeout": float,
+    "request_timeout": float,
     "retries": int,
 }
 CONNECT_TIMEOUT_S = 3.0
@@ -108,6 +110,38 @@ def s3_root(uri: str) -> S3Root:
     )
 
 
+def s3_client(uri: str) -> Any:
+    """A boto3 S3 client for an `s3://` root, connected as the store's filesystem is: for
+    the conditional writes pyarrow does not make (the lease, the parts manifest)."""
+    import boto3
+    from botocore.config import Config
+
+    root = s3_root(uri)
+    endpoint = root.endpoint
+    if endpoint and "://" not in endpoint:  # pyarrow's host:port, with its `scheme` option
+        endpoint = f"{root.options.get('scheme', 'https')}://{endpoint}"
+    names = {"access_key": "aws_access_key_id", "secret_key": "aws_secret_access_key",
+             "session_token": "aws_session_token"}  # fmt: skip
+    keys = {boto: str(root.options[ours]) for ours, boto in names.items() if ours in root.options}
+    timeouts = {"read_timeout": float(root.options["request_timeout"])} if (
+        "request_timeout" in root.options
+    ) else {}  # fmt: skip
+    config = Config(connect_timeout=root.connect_timeout, retries={"max_attempts": root.retries},
+                    **timeouts)  # fmt: skip
+    return boto3.client("s3", endpoint_url=endpoint, region_name=root.region, config=config,
+                        **keys)  # fmt: skip
+
+
+def s3_error_code(exc: Exception) -> str:
+    """The S3 error code of a boto3 `ClientError` (`PreconditionFailed`, `NoSuchKey`), or ''."""
+    return str(getattr(exc, "response", {}).get("Error", {}).get("Code", ""))
+
+
+# the codes of a conditional write refused: the object changed since it was read, or another
+# conditional write to it is in flight
+PRECONDITION_FAILED = ("PreconditionFailed", "412", "ConditionalRequestConflict")
+
+
 def _s3(uri: str) -> tuple[pafs.FileSystem, str]:
     root = s3_root(uri)
     fs = pafs.S3FileSystem(
@@ -117,7 +151,11 @@ def _s3(uri: str) -> tuple[pafs.FileSystem, str]:
         retry_strategy=pafs.AwsStandardS3RetryStrategy(max_attempts=root.retries),
         **root.options,  # type: ignore[arg-type]
     )
-    return fs, f"{root.bucket}/{root.prefix}".rstrip("/")
+    from orchestrator.store.outage import patient
+
+    # every call waits out an outage of the endpoint (the store's first check does not:
+    # `Layout`); pyarrow's own few retries stay for each attempt
+    return patient(fs, display(uri)), f"{root.bucket}/{root.prefix}".rstrip("/")
 
 
 ENV_KEYS = ("AWS_ENDPOINT_URL_S3", "AWS_ENDPOINT_URL", "AWS_REGION", "AWS_DEFAULT_REGION")

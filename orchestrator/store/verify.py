@@ -10,7 +10,8 @@ import contextlib
 import os
 import time
 import uuid
-from pathlib import Path
+from collections.abc import Sequence
+from pathlib import Path, PurePosixPath
 
 import pyarrow.fs as pafs
 
@@ -30,8 +31,10 @@ class Verify(Layout):
     """The checks every reader of a store shares: hashing against sidecars, the index of
     hashes already checked, and setting damaged artefacts aside."""
 
-    def __init__(self, root: str | os.PathLike[str], *, create: bool = True) -> None:
-        super().__init__(root, create=create)
+    def __init__(
+        self, root: str | os.PathLike[str], *, create: bool = True, waits: bool = False
+    ) -> None:
+        super().__init__(root, create=create, waits=waits)
         # damaged artefacts met so far: path -> why (moved aside when the store is writable)
         self.damaged: dict[str, str] = {}
         self._verified: dict[str, tuple[int, int, str]] = {}  # path -> (size, mtime, sha)
@@ -58,21 +61,23 @@ class Verify(Layout):
         self._verified[str(path)] = (st.st_size, st.st_mtime_ns, actual)
         return actual
 
-    def _damage(self, paths: list[Path], why: str) -> None:
+    def _damage(self, paths: Sequence[str | Path], why: str) -> None:
         """Notes a damaged artefact and, in a writable store, moves its files under
-        `damaged/` (kept for inspection, out of every listing) so the job runs again."""
+        `damaged/` (kept for inspection, out of every listing) so the job runs again: a
+        rename on a local disk, a copy and a delete on object storage."""
         key = str(paths[0])
         self.damaged[key] = why
         if not self.writable:
             return
         stamp = time.strftime("%Y%m%dT%H%M%S") + f"-{uuid.uuid4().hex[:6]}"
-        for p in paths:
-            if not p.exists():
+        for p in map(str, paths):
+            if self.fs.get_file_info(p).type == pafs.FileType.NotFound:
                 continue
-            rel = p.relative_to(self.base)
-            dest = Path(self._p(DAMAGED_DIR, *rel.parts[:-1], f"{rel.name}.{stamp}"))
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            os.replace(p, dest)
+            rel = PurePosixPath(p).relative_to(self.base)
+            dest = self._p(DAMAGED_DIR, *rel.parts[:-1], f"{rel.name}.{stamp}")
+            if self.local:
+                Path(dest).parent.mkdir(parents=True, exist_ok=True)
+            self.fs.move(p, dest)
         self._verified.pop(key, None)
 
     def _damage_remote(self, remote_dir: str, why: str) -> None:
