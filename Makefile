@@ -11,7 +11,8 @@ ENV := MUJOCO_GL=egl RAY_USAGE_STATS_ENABLED=0 MLFLOW_DISABLE_TELEMETRY=true
 DEMO_CMD ?= run
 DEMO_MATRIX ?= matrices/laptop.yaml
 PYTEST_ARGS ?=
-# pytest-xdist: the tests on every core
+# pytest-xdist: the tests on every core; `loadgroup` keeps a group (the separate hosts'
+# cluster) on one worker and hands out every other test as `load` does
 PYTEST_WORKERS ?= auto
 BENCH_PAIRS ?= 20
 BENCH_LATENCY_ARGS ?= --scaling
@@ -48,7 +49,7 @@ format: venv
 	$(BIN)/ruff check --fix .
 
 test: lint
-	$(ENV) $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) $(PYTEST_ARGS)
+	$(ENV) $(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadgroup $(PYTEST_ARGS)
 
 # The planner latencies (every planner, ratios to Direct) and the shape of the code.
 bench: venv

@@ -36,8 +36,7 @@ SEEDS = (0, 42)
 EPOCHS = 3
 PLANNERS = 3
 EPISODES = 2
-JOBS = len(SEEDS) * EPOCHS * PLANNERS  # evaluations: cells x epochs x planners (one seed)
-LEASE_TTL_S = 5  # the bucket lease's lifetime here, so a killed driver's expires soon
+LEASE_TTL_S = 5.0  # the bucket lease's lifetime here, so a killed driver's expires soon
 
 MATRIX = """\
 name: faults
@@ -123,20 +122,34 @@ class Outcome:
 class Bench:
     """The hosts, the cluster on them, and one bucket per run."""
 
-    def __init__(self, base: Path, store_options: str = "") -> None:
+    def __init__(
+        self,
+        base: Path,
+        store_options: str = "",
+        seeds: tuple[int, ...] = SEEDS,
+        lease_ttl_s: float = LEASE_TTL_S,
+    ) -> None:
         self.hosts = Hosts(base, workers=2, drivers=1)
         self.store_options = store_options  # an s3:// URI's query (`objstore.S3_OPTIONS`)
+        self.seeds = seeds  # one training cell per seed
+        self.lease_ttl_s = lease_ttl_s
+        self.killed: str | None = None
+
         self.baseline: dict | None = None
         self.baseline_s: float | None = None
         self.runs = 0
+
+    @property
+    def jobs(self) -> int:
+        """The matrix's evaluations: cells x epochs x planners (one evaluation seed)."""
+        return len(self.seeds) * EPOCHS * PLANNERS
 
     def __enter__(self) -> Bench:
         h = self.hosts.start()
         h.start_s3()
         h.ray_start("head", 0)  # the head runs no job: the two workers hold the CPUs
-        for name in ("w1", "w2"):
-            h.ray_start(name, 1)
-        h.ray_start("d1", 0)  # a driver's host: a node of the cluster with no CPU for jobs
+        # the workers and the driver's host (a node with no CPU for jobs) join at once
+        h.ray_start_all({"w1": 1, "w2": 1, "d1": 0})
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -149,7 +162,7 @@ class Bench:
 
     def _matrix(self, host: str, bucket: str) -> str:
         text = MATRIX.format(bucket=bucket, ray=self.hosts.ray, epochs=EPOCHS,
-                             seeds=", ".join(map(str, SEEDS)), episodes=EPISODES,
+                             seeds=", ".join(map(str, self.seeds)), episodes=EPISODES,
                              options=self.store_options)  # fmt: skip
         path = self.hosts.hosts[host].root / f"{bucket}.yaml"
         path.write_text(text)
@@ -157,7 +170,7 @@ class Bench:
 
     def driver(self, host: str, bucket: str, *args: str):  # type: ignore[no-untyped-def]
         matrix = self._matrix(host, bucket)
-        env = {"INTACT_LEASE_TTL_S": str(LEASE_TTL_S)}
+        env = {"INTACT_LEASE_TTL_S": f"{self.lease_ttl_s:g}"}
         argv = [sys.executable, "-m", "cli", "run", matrix, "--no-progress", *args]
         log = f"driver-{bucket}-{len(self.hosts.procs)}.log"
         return self.hosts.popen(host, argv, env=env, log=log, cwd=str(Path.cwd())), log
@@ -201,7 +214,7 @@ class Bench:
             fault=fault,
             what=what,
             exit=rc,
-            expected=JOBS * EPISODES,
+            expected=self.jobs * EPISODES,
             present=len(keys),
             duplicated=len(keys) - len(set(keys)),
             same_bytes=None,

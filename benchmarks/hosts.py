@@ -274,6 +274,20 @@ class Hosts:
     def ray_start(self, name: str, cpus: int) -> None:
         """`ray start` on a host: the head (with no CPU for jobs: the workers run them) or a
         worker joining it."""
+        self.run(name, self._ray_start(name, cpus), timeout=120)
+
+    def ray_start_all(self, cpus: dict[str, int]) -> None:
+        """`ray start` on several hosts joining the head, side by side."""
+        logs = {}
+        for name, n in cpus.items():
+            logs[name] = f"ray.{len(self.procs)}.log"
+            logs[name] = (self.popen(name, self._ray_start(name, n), log=logs[name]), logs[name])
+        for name, (proc, log) in logs.items():
+            if proc.wait(timeout=120) != 0:
+                raise RuntimeError(f"{name}: ray start exited {proc.returncode}:\n"
+                                   f"{self.log(name, log)}")  # fmt: skip
+
+    def _ray_start(self, name: str, cpus: int) -> list[str]:
         host = self.hosts[name]
         ray = str(Path(sys.executable).with_name("ray"))
         common = ["--node-ip-address", host.address, "--num-cpus", str(cpus),
@@ -283,7 +297,7 @@ class Hosts:
                     "false", *common]  # fmt: skip
         else:
             argv = [ray, "start", "--address", self.ray, *common]
-        self.run(name, argv, timeout=120)
+        return argv
 
     def ray_nodes(self) -> int:
         """How many nodes the cluster counts alive (asked from the head host)."""

@@ -17,7 +17,10 @@ from benchmarks import faults
 from benchmarks.hosts import usable
 
 WHY = usable()
-pytestmark = pytest.mark.skipif(WHY is not None, reason=WHY or "")
+pytestmark = [
+    pytest.mark.skipif(WHY is not None, reason=WHY or ""),
+    pytest.mark.xdist_group("hosts"),  # one cluster of hosts, on one worker
+]
 
 # the S3 options of the test's store: each attempt gives up within seconds, so a short
 # outage surfaces to the store's own waiting (the benchmark's 60 s does so by itself)
@@ -26,10 +29,12 @@ QUICK_S3 = "?request_timeout=2&connect_timeout=1&retries=1"
 
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory):
-    with faults.Bench(tmp_path_factory.mktemp("hosts"), store_options=QUICK_S3) as b:
+    # one training cell: the host that trains it is killed, the other resumes it
+    base = tmp_path_factory.mktemp("hosts")
+    with faults.Bench(base, store_options=QUICK_S3, seeds=(0,), lease_ttl_s=3.0) as b:
         outcome = b.run("none", "no fault", None)
         assert outcome.exit == 0, outcome.log
-        assert (outcome.present, outcome.duplicated) == (faults.JOBS * faults.EPISODES, 0)
+        assert (outcome.present, outcome.duplicated) == (b.jobs * faults.EPISODES, 0)
         yield b
 
 
@@ -70,7 +75,7 @@ def test_the_hosts_share_no_network_or_filesystem(bench):
 
 def test_a_workers_link_down_mid_evaluation(bench):
     _fresh(bench)
-    o = bench.run("link", "w2's link down", faults.link_down(6.0))
+    o = bench.run("link", "w2's link down", faults.link_down(4.0))
     _exactly_once(o)
 
 
@@ -80,12 +85,12 @@ def test_the_training_host_killed_resumes_on_the_other_to_the_same_bytes(bench):
     _exactly_once(o)
     assert "lost with its host train" in o.log, o.log
     ran, done = _ran(o.log)
-    assert (ran, done) == (faults.JOBS, 0)
+    assert (ran, done) == (bench.jobs, 0)
 
 
 def test_the_s3_endpoint_stopped_mid_run_waits_with_backoff_and_goes_on(bench):
     _fresh(bench)
-    o = bench.run("s3", "S3 stopped", faults.s3_stopped(12.0))
+    o = bench.run("s3", "S3 stopped", faults.s3_stopped(9.0))
     _exactly_once(o)
     assert "unreachable while" in o.log and "answers again" in o.log, o.log
 
@@ -96,4 +101,4 @@ def test_the_drivers_host_killed_and_a_driver_on_another_host_resumes(bench):
     _exactly_once(o)
     assert "took over the expired lease of pid" in o.log and " on d1 " in o.log, o.log
     ran, done = _ran(o.log)
-    assert ran + done == faults.JOBS and done >= 2, o.log  # only what was missing ran
+    assert ran + done == bench.jobs and done >= 2, o.log  # only what was missing ran
