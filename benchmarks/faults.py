@@ -145,11 +145,15 @@ class Bench:
         return len(self.seeds) * EPOCHS * PLANNERS
 
     def __enter__(self) -> Bench:
-        h = self.hosts.start()
-        h.start_s3()
-        h.ray_start("head", 0)  # the head runs no job: the two workers hold the CPUs
-        # the workers and the driver's host (a node with no CPU for jobs) join at once
-        h.ray_start_all({"w1": 1, "w2": 1, "d1": 0})
+        try:
+            h = self.hosts.start()
+            h.start_s3()
+            h.ray_start("head", 0)  # the head runs no job: the two workers hold the CPUs
+            # the workers and the driver's host (a node with no CPU for jobs) join at once
+            h.ray_start_all({"w1": 1, "w2": 1, "d1": 0})
+        except BaseException:
+            self.hosts.close()  # no namespace or process outlives a failed start
+            raise
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -166,7 +170,7 @@ class Bench:
                              options=self.store_options)  # fmt: skip
         path = self.hosts.hosts[host].root / f"{bucket}.yaml"
         path.write_text(text)
-        return f"/tmp/{bucket}.yaml"
+        return str(path)
 
     def driver(self, host: str, bucket: str, *args: str):  # type: ignore[no-untyped-def]
         matrix = self._matrix(host, bucket)
@@ -177,9 +181,9 @@ class Bench:
 
     def watch(self, bucket: str):  # type: ignore[no-untyped-def]
         h = self.hosts
-        out = f"/tmp/watch-{bucket}.json"
-        proc = h.popen("head", [sys.executable, "-c", WATCH, h.s3, f"{bucket}/store", out])
-        return proc, h.head.path(out)
+        out = h.head.root / f"watch-{bucket}.json"
+        proc = h.popen("head", [sys.executable, "-c", WATCH, h.s3, f"{bucket}/store", str(out)])
+        return proc, out
 
     def check(self, bucket: str) -> dict:
         out = self.hosts.run("head", [sys.executable, "-c", CHECK, f"s3://{bucket}/store"],
@@ -356,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"benchmarks.faults: {why}", file=sys.stderr)
         return 2
     faults = [f for f in args.faults.split(",") if f]
-    with tempfile.TemporaryDirectory(prefix="intact-faults-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="ih", dir="/tmp") as tmp:  # short: Ray's sockets
         outcomes = measure(Path(tmp), faults, args.link_down_s, args.s3_outage_s)
     for o in outcomes:
         if o.said:

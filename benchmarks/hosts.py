@@ -1,7 +1,9 @@
 """Test hosts that share neither a network nor a filesystem view with each other: Linux
 network namespaces joined by veth links to a bridge inside the head host's namespace, every
-process of a host in a mount namespace of its own whose /tmp is that host's folder (its Ray
-session, node-local store cache, working directory and temporary files).
+process of a host in a mount namespace of its own in which the hosts' common folder is an
+empty tmpfs with only the host's own folder in it (its Ray session, node-local store cache,
+home, working directory and temporary files): no host sees another's files. The folder is
+short (`/tmp/ih...`): Ray's socket paths under it must fit a Unix socket's 107 bytes.
 
 Only what crosses the links is shared: Ray's own protocol and the S3 API of the moto server
 that runs on the head host. Addresses are this harness's own (10.231.<n>.0/24, inside the
@@ -65,12 +67,8 @@ class Host:
     netns: str
     address: str
     device: str  # its end of the link, inside its own namespace
-    root: Path  # its /tmp, as this process sees it
-
-    def path(self, inside: str) -> Path:
-        """Where a path under the host's /tmp lies for this process."""
-        rel = Path(inside).relative_to("/tmp")
-        return self.root / rel
+    root: Path  # its own folder, at the same path inside its namespace and outside
+    stage: Path  # where its folder is held while the common folder is covered
 
 
 class Hosts:
@@ -88,12 +86,15 @@ class Hosts:
         for i, name in enumerate(names):
             root = base / name
             root.mkdir(parents=True, exist_ok=True)
+            stage = base.with_name(f"{base.name}.{name}")
+            stage.mkdir(exist_ok=True)
             self.hosts[name] = Host(
                 name,
                 f"it{tag}-{name}",
                 f"10.231.{self.subnet}.{i + 1}",
                 "eth0" if name != "head" else self.bridge,
                 root,
+                stage,
             )
         # the cluster's shared secret, the same on every host (Ray's token authentication)
         self.token = secrets.token_hex(16)
@@ -142,9 +143,9 @@ class Hosts:
         keep = ("PATH", "LANG", "LC_ALL", "MUJOCO_GL", "PYTHONPATH", "VIRTUAL_ENV")
         env = {k: os.environ[k] for k in keep if k in os.environ}
         env.update(
-            HOME="/tmp/home",
-            TMPDIR="/tmp",
-            INTACT_CACHE="/tmp/cache",
+            HOME=str(host.root / "home"),
+            TMPDIR=str(host.root),
+            INTACT_CACHE=str(host.root / "cache"),
             RAY_USAGE_STATS_ENABLED="0",
             MLFLOW_DISABLE_TELEMETRY="true",
             AWS_ACCESS_KEY_ID="test",
@@ -164,18 +165,22 @@ class Hosts:
         argv: Sequence[str],
         env: dict[str, str] | None = None,
         log: str | None = None,
-        cwd: str = "/tmp",
+        cwd: str | None = None,
     ) -> subprocess.Popen:
-        """`argv` on host `name`: in its network namespace, in a new mount namespace whose
-        /tmp is the host's folder, with its own environment; output to `log` (a file in the
-        host's folder) when given."""
+        """`argv` on host `name`: in its network namespace, in new mount and UTS namespaces
+        where only its own folder is left in the hosts' common folder and its hostname is
+        its name, with its own environment, in `cwd` (default its folder); output to `log`
+        (a file in the host's folder) when given."""
         host = self.hosts[name]
         for sub in ("home", "cache"):
             (host.root / sub).mkdir(exist_ok=True)
-        script = 'mount --bind "$0" /tmp && hostname "$1" && cd "$2" && shift 2 && exec "$@"'
+        script = (
+            'mount --bind "$0" "$1" && mount -t tmpfs intact-hosts "$2" && mkdir -p "$0" && '
+            'mount --move "$1" "$0" && hostname "$3" && cd "$4" && shift 4 && exec "$@"'
+        )
         cmd = ["ip", "netns", "exec", host.netns, "unshare", "--mount", "--uts",
-               "--propagation", "private", "sh", "-c", script, str(host.root), host.name, cwd,
-               *argv]  # fmt: skip
+               "--propagation", "private", "sh", "-c", script, str(host.root), str(host.stage),
+               str(self.base), host.name, cwd or str(host.root), *argv]  # fmt: skip
         out = open(host.root / log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115
         proc = subprocess.Popen(
             cmd,
@@ -291,7 +296,7 @@ class Hosts:
         host = self.hosts[name]
         ray = str(Path(sys.executable).with_name("ray"))
         common = ["--node-ip-address", host.address, "--num-cpus", str(cpus),
-                  "--disable-usage-stats", "--temp-dir", "/tmp/ray"]  # fmt: skip
+                  "--disable-usage-stats", "--temp-dir", str(host.root / "ray")]  # fmt: skip
         if name == "head":
             argv = [ray, "start", "--head", "--port", str(RAY_PORT), "--include-dashboard",
                     "false", *common]  # fmt: skip
@@ -319,6 +324,7 @@ class Hosts:
                 proc.kill()
         for host in self.hosts.values():
             subprocess.run(["ip", "netns", "del", host.netns], capture_output=True)
+            shutil.rmtree(host.stage, ignore_errors=True)
 
 
 def free_port() -> int:

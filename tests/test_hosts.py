@@ -10,6 +10,9 @@ down 20 s, S3 stopped 60 s) are `python -m benchmarks.faults`, reported in docs/
 from __future__ import annotations
 
 import re
+import shutil
+import tempfile
+from pathlib import Path
 
 import pytest
 
@@ -28,14 +31,18 @@ QUICK_S3 = "?request_timeout=2&connect_timeout=1&retries=1"
 
 
 @pytest.fixture(scope="module")
-def bench(tmp_path_factory):
+def bench():
     # one training cell: the host that trains it is killed, the other resumes it
-    base = tmp_path_factory.mktemp("hosts")
-    with faults.Bench(base, store_options=QUICK_S3, seeds=(0,), lease_ttl_s=3.0) as b:
-        outcome = b.run("none", "no fault", None)
-        assert outcome.exit == 0, outcome.log
-        assert (outcome.present, outcome.duplicated) == (b.jobs * faults.EPISODES, 0)
-        yield b
+    # a short folder of its own (Ray's socket paths under it must fit 107 bytes)
+    base = Path(tempfile.mkdtemp(prefix="ih", dir="/tmp"))
+    try:
+        with faults.Bench(base, store_options=QUICK_S3, seeds=(0,), lease_ttl_s=3.0) as b:
+            outcome = b.run("none", "no fault", None)
+            assert outcome.exit == 0, outcome.log
+            assert (outcome.present, outcome.duplicated) == (b.jobs * faults.EPISODES, 0)
+            yield b
+    finally:
+        shutil.rmtree(base, ignore_errors=True)
 
 
 def _ran(log: str) -> tuple[int, int]:
@@ -61,10 +68,13 @@ def test_the_hosts_share_no_network_or_filesystem(bench):
     h = bench.hosts
     head, w1 = h.hosts["head"], h.hosts["w1"]
     assert head.netns != w1.netns
-    # a file in one host's /tmp is not in another's
+    # a host sees its own folder, and no other host's
     (w1.root / "only-here").write_text("w1")
-    code = "import os; print(os.path.exists('/tmp/only-here'), open('/etc/hostname').read())"
-    assert h.run("w2", ["python3", "-c", code]).startswith("False")
+    code = "import os, sys; print(os.path.exists(sys.argv[1]), sorted(os.listdir(sys.argv[2])))"
+    mine = h.run("w1", ["python3", "-c", code, str(w1.root / "only-here"), str(h.base)])
+    theirs = h.run("w2", ["python3", "-c", code, str(w1.root / "only-here"), str(h.base)])
+    assert mine.split()[0] == "True" and "'w1'" in mine and "'w2'" not in mine, mine
+    assert theirs.split()[0] == "False" and "'w1'" not in theirs, theirs
     assert h.run("w1", ["python3", "-c", "import socket; print(socket.gethostname())"]).strip() == (
         "w1"
     )
