@@ -44,7 +44,7 @@ def usable() -> str | None:
     """None where the harness can run here, else why not (for a skip)."""
     if os.geteuid() != 0:
         return "separate test hosts need root (network and mount namespaces)"
-    for tool in ("ip", "unshare"):
+    for tool in ("ip", "unshare", "nsenter"):
         if shutil.which(tool) is None:
             return f"separate test hosts need `{tool}`"
     probe = f"intact-probe-{os.getpid()}"
@@ -99,6 +99,7 @@ class Hosts:
         # the cluster's shared secret, the same on every host (Ray's token authentication)
         self.token = secrets.token_hex(16)
         self.procs: list[subprocess.Popen] = []
+        self.init: dict[str, int] = {}  # host -> the pid of its init (`boot`)
         self.moto: subprocess.Popen | None = None
 
     @property
@@ -159,6 +160,40 @@ class Hosts:
         env.update(extra or {})
         return env
 
+    def boot(self, name: str) -> None:
+        """The host's init: a process that holds the host's mount, UTS and PID namespaces
+        (inside its network namespace) for as long as the host lives. In them only the
+        host's own folder is left in the hosts' common folder (an empty tmpfs over it), its
+        name resolves to its own address, and its processes see no other host's (Ray finds
+        a driver's node among the raylets it sees running). Every later command joins them
+        (`popen`); killing the host's processes ends it."""
+        host = self.hosts[name]
+        for sub in ("home", "cache"):
+            (host.root / sub).mkdir(exist_ok=True)
+        (host.root / "etc-hosts").write_text(f"127.0.0.1 localhost\n{host.address} {host.name}\n")
+        script = (
+            'mount --bind "$0" "$1" && mount --bind "$0/etc-hosts" /etc/hosts && '
+            'mount -t tmpfs intact-hosts "$2" && mkdir -p "$0" && mount --move "$1" "$0" && '
+            'hostname "$3" && exec sleep 1000000'
+        )
+        cmd = ["ip", "netns", "exec", host.netns, "unshare", "--mount", "--uts", "--pid",
+               "--fork", "--mount-proc", "--propagation", "private", "sh", "-c", script,
+               str(host.root), str(host.stage), str(self.base), host.name]  # fmt: skip
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                start_new_session=True)  # fmt: skip
+        self.procs.append(proc)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:  # the init: the sleep, once its mounts are made
+            for pid in self.pids(name):
+                try:
+                    if Path(f"/proc/{pid}/cmdline").read_bytes().startswith(b"sleep\0"):
+                        self.init[name] = pid
+                        return
+                except OSError:
+                    continue
+            time.sleep(0.05)
+        raise RuntimeError(f"host {name} did not boot")
+
     def popen(
         self,
         name: str,
@@ -167,20 +202,13 @@ class Hosts:
         log: str | None = None,
         cwd: str | None = None,
     ) -> subprocess.Popen:
-        """`argv` on host `name`: in its network namespace, in new mount and UTS namespaces
-        where only its own folder is left in the hosts' common folder and its hostname is
-        its name, with its own environment, in `cwd` (default its folder); output to `log`
-        (a file in the host's folder) when given."""
+        """`argv` on host `name`, inside its namespaces (`boot`), with its own environment,
+        in `cwd` (default its folder); output to `log` (a file in the host's folder)."""
         host = self.hosts[name]
-        for sub in ("home", "cache"):
-            (host.root / sub).mkdir(exist_ok=True)
-        script = (
-            'mount --bind "$0" "$1" && mount -t tmpfs intact-hosts "$2" && mkdir -p "$0" && '
-            'mount --move "$1" "$0" && hostname "$3" && cd "$4" && shift 4 && exec "$@"'
-        )
-        cmd = ["ip", "netns", "exec", host.netns, "unshare", "--mount", "--uts",
-               "--propagation", "private", "sh", "-c", script, str(host.root), str(host.stage),
-               str(self.base), host.name, cwd or str(host.root), *argv]  # fmt: skip
+        if name not in self.init or not Path(f"/proc/{self.init[name]}").exists():
+            self.boot(name)
+        cmd = ["nsenter", "-t", str(self.init[name]), "-n", "-m", "-u", "-p", "--",
+               "sh", "-c", 'cd "$0" && exec "$@"', cwd or str(host.root), *argv]  # fmt: skip
         out = open(host.root / log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115
         proc = subprocess.Popen(
             cmd,
@@ -214,6 +242,7 @@ class Hosts:
     def kill(self, name: str) -> int:
         """Every process of the host killed -9 at once (the host's power cut); how many."""
         pids = self.pids(name)
+        self.init.pop(name, None)
         for pid in pids:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGKILL)
@@ -268,7 +297,7 @@ class Hosts:
                 cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
             except OSError:
                 continue
-            if b"ThreadedMotoServer" in cmd and not cmd.startswith(b"ip\0"):
+            if b"ThreadedMotoServer" in cmd and not cmd.startswith((b"ip\0", b"nsenter\0")):
                 return pid
         raise RuntimeError("no moto server on the head host")
 

@@ -9,6 +9,7 @@ down 20 s, S3 stopped 60 s) are `python -m benchmarks.faults`, reported in docs/
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import tempfile
@@ -78,6 +79,10 @@ def test_the_hosts_share_no_network_or_filesystem(bench):
     assert h.run("w1", ["python3", "-c", "import socket; print(socket.gethostname())"]).strip() == (
         "w1"
     )
+    # a host sees its own processes only (Ray finds a driver's node among the raylets it sees)
+    code = "import json, os; print(json.dumps([p for p in os.listdir('/proc') if p.isdigit()]))"
+    pids = json.loads(h.run("w1", ["python3", "-c", code]).strip().splitlines()[-1])
+    assert "1" in pids and len(pids) < 40, pids
     # the machine's own interfaces are not there: only lo and the host's link
     links = h.run("w1", ["ip", "-o", "link"])
     assert {ln.split(":")[1].strip().split("@")[0] for ln in links.splitlines()} == {"lo", "eth0"}

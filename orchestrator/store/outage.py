@@ -179,10 +179,35 @@ class PatientHandler(pafs.FileSystemHandler):
         self.patient("emptying the root", lambda: self.inner.delete_dir_contents("/"))
 
     def delete_file(self, path: str) -> None:
-        self.patient(f"deleting {path}", lambda: self.inner.delete_file(path))
+        tries = 0
+
+        def once() -> None:
+            nonlocal tries
+            tries += 1
+            try:
+                self.inner.delete_file(path)
+            except FileNotFoundError:
+                if tries == 1:  # a retry finding it gone: the first try went through
+                    raise
+
+        self.patient(f"deleting {path}", once)
 
     def move(self, src: str, dest: str) -> None:
-        self.patient(f"moving {src}", lambda: self.inner.move(src, dest))
+        tries = 0
+
+        def once() -> None:
+            nonlocal tries
+            tries += 1
+            try:
+                self.inner.move(src, dest)
+            except FileNotFoundError:
+                # a retry whose first try went through before its answer was lost (on S3 a
+                # move is a copy and a delete)
+                done = self.inner.get_file_info(dest).type != pafs.FileType.NotFound
+                if tries == 1 or not done:
+                    raise
+
+        self.patient(f"moving {src}", once)
 
     def copy_file(self, src: str, dest: str) -> None:
         self.patient(f"copying {src}", lambda: self.inner.copy_file(src, dest))
