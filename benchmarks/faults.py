@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
 import tempfile
 import time
@@ -128,12 +129,14 @@ class Bench:
         store_options: str = "",
         seeds: tuple[int, ...] = SEEDS,
         lease_ttl_s: float = LEASE_TTL_S,
+        run_timeout_s: float = 900.0,
     ) -> None:
         self.hosts = Hosts(base, workers=2, drivers=1)
         self.store_options = store_options  # an s3:// URI's query (`objstore.S3_OPTIONS`)
         self.seeds = seeds  # one training cell per seed
         self.lease_ttl_s = lease_ttl_s
         self.killed: str | None = None
+        self.run_timeout_s = run_timeout_s  # a run that has not ended by then failed
 
         self.baseline: dict | None = None
         self.baseline_s: float | None = None
@@ -207,7 +210,14 @@ class Bench:
                 followup = inject_with(inject, state, proc, log, host, self, bucket)
             if followup is not None:
                 proc, log, host = followup
-            rc = proc.wait(timeout=900)
+            try:
+                rc = proc.wait(timeout=self.run_timeout_s)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                raise TimeoutError(
+                    f"{fault}: the driver had not ended after {self.run_timeout_s:g} s:\n"
+                    + self.hosts.log(host if followup is None else followup[2], log)[-3000:]
+                ) from None
         finally:
             watcher.kill()
         wall = time.monotonic() - t0
@@ -240,7 +250,7 @@ class Bench:
 
 def _matters(line: str) -> bool:
     words = ("unreachable", "answers again", "took over", "lost", "restart", "reconnect",
-             "failed", "retry", "ran ", "Error")  # fmt: skip
+             "failed", "retry", "ran ", "Error", "landed without", "sending them")  # fmt: skip
     return any(w in line for w in words)
 
 

@@ -37,7 +37,9 @@ def bench():
     # a short folder of its own (Ray's socket paths under it must fit 107 bytes)
     base = Path(tempfile.mkdtemp(prefix="ih", dir="/tmp"))
     try:
-        with faults.Bench(base, store_options=QUICK_S3, seeds=(0,), lease_ttl_s=3.0) as b:
+        with faults.Bench(
+            base, store_options=QUICK_S3, seeds=(0,), lease_ttl_s=3.0, run_timeout_s=240
+        ) as b:
             outcome = b.run("none", "no fault", None)
             assert outcome.exit == 0, outcome.log
             assert (outcome.present, outcome.duplicated) == (b.jobs * faults.EPISODES, 0)

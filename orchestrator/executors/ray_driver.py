@@ -80,6 +80,9 @@ HOST_LOSS_PAUSE_S = (2.0, 4.0, 8.0, 16.0)
 # are sent again; the store keeps a job's result once however many copies ran.
 STALL_S = 30.0
 PROBE_S = 5.0  # how often a driver on a bucket store checks that its endpoint answers
+# How long an evaluation may stay pending before the store is asked whether it landed: its
+# records can be committed while Ray's answer was lost (a link down as the task ended).
+RECONCILE_S = 30.0
 
 # What a job raises when the machinery under it failed rather than its own code. Ray has
 # already retried the job (EVAL_RETRIES, TRAIN_RESTARTS); if no node is left, the job is
@@ -340,6 +343,8 @@ class _Pass:
         self.deferred: list[tuple[float, str, str, Any]] = []  # (when, kind, id, extra)
         self.idle_since: float | None = None  # since when every CPU was free, jobs pending
         self.probed = time.monotonic()
+        self.sent: dict[ray.ObjectRef, float] = {}  # when each pending ref was first seen
+        self.reconciled = time.monotonic()
 
     def fail(self, kind: str, job_id: str, exc: BaseException) -> None:
         if _node_lost(exc):
@@ -483,9 +488,11 @@ class _Pass:
                 self.probed = time.monotonic()
             if not ready:
                 self.check_stall()
+                self.reconcile()
                 continue
             self.idle_since = None
             kind, job_id, extra = self.pending.pop(ready[0])
+            self.sent.pop(ready[0], None)
             try:
                 result = ray.get(ready[0])
             except Exception as exc:
@@ -554,6 +561,36 @@ class _Pass:
                 with contextlib.suppress(Exception):
                     ray.kill(self.actors.pop(job_id))
             self.pending[self.resend[job_id]()] = (kind, job_id, extra)
+
+    def reconcile(self) -> None:
+        """Evaluations pending for RECONCILE_S whose records the store holds have landed,
+        whatever Ray says: their answer was lost on the way (the store decides what is
+        done). Counted once, from the committed rows; the ref is dropped."""
+        now = time.monotonic()
+        if now - self.reconciled < RECONCILE_S / 3:
+            return
+        self.reconciled = now
+        old = [
+            ref for ref, (kind, _, _) in self.pending.items()
+            if kind == "evaluate" and now - self.sent.setdefault(ref, now) > RECONCILE_S
+        ]  # fmt: skip
+        if not old:
+            return
+        done = self.store.done_evals()
+        for ref in old:
+            kind, job_id, extra = self.pending[ref]
+            if job_id not in done:
+                continue
+            self.pending.pop(ref)
+            self.sent.pop(ref, None)
+            with contextlib.suppress(Exception):
+                ray.cancel(ref, force=True)
+            rows = self.store.read_records({job_id}).to_pylist()
+            self.say(f"[yellow]landed without Ray's answer[/] {kind} {job_id}: its records "
+                     "are in the store")  # fmt: skip
+            self.store.clear_failure(job_id)
+            self.report.ran[kind] += 1
+            self.landed(kind, job_id, extra, EVALUATE.summarize(rows))
 
     def send_deferred(self) -> None:
         now = time.monotonic()
