@@ -135,7 +135,6 @@ class Bench:
         self.store_options = store_options  # an s3:// URI's query (`objstore.S3_OPTIONS`)
         self.seeds = seeds  # one training cell per seed
         self.lease_ttl_s = lease_ttl_s
-        self.killed: str | None = None
         self.run_timeout_s = run_timeout_s  # a run that has not ended by then failed
 
         self.baseline: dict | None = None
@@ -196,8 +195,9 @@ class Bench:
     def run(
         self, fault: str, what: str, inject: Callable[[Path], None] | None, host: str = "head"
     ) -> Outcome:
-        """One run on a fresh bucket; `inject(watch_file)` is called beside it (it waits for
-        its moment itself) and may return a second driver's (proc, log, host) to wait for."""
+        """One run on a fresh bucket; `inject(state, proc, bench, bucket)` is called beside it
+        (it waits for its moment itself) and may return a second driver's (proc, log, host)
+        to wait for."""
         self.runs += 1
         bucket = f"faults-{fault}-{self.runs}"
         self.hosts.bucket(bucket)
@@ -207,7 +207,7 @@ class Bench:
         followup = None
         try:
             if inject is not None:
-                followup = inject_with(inject, state, proc, log, host, self, bucket)
+                followup = inject(state, proc, self, bucket)
             if followup is not None:
                 proc, log, host = followup
             try:
@@ -268,10 +268,6 @@ def wait_for(state: Path, key: str, at_least: int, proc, timeout: float = 300) -
     raise TimeoutError(f"no {at_least} {key} within {timeout} s")
 
 
-def inject_with(inject, state, proc, log, host, bench, bucket):  # type: ignore[no-untyped-def]
-    return inject(state, proc, bench, bucket)
-
-
 # -- the faults ------------------------------------------------------------------------------
 def link_down(seconds: float) -> Callable:
     def inject(state, proc, bench, bucket):  # type: ignore[no-untyped-def]
@@ -291,7 +287,6 @@ def worker_killed() -> Callable:
             for name in ("w1", "w2"):
                 if any("TrainActor" in p for p in bench.hosts.processes(name)):
                     bench.hosts.kill(name)
-                    bench.killed = name
                     return None
             time.sleep(0.05)
         raise TimeoutError("no training host to kill")
@@ -353,7 +348,6 @@ def measure(
             what, inject, host = plan[name]
             out.append(bench.run(name, what, inject, host))
             echo(f"{name}: {out[-1].wall_s:.1f} s, exit {out[-1].exit}")
-        out[0].same_bytes = None
         table_text = table(out, bench.baseline_s)
     echo(table_text)
     return out

@@ -19,7 +19,6 @@ import os
 import secrets
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -100,7 +99,6 @@ class Hosts:
         self.token = secrets.token_hex(16)
         self.procs: list[subprocess.Popen] = []
         self.init: dict[str, int] = {}  # host -> the pid of its init (`boot`)
-        self.moto: subprocess.Popen | None = None
 
     @property
     def head(self) -> Host:
@@ -263,8 +261,8 @@ class Hosts:
     def start_s3(self) -> None:
         """moto's S3 server on the head host, at its link address."""
         head = self.head
-        self.moto = self.popen("head", [sys.executable, "-c", MOTO, head.address, str(S3_PORT)],
-                               log="moto.log")  # fmt: skip
+        self.popen("head", [sys.executable, "-c", MOTO, head.address, str(S3_PORT)],
+                   log="moto.log")  # fmt: skip
         self._wait_port(head, S3_PORT, "moto")
 
     def _wait_port(self, host: Host, port: int, what: str, timeout: float = 60) -> None:
@@ -285,7 +283,6 @@ class Hosts:
 
     def pause_s3(self) -> None:
         """The endpoint stops answering (SIGSTOP), its data kept in its memory."""
-        assert self.moto is not None
         os.kill(self._moto_pid(), signal.SIGSTOP)
 
     def resume_s3(self) -> None:
@@ -312,11 +309,11 @@ class Hosts:
 
     def ray_start_all(self, cpus: dict[str, int]) -> None:
         """`ray start` on several hosts joining the head, side by side."""
-        logs = {}
+        started = {}
         for name, n in cpus.items():
-            logs[name] = f"ray.{len(self.procs)}.log"
-            logs[name] = (self.popen(name, self._ray_start(name, n), log=logs[name]), logs[name])
-        for name, (proc, log) in logs.items():
+            log = f"ray.{len(self.procs)}.log"
+            started[name] = (self.popen(name, self._ray_start(name, n), log=log), log)
+        for name, (proc, log) in started.items():
             if proc.wait(timeout=120) != 0:
                 raise RuntimeError(f"{name}: ray start exited {proc.returncode}:\n"
                                    f"{self.log(name, log)}")  # fmt: skip
@@ -333,16 +330,6 @@ class Hosts:
             argv = [ray, "start", "--address", self.ray, *common]
         return argv
 
-    def ray_nodes(self) -> int:
-        """How many nodes the cluster counts alive (asked from the head host)."""
-        code = (
-            "import sys, ray\n"
-            "ray.init(address=sys.argv[1], log_to_driver=False)\n"
-            "print(sum(1 for n in ray.nodes() if n['Alive']))\n"
-        )
-        out = self.run("head", [sys.executable, "-c", code, self.ray])
-        return int(out.strip().splitlines()[-1])
-
     def close(self) -> None:
         for name in self.hosts:
             self.kill(name)
@@ -354,9 +341,3 @@ class Hosts:
         for host in self.hosts.values():
             subprocess.run(["ip", "netns", "del", host.netns], capture_output=True)
             shutil.rmtree(host.stage, ignore_errors=True)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])

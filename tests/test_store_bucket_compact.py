@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pyarrow.fs as pafs
 import pytest
-from test_store_compact import DESIGNS, MATRIX, content, fill, rows
+from test_store_compact import DESIGNS, MATRIX, content, fill, write_evaluations
 from typer.testing import CliRunner
 
 from cli.main import app
@@ -192,18 +192,7 @@ def populate(matrix: Path, tmp_path: Path) -> set[str]:
             (files / f"{name}.sha256").write_text(hashlib.sha256(data).hexdigest())
             where = store.artefact_path(CHECKPOINTS_DIR, f"{tr.id}/{epoch_dir(epoch)}")
             publish(store.fs, where, {n: files / n for n in (name, f"{name}.sha256")})
-    ids = set()
-    for slot in o.graph.evals:
-        ck = store.checkpoint(slot.train_id, slot.epoch)
-        assert ck is not None
-        eval_id = slot.job(ck[1], o.code).id
-        a = slot.axes
-        store.write_records(
-            eval_id, rows(eval_id, a["task"], a["objective"], a["planner"], a["seed"],
-                          a["eval_seed"]), {"matrix": o.loaded.spec.name},
-        )  # fmt: skip
-        ids.add(eval_id)
-    return ids
+    return write_evaluations(o, store)
 
 
 def readings(matrix: Path) -> dict[str, object]:

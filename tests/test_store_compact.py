@@ -372,6 +372,23 @@ def matrix_file(tmp_path: Path, name: str, seed: int, store: Path) -> Path:
     return path
 
 
+def write_evaluations(o, store: Store) -> set[str]:  # type: ignore[no-untyped-def]
+    """Records of every evaluation an opened matrix's checkpoints in `store` make possible;
+    returns the evaluation ids."""
+    ids = set()
+    for slot in o.graph.evals:
+        ck = store.checkpoint(slot.train_id, slot.epoch)
+        assert ck is not None
+        eval_id = slot.job(ck[1], o.code).id
+        a = slot.axes
+        store.write_records(
+            eval_id, rows(eval_id, a["task"], a["objective"], a["planner"], a["seed"],
+                          a["eval_seed"]), {"matrix": o.loaded.spec.name},
+        )  # fmt: skip
+        ids.add(eval_id)
+    return ids
+
+
 def populate(matrix: Path, store_root: Path) -> set[str]:
     """Fake checkpoints for every training cell of the matrix, and records of every
     evaluation they make possible; returns the evaluation ids."""
@@ -385,16 +402,7 @@ def populate(matrix: Path, store_root: Path) -> set[str]:
             data = f"{tr.id}/{epoch}".encode()
             (folder / f"epoch_{epoch}.pt").write_bytes(data)
             (folder / f"epoch_{epoch}.pt.sha256").write_text(hashlib.sha256(data).hexdigest())
-    ids = set()
-    for slot in o.graph.evals:
-        ck = store.checkpoint(slot.train_id, slot.epoch)
-        eval_id = slot.job(ck[1], o.code).id
-        a = slot.axes
-        store.write_records(
-            eval_id, rows(eval_id, a["task"], a["objective"], a["planner"], a["seed"],
-                          a["eval_seed"]), {"matrix": o.loaded.spec.name},
-        )  # fmt: skip
-        ids.add(eval_id)
+    ids = write_evaluations(o, store)
     for ds in o.graph.datasets:
         (store_root / "datasets" / ds.id).mkdir(parents=True, exist_ok=True)
         (store_root / "datasets" / ds.id / "data.h5").write_bytes(b"x" * 100)

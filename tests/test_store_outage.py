@@ -17,16 +17,11 @@ import time
 import pyarrow.fs as pafs
 import pytest
 
+from benchmarks.hosts import MOTO
 from orchestrator.store import Store, StoreError
 from orchestrator.store.objstore import open_filesystem
 from orchestrator.store.outage import patiently, transient
 
-MOTO = (
-    "import sys, time\n"
-    "from moto.server import ThreadedMotoServer\n"
-    "ThreadedMotoServer(ip_address='127.0.0.1', port=int(sys.argv[1]), verbose=False).start()\n"
-    "time.sleep(10 ** 6)\n"
-)
 QUICK = "request_timeout=1&connect_timeout=1&retries=1"  # each attempt fails within seconds
 
 
@@ -35,7 +30,7 @@ def endpoint(monkeypatch):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-c", MOTO, str(port)])
+    proc = subprocess.Popen([sys.executable, "-c", MOTO, "127.0.0.1", str(port)])
     deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
         try:

@@ -205,7 +205,8 @@ class BucketLease:
         with backoff, as every call of the store does (`orchestrator.store.outage`)."""
         if not self.lost and time.monotonic() - self.renewed > self.ttl_s:
             try:
-                patiently("renewing the store's lease", display(self.uri), self._renew_or_oserror)
+                patiently("renewing the store's lease", display(self.uri), self._renew,
+                          waits_out=self._unanswered)  # fmt: skip
             except Exception as exc:
                 if not self.lost:
                     self.lost = (
@@ -215,14 +216,12 @@ class BucketLease:
         if self.lost:
             raise StoreError(f"store {display(self.uri)}: {self.lost}; this run stops")
 
-    def _renew_or_oserror(self) -> None:
-        """`_renew`, its network failures raised as the OSError `patiently` waits out."""
-        try:
-            self._renew()
-        except Exception as exc:
-            if self.lost or getattr(exc, "response", None) is not None and not _overloaded(exc):
-                raise
-            raise OSError(f"NETWORK_CONNECTION: {type(exc).__name__}: {exc}") from exc
+    def _unanswered(self, exc: BaseException) -> bool:
+        """A renewal the endpoint did not answer (no response at all, or a 5xx), worth
+        waiting for; a refusal (the lease taken over) or any other answer is not."""
+        if self.lost or not isinstance(exc, Exception):
+            return False
+        return getattr(exc, "response", None) is None or _overloaded(exc)
 
     def release(self) -> None:
         """Stops the heartbeat and deletes the lease if it is still this driver's."""

@@ -65,10 +65,17 @@ def outage_limit_s() -> float:
     return float(os.environ.get(OUTAGE_VARIABLE) or DEFAULT_OUTAGE_S)
 
 
-def patiently(what: str, where: str, call: Callable[[], T], limit_s: float | None = None) -> T:
-    """`call()`, retried with backoff (1, 2, 4 ... 15 s) while it fails with a transient
-    error, for up to `limit_s` in all; then the last error is raised. Each wait is logged
-    with what was being done and how long the run has waited so far, and the recovery too."""
+def patiently(
+    what: str,
+    where: str,
+    call: Callable[[], T],
+    limit_s: float | None = None,
+    waits_out: Callable[[BaseException], bool] = transient,
+) -> T:
+    """`call()`, retried with backoff (1, 2, 4 ... 15 s) while it fails with an error
+    `waits_out` accepts (pyarrow's network errors by default), for up to `limit_s` in all;
+    then the last error is raised. Each wait is logged with what was being done and how long
+    the run has waited so far, and the recovery too."""
     limit = outage_limit_s() if limit_s is None else limit_s
     start = time.monotonic()
     pause = FIRST_WAIT_S
@@ -76,8 +83,8 @@ def patiently(what: str, where: str, call: Callable[[], T], limit_s: float | Non
     while True:
         try:
             out = call()
-        except OSError as exc:
-            if not transient(exc):
+        except Exception as exc:
+            if not waits_out(exc):
                 raise
             spent = time.monotonic() - start
             if spent + pause > limit:
