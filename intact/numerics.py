@@ -198,10 +198,23 @@ def evaluated(run: Callable[[], list[dict[str, Any]]], device: str) -> list[dict
     switches first, so what a record says of them does not depend on what ran before in
     the process (training turns deterministic algorithms on); the stamp is taken after the
     run, with the threads it computed with."""
+    deterministic_kernels()
+    return stamp(run(), current(device))
+
+
+def deterministic_kernels() -> None:
+    """`torch.use_deterministic_algorithms(True)` without its import of the compiler's
+    configuration (torch._inductor and torch._dynamo: 0.7 s of every job's process start,
+    for a flag that only compiled code reads). Once that configuration is loaded, the
+    public call sets it too."""
+    import sys
+
     import torch
 
-    torch.use_deterministic_algorithms(True)
-    return stamp(run(), current(device))
+    if "torch._inductor.config" in sys.modules:
+        torch.use_deterministic_algorithms(True)
+    else:
+        torch._C._set_deterministic_algorithms(True, warn_only=False)
 
 
 def stamp(records: list[dict[str, Any]], numerics: Numerics) -> list[dict[str, Any]]:

@@ -65,8 +65,22 @@ def _default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
-def _intact(*args: str) -> subprocess.Popen:
-    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0", "MLFLOW_DISABLE_TELEMETRY": "true"}
+# Ray's detector of a lost node: a health check each second, dead after 3 missed (Ray's
+# default waits 15 s, idle; the node is on this machine, so nothing but its death is missed)
+QUICK_DETECTOR = {
+    "RAY_health_check_period_ms": "1000",
+    "RAY_health_check_timeout_ms": "1000",
+    "RAY_health_check_failure_threshold": "3",
+}
+
+
+def _intact(*args: str, env: dict[str, str] | None = None) -> subprocess.Popen:
+    env = {
+        **os.environ,
+        "RAY_USAGE_STATS_ENABLED": "0",
+        "MLFLOW_DISABLE_TELEMETRY": "true",
+        **(env or {}),
+    }
     return subprocess.Popen(
         [sys.executable, "-m", "cli", *args],
         env=env,
@@ -141,7 +155,7 @@ def test_a_lost_local_ray_node_is_restarted_and_the_run_goes_on(tmp_path):
     store_dir = tmp_path / "store"
     path = tmp_path / "m.yaml"
     path.write_text(_matrix(store_dir))
-    proc = _intact("run", str(path), "--no-progress")
+    proc = _intact("run", str(path), "--no-progress", env=QUICK_DETECTOR)
     records = store_dir / "records"
     deadline = time.monotonic() + 240
     raylets: list[int] = []

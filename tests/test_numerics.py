@@ -277,3 +277,21 @@ def test_an_evaluation_records_the_same_switches_whatever_ran_before_it(smoke_ce
     second = evaluate_job(**kw)  # after a job that left the switch on
     assert json.loads(first[0]["numerics"])["deterministic"] is True
     assert [r["numerics"] for r in first] == [r["numerics"] for r in second]
+
+
+def test_deterministic_kernels_switch_on_without_loading_the_compiler():
+    """A job's process turns deterministic kernels on without importing torch._dynamo (a
+    second of every evaluation worker's start); where the compiler's configuration is loaded,
+    its flag follows."""
+    code = (
+        "import sys, torch\n"
+        "from intact import numerics\n"
+        "numerics.deterministic_kernels()\n"
+        "print(torch.are_deterministic_algorithms_enabled(), 'torch._dynamo' in sys.modules)\n"
+        "import torch._inductor.config as c\n"
+        "c.deterministic = False\n"
+        "numerics.deterministic_kernels()\n"
+        "print(c.deterministic)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.split() == ["True", "False", "True"], done.stdout + done.stderr

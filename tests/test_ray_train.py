@@ -48,6 +48,8 @@ def test_a_two_worker_cell_trains_as_one_process_and_resumes_a_killed_worker(
     tmp_path, monkeypatch, killer
 ):
     monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
+    # Ray Train looks at its workers every 0.5 s instead of 2 s: the restart waits less, idle
+    monkeypatch.setenv("RAY_TRAIN_HEALTH_CHECK_INTERVAL_S", "0.5")
     path = tmp_path / "m.yaml"
     path.write_text(MATRIX.format(store=tmp_path / "store"))
     loaded, store = load_matrix(path), Store(tmp_path / "store")

@@ -33,7 +33,7 @@ from orchestrator.store.staging import publish
 
 runner = CliRunner()
 ROOT = Path(__file__).resolve().parent.parent
-TTL_S = "2"  # the lease of a pass killed -9 expires this soon (the server's clock: 1 s steps)
+TTL_S = "1"  # the lease of a pass killed -9 expires this soon (the server's clock: 1 s steps)
 
 
 @pytest.fixture

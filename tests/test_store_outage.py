@@ -20,7 +20,7 @@ import pytest
 from benchmarks.hosts import MOTO
 from orchestrator.store import Store, StoreError
 from orchestrator.store.objstore import open_filesystem
-from orchestrator.store.outage import patiently, transient
+from orchestrator.store.outage import PatientHandler, patiently, transient
 
 QUICK = "request_timeout=1&connect_timeout=1&retries=1"  # each attempt fails within seconds
 
@@ -80,6 +80,55 @@ def test_a_missing_key_is_an_answer_not_an_outage(endpoint):
     assert time.monotonic() - t0 < 5
     assert not transient(FileNotFoundError("x"))
     assert transient(OSError("AWS Error NETWORK_CONNECTION during HeadObject operation"))
+
+
+class _AnswerLost:
+    """A local filesystem whose first move or delete goes through and then loses its
+    answer (a timeout), as an endpoint stopped mid-request does; later tries answer as S3
+    does for a key gone: a move (a copy first) with a plain OSError, a delete with
+    FileNotFoundError."""
+
+    def __init__(self) -> None:
+        self.fs = pafs.LocalFileSystem()
+        self.calls: list[str] = []
+
+    def get_file_info(self, paths):  # type: ignore[no-untyped-def]
+        return self.fs.get_file_info(paths)
+
+    def move(self, src: str, dest: str) -> None:
+        self.calls.append("move")
+        if len(self.calls) == 1:
+            self.fs.move(src, dest)
+            raise OSError("AWS Error NETWORK_CONNECTION: curlCode: 28, Timeout was reached")
+        raise OSError(f"When copying key '{src}': AWS Error NO_SUCH_KEY during CopyObject")
+
+    def delete_file(self, path: str) -> None:
+        self.calls.append("delete")
+        if len(self.calls) == 1:
+            self.fs.delete_file(path)
+            raise OSError("AWS Error NETWORK_CONNECTION: curlCode: 28, Timeout was reached")
+        self.fs.delete_file(path)
+
+
+@pytest.mark.parametrize("call", ["move", "delete"])
+def test_a_retry_whose_first_try_went_through_counts_as_done(tmp_path, call):
+    inner = _AnswerLost()
+    fs = PatientHandler(inner, "s3://x")  # type: ignore[arg-type]
+    src, dest = tmp_path / "a.tmp", tmp_path / "a.parquet"
+    src.write_text("rows")
+    if call == "move":
+        fs.move(str(src), str(dest))
+        assert dest.read_text() == "rows" and not src.exists()
+    else:
+        fs.delete_file(str(src))
+        assert not src.exists()
+    assert inner.calls == [call, call]
+    # a first try that finds nothing is an answer, not a success
+    with pytest.raises(OSError, match="NO_SUCH_KEY|No such file|not found"):
+        if call == "move":
+            PatientHandler(_AnswerLost(), "s3://x").move(str(src), str(dest))  # type: ignore[arg-type]
+        else:
+            PatientHandler(_AnswerLost(), "s3://x").delete_file(str(src))  # type: ignore[arg-type]
 
 
 def test_waiting_gives_up_after_the_outage_limit():

@@ -13,6 +13,10 @@ from intact.jobs import dataset_job, evaluate_job, train_job
 from intact.tasks import TASKS
 from intact.train import TrainConfig, load_checkpoint
 
+# one worker builds the four datasets once (under xdist, a module's fixture is built on every
+# worker that runs one of its tests)
+pytestmark = pytest.mark.xdist_group("validation-pairs")
+
 
 def _episodes(ds: EpisodeDataset, rows: np.ndarray) -> set[int]:
     return set((np.searchsorted(ds.ep_offset, np.asarray(rows), side="right") - 1).tolist())

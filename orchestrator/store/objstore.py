@@ -134,7 +134,8 @@ def s3_client(uri: str) -> Any:
 
 def s3_error_code(exc: Exception) -> str:
     """The S3 error code of a boto3 `ClientError` (`PreconditionFailed`, `NoSuchKey`), or ''."""
-    return str(getattr(exc, "response", {}).get("Error", {}).get("Code", ""))
+    response = getattr(exc, "response", None) or {}  # some errors carry `response=None`
+    return str(response.get("Error", {}).get("Code", ""))
 
 
 # the codes of a conditional write refused: the object changed since it was read, or another

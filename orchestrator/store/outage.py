@@ -61,6 +61,14 @@ def transient(exc: BaseException) -> bool:
     return any(marker in text for marker in TRANSIENT)
 
 
+def missing(exc: BaseException) -> bool:
+    """True for a key that is not there: pyarrow raises FileNotFoundError for most calls,
+    and a plain OSError naming NO_SUCH_KEY for a copy (the first half of a move on S3)."""
+    return isinstance(exc, FileNotFoundError) or (
+        isinstance(exc, OSError) and "NO_SUCH_KEY" in str(exc)
+    )
+
+
 def outage_limit_s() -> float:
     return float(os.environ.get(OUTAGE_VARIABLE) or DEFAULT_OUTAGE_S)
 
@@ -193,9 +201,9 @@ class PatientHandler(pafs.FileSystemHandler):
             tries += 1
             try:
                 self.inner.delete_file(path)
-            except FileNotFoundError:
-                if tries == 1:  # a retry finding it gone: the first try went through
-                    raise
+            except OSError as exc:
+                if not missing(exc) or tries == 1:  # a retry finding it gone: the first
+                    raise  # try went through
 
         self.patient(f"deleting {path}", once)
 
@@ -207,11 +215,12 @@ class PatientHandler(pafs.FileSystemHandler):
             tries += 1
             try:
                 self.inner.move(src, dest)
-            except FileNotFoundError:
+            except OSError as exc:
                 # a retry whose first try went through before its answer was lost (on S3 a
                 # move is a copy and a delete)
-                done = self.inner.get_file_info(dest).type != pafs.FileType.NotFound
-                if tries == 1 or not done:
+                if not missing(exc) or tries == 1:
+                    raise
+                if self.inner.get_file_info(dest).type == pafs.FileType.NotFound:
                     raise
 
         self.patient(f"moving {src}", once)
