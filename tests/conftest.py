@@ -129,3 +129,11 @@ def killer():
                 t.join()
 
     return killing
+
+
+def pytest_collection_modifyitems(config, items) -> None:  # type: ignore[no-untyped-def]
+    """Tests of an xdist group first. A group is one unit of work that runs on one worker
+    (the separate hosts' cluster is two minutes of it, much of it waiting out its faults):
+    started last, it runs alone at the end while the other core idles; started first, the
+    other worker's short tests fill the time beside it and the end."""
+    items.sort(key=lambda item: item.get_closest_marker("xdist_group") is None)

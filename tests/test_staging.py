@@ -118,3 +118,22 @@ def test_names_must_stay_inside_the_artefact(s3, tmp_path):
     with pytest.raises(ValueError, match="relative"):
         publish(fs, f"{bucket}/x", {"../escape": tmp_path})
     assert Commit.from_json(Commit("a", {}).to_json()) == Commit("a", {})
+
+
+def test_a_commit_that_cannot_be_read_is_an_error_not_an_absence():
+    """Only a missing commit means "not published": one whose read failed (a request the
+    endpoint broke off) raises, so no job runs again over an artefact that is there."""
+
+    class Broken:
+        def __init__(self, error: OSError) -> None:
+            self.error = error
+
+        def open_input_stream(self, path: str):  # type: ignore[no-untyped-def]
+            raise self.error
+
+    gone = OSError("AWS Error NO_SUCH_KEY during GetObject operation: The key does not exist")
+    assert read_commit(Broken(FileNotFoundError("x")), "b/c") is None  # type: ignore[arg-type]
+    assert read_commit(Broken(gone), "b/c") is None  # type: ignore[arg-type]
+    cut = OSError("AWS Error UNKNOWN during GetObject operation: curlCode: 56, Failure")
+    with pytest.raises(OSError, match="curlCode: 56"):
+        read_commit(Broken(cut), "b/c")  # type: ignore[arg-type]

@@ -48,6 +48,7 @@ TRANSIENT = (
     "Connection refused",
     "Connection reset",
     "Timeout was reached",
+    "curlCode",  # any failure of the HTTP exchange itself (28 timeout, 52 empty reply, 56 ...)
 )
 
 T = TypeVar("T")

@@ -29,6 +29,7 @@ from pathlib import Path
 import pyarrow.fs as pafs
 
 from intact.data.manifest import sha256_file
+from orchestrator.store.outage import missing
 
 COMMIT_FILE = "COMMIT.json"
 ATTEMPTS_DIR = "attempts"
@@ -94,8 +95,10 @@ def read_commit(fs: pafs.FileSystem, remote_dir: str) -> Commit | None:
     try:
         with fs.open_input_stream(_join(remote_dir, COMMIT_FILE)) as f:
             text = f.read().decode("utf-8")
-    except (FileNotFoundError, OSError):
-        return None
+    except OSError as exc:
+        if missing(exc):
+            return None
+        raise  # a commit that could not be read is not an absent one: no job runs twice
     try:
         return Commit.from_json(text)
     except (ValueError, KeyError, TypeError):
