@@ -132,8 +132,22 @@ def killer():
 
 
 def pytest_collection_modifyitems(config, items) -> None:  # type: ignore[no-untyped-def]
-    """Tests of an xdist group first. A group is one unit of work that runs on one worker
-    (the separate hosts' cluster is two minutes of it, much of it waiting out its faults):
-    started last, it runs alone at the end while the other core idles; started first, the
-    other worker's short tests fill the time beside it and the end."""
-    items.sort(key=lambda item: item.get_closest_marker("xdist_group") is None)
+    """The order xdist hands tests out in: the tests of an xdist group first, then every
+    other test in file order, with those marked `waits` spread evenly among them. A group is
+    one unit of work on one worker (the separate hosts' cluster is two minutes of it, much of
+    it waiting out its faults), and a test that waits leaves its core idle: at the end of the
+    run either would leave the other core idle too, and two waiting side by side leave both
+    idle; beside tests that compute, the cores stay busy."""
+    groups = [i for i in items if i.get_closest_marker("xdist_group") is not None]
+    rest = [i for i in items if i.get_closest_marker("xdist_group") is None]
+    waits = [i for i in rest if i.get_closest_marker("waits") is not None]
+    computes = [i for i in rest if i.get_closest_marker("waits") is None]
+    spread, placed = [], 0
+    for k, item in enumerate(computes, start=1):
+        spread.append(item)
+        # the waiting tests whose even share of the file order ends here
+        while placed < len(waits) and (placed + 1) * len(computes) <= k * (len(waits) + 1):
+            spread.append(waits[placed])
+            placed += 1
+    spread += waits[placed:]
+    items[:] = groups + spread

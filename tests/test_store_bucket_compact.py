@@ -31,6 +31,8 @@ from orchestrator.store.objstore import epoch_dir
 from orchestrator.store.records import PARTS_MANIFEST
 from orchestrator.store.staging import publish
 
+pytestmark = pytest.mark.waits  # each kill test waits out its dead pass's lease
+
 runner = CliRunner()
 ROOT = Path(__file__).resolve().parent.parent
 TTL_S = "1"  # the lease of a pass killed -9 expires this soon (the server's clock: 1 s steps)

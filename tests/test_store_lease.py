@@ -16,6 +16,8 @@ import pytest
 from orchestrator.store import Store, StoreError
 from orchestrator.store.lease import BucketLease, Holder
 
+pytestmark = pytest.mark.waits  # leases expire and renew on the clock
+
 TTL = 2.0  # seconds; the server's Last-Modified has a resolution of one second
 
 

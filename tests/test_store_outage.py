@@ -22,6 +22,8 @@ from orchestrator.store import Store, StoreError
 from orchestrator.store.objstore import open_filesystem
 from orchestrator.store.outage import PatientHandler, patiently, transient
 
+pytestmark = pytest.mark.waits  # the endpoint is stopped and waited out
+
 QUICK = "request_timeout=1&connect_timeout=1&retries=1"  # each attempt fails within seconds
 
 
@@ -129,6 +131,24 @@ def test_a_retry_whose_first_try_went_through_counts_as_done(tmp_path, call):
             PatientHandler(_AnswerLost(), "s3://x").move(str(src), str(dest))  # type: ignore[arg-type]
         else:
             PatientHandler(_AnswerLost(), "s3://x").delete_file(str(src))  # type: ignore[arg-type]
+
+
+def test_a_missing_key_after_an_outage_is_an_answer_and_says_so(caplog):
+    """The endpoint back with "no such key" (the next epoch's commit, not written yet) has
+    answered: the recovery is logged and the caller gets its FileNotFoundError."""
+    calls = []
+
+    def looking() -> None:
+        calls.append(1)
+        if len(calls) == 1:
+            raise OSError("AWS Error NETWORK_CONNECTION: curlCode: 28, Timeout was reached")
+        raise FileNotFoundError("epoch_2/COMMIT.json")
+
+    with caplog.at_level(logging.WARNING), pytest.raises(FileNotFoundError):
+        patiently("reading epoch_2/COMMIT.json", "s3://x", looking, limit_s=10)
+    said = [r.getMessage() for r in caplog.records]
+    assert len(calls) == 2 and any("unreachable while" in m for m in said), said
+    assert any("answers again" in m for m in said), said
 
 
 def test_waiting_gives_up_after_the_outage_limit():

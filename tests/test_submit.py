@@ -20,6 +20,8 @@ from cli.main import app  # noqa: E402
 from orchestrator.store import Store  # noqa: E402
 from orchestrator.submit import submission_id  # noqa: E402
 
+pytestmark = pytest.mark.waits  # the Jobs API's agent is waited for
+
 runner = CliRunner()
 
 MATRIX = """\

@@ -89,11 +89,20 @@ def patiently(
     start = time.monotonic()
     pause = FIRST_WAIT_S
     waited = False
+
+    def answered() -> None:
+        if waited:
+            logger.warning(
+                "object store %s answers again after %.0f s; going on (%s)",
+                where, time.monotonic() - start, what,
+            )  # fmt: skip
+
     while True:
         try:
             out = call()
         except Exception as exc:
             if not waits_out(exc):
+                answered()  # an answer all the same (a key not there is one)
                 raise
             spent = time.monotonic() - start
             if spent + pause > limit:
@@ -111,11 +120,7 @@ def patiently(
             pause = min(pause * 2.0, LONGEST_WAIT_S)
             waited = True
             continue
-        if waited:
-            logger.warning(
-                "object store %s answers again after %.0f s; going on (%s)",
-                where, time.monotonic() - start, what,
-            )  # fmt: skip
+        answered()
         return out
 
 
