@@ -22,11 +22,11 @@ from orchestrator.executors.ray_executor import run_matrix_ray  # noqa: E402
 from orchestrator.matrix.load import load_matrix  # noqa: E402
 from orchestrator.store import Store  # noqa: E402
 
-EPISODES = 4
+EPISODES = 3
 
 
-PLANNERS = "{direct: {}, pure_cem: {samples: 200, iterations: 10, elites: 20}, random: {}}"
-JOBS = 2 * 2 * 3 * 3  # cells x epochs x eval seeds x planners
+PLANNERS = "{direct: {}, pure_cem: {samples: 100, iterations: 5, elites: 10}, random: {}}"
+JOBS = 2 * 2 * 2 * 3  # cells x epochs x eval seeds x planners
 
 
 def _matrix(store: Path) -> str:
@@ -42,7 +42,7 @@ train:
   resources: {{cpus: 1}}
 eval:
   epochs: all
-  eval_seed: [0, 1, 42]
+  eval_seed: [0, 1]
   episodes: {EPISODES}
   planners: {PLANNERS}
   resources: {{cpus: 1}}

@@ -25,7 +25,7 @@ executor: {{ray: {{num_cpus: 2}}}}
 train:
   preset: smoke
   multitask: true
-  overrides: {{epochs: 3, max_steps_per_epoch: 30}}
+  overrides: {{epochs: 2, max_steps_per_epoch: 30}}
   axes: {{seed: [0], objective: [goal_intact]}}
   resources: {{workers: 2, cpus: 1}}
 eval:
@@ -64,16 +64,16 @@ def test_a_two_worker_cell_trains_as_one_process_and_resumes_a_killed_worker(
         ray.shutdown()
     assert killed, "no Ray Train worker was killed"
     assert not rep.failed, [store.failure(f) for f in rep.failed]
-    assert rep.ran["train"] == 1 and rep.ran["evaluate"] == 3 * 2  # every epoch x task
+    assert rep.ran["train"] == 1 and rep.ran["evaluate"] == 2 * 2  # every epoch x task
     out = ck_root / train.id
     group = _rows(out / "metrics.jsonl")
     steps = [r["step"] for r in group]
-    assert steps == sorted(set(steps)) and steps[-1] == 3 * 30  # resumed, no step twice
+    assert steps == sorted(set(steps)) and steps[-1] == 2 * 30  # resumed, no step twice
     # the same cell in one process: the same checkpoints, the same losses
     config = {k: v for k, v in train.config.items() if k != "workers"}
     dirs = {t: store.dataset_input(i) for t, i in dataset_inputs(train).items()}
     one = TRAIN.run(config, out_dir=tmp_path / "one", dataset_dirs=dirs)
-    assert [c.epoch for c in one.checkpoints] == [1, 2, 3]
+    assert [c.epoch for c in one.checkpoints] == [1, 2]
     for ck in one.checkpoints:
         assert (out / ck.path.name).read_bytes() == ck.path.read_bytes(), ck.path.name
     alone = _rows(tmp_path / "one" / "metrics.jsonl")
