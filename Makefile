@@ -4,6 +4,8 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 TORCH_CPU := torch==2.13.0
+# the local wheel folders pip is configured with (PIP_FIND_LINKS or pip.conf's find-links)
+WHEELS ?= $(or $(PIP_FIND_LINKS),$(shell $(PY) -m pip config get global.find-links 2>/dev/null))
 
 # Every target's command line is run at its cheapest setting by tests/test_makefile.py; the
 # variables below are the knobs it turns (and a user may too: `make demo DEMO_CMD=plan`).
@@ -27,11 +29,14 @@ $(BIN)/python:
 venv: $(BIN)/.installed
 
 $(BIN)/.installed: $(BIN)/python pyproject.toml
-	# The local CPU wheel (seconds, no network); elsewhere fall back to the normal resolver.
-	# pip looks on this disk for it (uv does not); uv then installs the rest in parallel,
-	# keeping the torch already there (a fresh venv in about 30 s here, 76 s with pip alone).
-	$(BIN)/pip install --quiet $(TORCH_CPU) || echo "no local $(TORCH_CPU); torch comes from the index"
+	# The CPU build of torch first, from the wheel folders pip is configured with (uv reads no
+	# pip.conf, so they are passed on): seconds, no network, and the project's torch range is
+	# then met without a multi-GB CUDA build. Where no folder has it, torch comes from the
+	# index. uv then installs the rest in parallel, keeping that torch.
 	test -x $(BIN)/uv || $(BIN)/pip install --quiet uv  # a .venv made before uv was used
+	$(BIN)/uv pip install --quiet --python $(BIN)/python \
+	  $(foreach d,$(WHEELS),--find-links $(d)) $(TORCH_CPU) \
+	  || echo "no local $(TORCH_CPU); torch comes from the index"
 	$(BIN)/uv pip install --quiet --python $(BIN)/python -e ".[dev,sim]"
 	touch $@
 

@@ -566,6 +566,9 @@ def test_a_covering_test_exists(command: str, test: str):
     assert _defined(test), f"`{command}` names {test}, which does not exist"
 
 
+# one worker runs them all: a group's commands build on its earlier ones (a run, then its
+# table), which a second worker's `smoke` would run again
+@pytest.mark.xdist_group("docs-commands")
 @pytest.mark.parametrize("command", [c for c, e in COMMANDS.items() if isinstance(e, Run)])
 def test_a_docs_command_runs_at_smoke_size(command: str, smoke: Smoke):
     entry = COMMANDS[command]
