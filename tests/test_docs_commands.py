@@ -364,6 +364,7 @@ SETUP: dict[str, str] = {"weights": "{tutorial} run {weights} --no-progress"}
 LAUNCHER = """\
 import sys
 
+sys.dont_write_bytecode = True  # no __pycache__ beside the tutorials' files in docs/
 sys.path.insert(0, {tutorials!r})
 from intact.tasks import REGISTRY, Task
 
@@ -391,7 +392,6 @@ def _env(tmp: Path) -> dict[str, str]:
         "COLUMNS": "200",  # no wrapped table rows
         "NO_COLOR": "1",
         "MAKEFLAGS": "",  # a `make test` around the suite passes none of its flags down
-        "PYTHONDONTWRITEBYTECODE": "1",  # no __pycache__ beside the tutorials' files in docs/
     }
     return env
 
