@@ -70,10 +70,11 @@ def _last_metrics(path: Path) -> dict | None:
 
 
 def matrix_state(
-    graph: JobGraph, store: Store, code: str, epochs: int | dict[str, int]
+    graph: JobGraph, store: Store, code: str, epochs: int | dict[str, int], cells: bool = True
 ) -> MatrixState:
     """`epochs`: how many epochs each cell trains (checkpoints it will write), one number
-    for all or per training job id."""
+    for all or per training job id; `cells=False` leaves out each cell's progress (its
+    metrics, one read per cell on a bucket) when only the counts are wanted."""
     kinds = {k: KindState(total=n) for k, n in graph.counts().items()}
     state = MatrixState(kinds)
     checkpoint = CheckpointLookup(store)
@@ -95,6 +96,8 @@ def matrix_state(
         kinds["train"].done += done
         if not done:
             failed(tr.id, "train")
+        if not cells:
+            continue
         n = epochs[tr.id] if isinstance(epochs, dict) else epochs
         got = sum(checkpoint(tr.id, e) is not None for e in range(1, n + 1))
         if store.local:

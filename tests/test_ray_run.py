@@ -51,8 +51,11 @@ def test_ray_runs_the_matrix_and_resumes_with_zero_jobs(toy):
     assert len(rows) == 16 * 3 and len({(r["job_id"], r["episode"]) for r in rows}) == 48
     node_ips = {n["NodeManagerAddress"] for n in ray.nodes()}
     assert node_ips == {"127.0.0.1"}
+    ray.shutdown()
     again = run_matrix_ray(loaded, store, code="c0")
     assert sum(again.ran.values()) == 0 and again.skipped["evaluate"] == 16
+    assert dict(again.skipped) == {"dataset": 1, "train": 2, "evaluate": 16}
+    assert not ray.is_initialized()  # nothing to run: no Ray was started for it
     assert store.read_records().num_rows == 48
 
 
