@@ -69,12 +69,33 @@ def _last_metrics(path: Path) -> dict | None:
     return None
 
 
+def all_done(graph: JobGraph, store: Store, code: str) -> dict[str, int] | None:
+    """Per kind, how many jobs the matrix has, when the store holds every one of them; None
+    at the first job it lacks (nothing further is read: a run with work to do pays for one
+    look, not for a status of every job)."""
+    if not all(store.dataset_done(ds.id) for ds in graph.datasets):
+        return None
+    checkpoint = CheckpointLookup(store)
+    if not all(train_done(graph, tr, store, checkpoint) for tr in graph.trains):
+        return None
+    done = {"evaluate": store.done_evals()}
+    done |= {kind: store.done_rows(kind) for kind in {s.kind for s in graph.slots}}
+    slots: list[tuple[str, EvalSlot | KindSlot]] = [
+        *(("evaluate", e) for e in graph.evals),
+        *((k.kind, k) for k in graph.slots),
+    ]
+    for kind, slot in slots:
+        ck = checkpoint(slot.train_id, slot.epoch)
+        if ck is None or slot.job(ck[1], code).id not in done[kind]:
+            return None
+    return graph.counts()
+
+
 def matrix_state(
-    graph: JobGraph, store: Store, code: str, epochs: int | dict[str, int], cells: bool = True
+    graph: JobGraph, store: Store, code: str, epochs: int | dict[str, int]
 ) -> MatrixState:
     """`epochs`: how many epochs each cell trains (checkpoints it will write), one number
-    for all or per training job id; `cells=False` leaves out each cell's progress (its
-    metrics, one read per cell on a bucket) when only the counts are wanted."""
+    for all or per training job id."""
     kinds = {k: KindState(total=n) for k, n in graph.counts().items()}
     state = MatrixState(kinds)
     checkpoint = CheckpointLookup(store)
@@ -96,8 +117,6 @@ def matrix_state(
         kinds["train"].done += done
         if not done:
             failed(tr.id, "train")
-        if not cells:
-            continue
         n = epochs[tr.id] if isinstance(epochs, dict) else epochs
         got = sum(checkpoint(tr.id, e) is not None for e in range(1, n + 1))
         if store.local:

@@ -248,7 +248,7 @@ def run_with_restarts(
     cluster = bool(address or os.environ.get("RAY_ADDRESS"))
     where = "Ray cluster" if cluster else "local Ray node"
     try:
-        if _all_done(loaded, graph, store, code, total, prog):
+        if _all_done(graph, store, code, total, prog):
             return total
         for attempt in range(node_restarts + 1):
             start_ray(address, num_cpus)
@@ -282,20 +282,18 @@ def run_with_restarts(
 
 
 def _all_done(
-    loaded: LoadedMatrix, graph: JobGraph, store: Store, code: str, report: RunReport,
-    prog: RunProgress,
-) -> bool:  # fmt: skip
+    graph: JobGraph, store: Store, code: str, report: RunReport, prog: RunProgress
+) -> bool:
     """True when the store holds every job of the matrix (the report then says so): a run
     with nothing to do starts no Ray, whose local node alone costs seconds of both cores."""
-    from orchestrator.status import matrix_state
+    from orchestrator.status import all_done
 
-    epochs = {t.id: loaded.blocks[t.block].train.epochs for t in graph.trains}
-    state = matrix_state(graph, store, code, epochs, cells=False)
-    if any(k.to_run for k in state.kinds.values()):
+    counts = all_done(graph, store, code)
+    if counts is None:
         return False
-    for kind, k in state.kinds.items():
-        report.skipped[kind] += k.done
-        prog.stage(kind, k.total, k.done)
+    for kind, n in counts.items():
+        report.skipped[kind] += n
+        prog.stage(kind, n, n)
     return True
 
 

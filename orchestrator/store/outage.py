@@ -200,36 +200,30 @@ class PatientHandler(pafs.FileSystemHandler):
         self.patient("emptying the root", lambda: self.inner.delete_dir_contents("/"))
 
     def delete_file(self, path: str) -> None:
-        tries = 0
-
-        def once() -> None:
-            nonlocal tries
-            tries += 1
-            try:
-                self.inner.delete_file(path)
-            except OSError as exc:
-                if not missing(exc) or tries == 1:  # a retry finding it gone: the first
-                    raise  # try went through
-
-        self.patient(f"deleting {path}", once)
+        self._once(f"deleting {path}", lambda: self.inner.delete_file(path), lambda: True)
 
     def move(self, src: str, dest: str) -> None:
+        def landed() -> bool:  # on S3 a move is a copy, then a delete
+            return self.inner.get_file_info(dest).type != pafs.FileType.NotFound
+
+        self._once(f"moving {src}", lambda: self.inner.move(src, dest), landed)
+
+    def _once(self, what: str, call: Callable[[], None], went_through: Callable[[], bool]) -> None:
+        """`call`, patiently, where a retry that finds its source gone means the first try
+        went through before its answer was lost (when `went_through()` agrees); a first
+        try that finds nothing is the caller's error."""
         tries = 0
 
-        def once() -> None:
+        def attempt() -> None:
             nonlocal tries
             tries += 1
             try:
-                self.inner.move(src, dest)
+                call()
             except OSError as exc:
-                # a retry whose first try went through before its answer was lost (on S3 a
-                # move is a copy and a delete)
-                if not missing(exc) or tries == 1:
-                    raise
-                if self.inner.get_file_info(dest).type == pafs.FileType.NotFound:
+                if tries == 1 or not missing(exc) or not went_through():
                     raise
 
-        self.patient(f"moving {src}", once)
+        self.patient(what, attempt)
 
     def copy_file(self, src: str, dest: str) -> None:
         self.patient(f"copying {src}", lambda: self.inner.copy_file(src, dest))
