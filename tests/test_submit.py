@@ -5,8 +5,10 @@ a retry after a failed or stopped attempt is the next attempt id, and bad input 
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -63,7 +65,13 @@ def _agent_listens_on(port: int, monkeypatch) -> None:
 @pytest.fixture
 def jobs_api(monkeypatch):
     """A local Ray with its dashboard (the Jobs API) on a free loopback port; the job
-    drivers it starts find this environment's `intact` on their PATH."""
+    drivers it starts find this environment's `intact` on their PATH.
+
+    Ray's job supervisor gives each job driver the address in `<temp dir>/ray_current_cluster`
+    (written by `ray start`) or else any GCS process it finds on the machine: beside another
+    test's local Ray, a job's driver was sent to that cluster, whose tasks then could not find
+    the job's package ("Failed to download runtime_env file package"). The cluster keeps
+    its own temporary directory, with its address written there as `ray start` would."""
     from ray.job_submission import JobSubmissionClient
 
     bin_dir = str(Path(sys.executable).parent)
@@ -71,20 +79,25 @@ def jobs_api(monkeypatch):
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     port, agent_port = _free_port(), _free_port()
     _agent_listens_on(agent_port, monkeypatch)
+    # short: Ray's socket paths under it must fit a Unix socket name
+    temp_dir = tempfile.mkdtemp(prefix="rayjobs-", dir="/tmp")
     ray.init(
         address="local",
         num_cpus=2,
         _node_ip_address="127.0.0.1",
+        _temp_dir=temp_dir,
         include_dashboard=True,
         dashboard_host="127.0.0.1",
         dashboard_port=port,
         log_to_driver=False,
     )
+    Path(temp_dir, "ray_current_cluster").write_text(ray.get_runtime_context().gcs_address)
     url = f"http://127.0.0.1:{port}"
     try:
         yield url, JobSubmissionClient(url)
     finally:
         ray.shutdown()
+        shutil.rmtree(temp_dir, ignore_errors=True)
 
 
 def _wait(client, sid: str, timeout: float = 300.0) -> str:
@@ -114,7 +127,10 @@ def test_a_matrix_runs_as_one_job_and_a_second_submit_starts_nothing(
     res = runner.invoke(app, ["submit", "m.yaml", "--address", url])  # while it runs, or after
     assert res.exit_code == 0 and f": {sid}" in res.stdout and "already submitted" in res.stdout
     assert _wait(client, sid) == "SUCCEEDED", client.get_job_logs(sid)[-3000:]
-    assert "ran {" in client.get_job_logs(sid)
+    logs = client.get_job_logs(sid)
+    assert "ran {" in logs
+    # its driver ran on this cluster, not on another local Ray of the machine
+    assert f"Ray cluster at address: {ray.get_runtime_context().gcs_address}" in logs, logs
     res = runner.invoke(app, ["submit", "m.yaml", "--address", url])
     assert res.exit_code == 0 and f"already submitted (succeeded): {sid}" in res.stdout
     submitted = {j.submission_id for j in client.list_jobs()} - {None}  # None: this driver
