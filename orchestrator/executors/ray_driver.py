@@ -362,7 +362,15 @@ class _Pass:
         self.idle_since: float | None = None  # since when every CPU was free, jobs pending
         self.probed = time.monotonic()
         self.sent: dict[ray.ObjectRef, float] = {}  # when each pending ref was first seen
+        # when a pending evaluation's records were first seen in the store (`reconcile`)
+        self.in_store: dict[ray.ObjectRef, float] = {}
         self.reconciled = time.monotonic()
+
+    def drop(self, ref: ray.ObjectRef) -> tuple[str, str, Any]:
+        """A ref out of the pending set, and out of what is remembered about it."""
+        self.sent.pop(ref, None)
+        self.in_store.pop(ref, None)
+        return self.pending.pop(ref)
 
     def fail(self, kind: str, job_id: str, exc: BaseException) -> None:
         if _node_lost(exc):
@@ -509,8 +517,7 @@ class _Pass:
                 self.reconcile()
                 continue
             self.idle_since = None
-            kind, job_id, extra = self.pending.pop(ready[0])
-            self.sent.pop(ready[0], None)
+            kind, job_id, extra = self.drop(ready[0])
             try:
                 result = ray.get(ready[0])
             except Exception as exc:
@@ -572,7 +579,7 @@ class _Pass:
             "CPU of the cluster is free[/]: sending them again"
         )
         for ref, (kind, job_id, extra) in stuck:
-            self.pending.pop(ref)
+            self.drop(ref)
             with contextlib.suppress(Exception):
                 ray.cancel(ref, force=True)
             if kind == "train" and job_id in self.actors:
@@ -583,7 +590,12 @@ class _Pass:
     def reconcile(self) -> None:
         """Evaluations pending for RECONCILE_S whose records the store holds have landed,
         whatever Ray says: their answer was lost on the way (the store decides what is
-        done). Counted once, from the committed rows; the ref is dropped."""
+        done). Counted once, from the committed rows; the ref is dropped.
+
+        A task commits its records and then returns, so a look can fall between the two:
+        records seen for the first time mark the ref, and it is landed only if it is still
+        unanswered at the next look (RECONCILE_S / 3 or more later), never in a healthy
+        run."""
         now = time.monotonic()
         if now - self.reconciled < RECONCILE_S / 3:
             return
@@ -599,8 +611,10 @@ class _Pass:
             kind, job_id, extra = self.pending[ref]
             if job_id not in done:
                 continue
-            self.pending.pop(ref)
-            self.sent.pop(ref, None)
+            if ref not in self.in_store:
+                self.in_store[ref] = now  # its answer may be on the way
+                continue
+            self.drop(ref)
             with contextlib.suppress(Exception):
                 ray.cancel(ref, force=True)
             rows = self.store.read_records({job_id}).to_pylist()
@@ -629,7 +643,7 @@ class _Pass:
             if (kind == "train" and job_id == train_id) or (
                 kind != "train" and getattr(extra[0], "train_id", None) == train_id
             ):
-                self.pending.pop(ref)
+                self.drop(ref)
                 if kind != "train":
                     ray.cancel(ref, force=True)
         if train_id in self.actors:
