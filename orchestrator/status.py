@@ -5,6 +5,7 @@ per job kind how many are done, failed or still to run, and how far each trainin
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -78,6 +79,16 @@ def all_done(graph: JobGraph, store: Store, code: str) -> dict[str, int] | None:
     checkpoint = CheckpointLookup(store)
     if not all(train_done(graph, tr, store, checkpoint) for tr in graph.trains):
         return None
+    if not all(done for *_, done in _checkpoint_jobs(graph, store, checkpoint, code)):
+        return None
+    return graph.counts()
+
+
+def _checkpoint_jobs(
+    graph: JobGraph, store: Store, checkpoint: CheckpointLookup, code: str
+) -> Iterator[tuple[str, EvalSlot | KindSlot, str | None, bool]]:
+    """Every job that runs on a checkpoint: its kind, its slot, its id (None while the
+    checkpoint is not in the store) and whether the store holds its rows."""
     done = {"evaluate": store.done_evals()}
     done |= {kind: store.done_rows(kind) for kind in {s.kind for s in graph.slots}}
     slots: list[tuple[str, EvalSlot | KindSlot]] = [
@@ -86,9 +97,11 @@ def all_done(graph: JobGraph, store: Store, code: str) -> dict[str, int] | None:
     ]
     for kind, slot in slots:
         ck = checkpoint(slot.train_id, slot.epoch)
-        if ck is None or slot.job(ck[1], code).id not in done[kind]:
-            return None
-    return graph.counts()
+        if ck is None:
+            yield kind, slot, None, False
+            continue
+        job_id = slot.job(ck[1], code).id
+        yield kind, slot, job_id, job_id in done[kind]
 
 
 def matrix_state(
@@ -135,22 +148,14 @@ def matrix_state(
                 done,
             )
         )
-    done = {"evaluate": store.done_evals()}
-    done |= {kind: store.done_rows(kind) for kind in {s.kind for s in graph.slots}}
-    pending: list[tuple[str, EvalSlot | KindSlot, list[Any]]] = [
-        *(("evaluate", e, state.open_evals) for e in graph.evals),
-        *((k.kind, k, state.open_slots) for k in graph.slots),
-    ]
-    for kind, slot, open_list in pending:  # every job that runs on a checkpoint
-        ck = checkpoint(slot.train_id, slot.epoch)
-        if ck is None:
+    for kind, slot, job_id, done in _checkpoint_jobs(graph, store, checkpoint, code):
+        open_list: list[Any] = state.open_evals if kind == "evaluate" else state.open_slots
+        if job_id is None:
             state.waiting += 1
             open_list.append(slot)
-            continue
-        job = slot.job(ck[1], code)
-        if job.id in done[kind]:
+        elif done:
             kinds[kind].done += 1
         else:
             open_list.append(slot)
-            failed(job.id, kind)
+            failed(job_id, kind)
     return state

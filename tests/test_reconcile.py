@@ -34,7 +34,7 @@ class _Store:
 def _pass(store: _Store, pending: dict[str, tuple[str, str, Any]]) -> Any:
     p = object.__new__(ray_driver._Pass)
     p.store, p.pending, p.report = store, dict(pending), RunReport()
-    p.sent, p.in_store, p.reconciled = {}, {}, 0.0
+    p.sent, p.in_store, p.reconciled = {}, set(), 0.0
     p.said, p.landings = [], []
     p.say = p.said.append
     p.landed = lambda kind, job_id, extra, result: p.landings.append((job_id, result))
@@ -77,4 +77,4 @@ def test_an_answer_after_the_first_sight_of_its_records_is_the_one_counted(clock
     p.drop("r1")  # Ray's answer arrives, and the drain loop takes the ref
     clock[0] += ray_driver.RECONCILE_S / 3
     p.reconcile()
-    assert p.landings == [] and p.said == [] and p.in_store == {} and p.sent == {}
+    assert p.landings == [] and p.said == [] and p.in_store == set() and p.sent == {}

@@ -362,14 +362,14 @@ class _Pass:
         self.idle_since: float | None = None  # since when every CPU was free, jobs pending
         self.probed = time.monotonic()
         self.sent: dict[ray.ObjectRef, float] = {}  # when each pending ref was first seen
-        # when a pending evaluation's records were first seen in the store (`reconcile`)
-        self.in_store: dict[ray.ObjectRef, float] = {}
+        # pending evaluations whose records the last look found in the store (`reconcile`)
+        self.in_store: set[ray.ObjectRef] = set()
         self.reconciled = time.monotonic()
 
     def drop(self, ref: ray.ObjectRef) -> tuple[str, str, Any]:
         """A ref out of the pending set, and out of what is remembered about it."""
         self.sent.pop(ref, None)
-        self.in_store.pop(ref, None)
+        self.in_store.discard(ref)
         return self.pending.pop(ref)
 
     def fail(self, kind: str, job_id: str, exc: BaseException) -> None:
@@ -612,7 +612,7 @@ class _Pass:
             if job_id not in done:
                 continue
             if ref not in self.in_store:
-                self.in_store[ref] = now  # its answer may be on the way
+                self.in_store.add(ref)  # its answer may be on the way
                 continue
             self.drop(ref)
             with contextlib.suppress(Exception):
