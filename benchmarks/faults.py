@@ -285,7 +285,7 @@ def worker_killed() -> Callable:
         while time.monotonic() < deadline:  # a cell has committed an epoch and trains on
             wait_for(state, "epochs", 1, proc)
             for name in ("w1", "w2"):
-                if any("TrainActor" in p for p in bench.hosts.processes(name)):
+                if any("_train_task" in p for p in bench.hosts.processes(name)):
                     bench.hosts.kill(name)
                     return None
             time.sleep(0.05)

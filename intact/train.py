@@ -4,7 +4,7 @@ checkpoint per epoch saved with its SHA-256 and its full resolved configuration.
 
 Training resumes: beside every `epoch_{e}.pt` goes an `epoch_{e}.state.pt` holding what the
 checkpoint deliberately leaves out (optimizer state, global step, every random generator),
-so a process killed mid-run (a restarted Ray actor) continues from its last completed epoch
+so a process killed mid-run (a Ray task sent again) continues from its last completed epoch
 and writes byte-identical checkpoints. The optimizer state stays out of the checkpoint
 because evaluation ids hash the checkpoint bytes; a checkpoint must not change when only
 the ability to resume is added.

@@ -100,7 +100,9 @@ def test_the_training_host_killed_resumes_on_the_other_to_the_same_bytes(bench):
     _fresh(bench)
     o = bench.run("worker", "the training host killed", faults.worker_killed())
     _exactly_once(o)
-    assert "lost with its host train" in o.log, o.log
+    # the cell went out again: by Ray's own retry of its task on the live host, or by the
+    # driver's resend after a pause where Ray's retries too came to the dead host
+    assert "Task _train_task failed" in o.log or "lost with its host train" in o.log, o.log
     ran, done = _ran(o.log)
     assert (ran, done) == (bench.jobs, 0)
 

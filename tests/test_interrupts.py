@@ -132,10 +132,10 @@ def test_killed_workers_are_retried_and_resumed_without_duplicates(tmp_path, ray
     path.write_text(_matrix(store_dir))
     loaded, store = load_matrix(path), Store(store_dir)
     ck_root = store_dir / "checkpoints"
-    # a training actor dies once its first epoch checkpoint is on disk, and an evaluation
+    # a training task's worker dies once its first epoch checkpoint is on disk, and an evaluation
     # worker while it evaluates
     rules = [
-        ("ray::TrainActor", lambda: any(ck_root.glob("*/epoch_1.pt"))),
+        ("ray::_train_task", lambda: any(ck_root.glob("*/epoch_1.pt"))),
         ("ray::_eval_task", lambda: True),
     ]
     with killer(rules) as (killed_train, killed_eval):

@@ -79,7 +79,7 @@ def test_killed_workers_on_a_bucket_are_retried_and_resumed_without_duplicates(
     def first_epoch_published() -> bool:
         return any(p.endswith(f"/epoch_1/{COMMIT_FILE}") for p in _files(fs, f"{root}/checkpoints"))
 
-    rules = [("ray::TrainActor", first_epoch_published), ("ray::_eval_task", lambda: True)]
+    rules = [("ray::_train_task", first_epoch_published), ("ray::_eval_task", lambda: True)]
     try:
         with killer(rules) as (killed_train, killed_eval):
             rep = run_matrix_ray(loaded, store, code="c0")

@@ -21,7 +21,7 @@ EPOCHS = 3
 
 
 class Killed(Exception):
-    """Stands in for the process dying (a Ray actor restarted)."""
+    """Stands in for the process dying (a Ray task sent again)."""
 
 
 def _synthetic(n_eps=6, ep=40, res=32, seed=0):

@@ -2,8 +2,9 @@
 them out (`orchestrator.executors.ray_executor.RayExecutor` is the executor; import this
 module through it, which sets Ray's environment first).
 
-Training cells run as Ray actors (restarted by Ray if their process dies), evaluation jobs
-as coarse Ray tasks submitted as soon as their training cell's checkpoints are in the store
+Training cells run as Ray tasks in Ray's pooled workers (sent again by Ray if their process
+dies; a cell spanning workers is an actor driving Ray Train), evaluation jobs as coarse Ray
+tasks submitted as soon as their training cell's checkpoints are in the store
 (retried a bounded number of times if a worker dies). An application error fails that job
 only: it is recorded in the ledger with its traceback and the rest of the matrix goes on.
 The driver resolves names to configs; workers receive resolved objects, never names to
@@ -158,21 +159,18 @@ def _dataset_task(threads: int, out_dir: str | Destination, **kwargs: Any) -> st
     return remote.dataset_job(out_dir, **kwargs).manifest_sha256
 
 
-@ray.remote(max_restarts=TRAIN_RESTARTS, max_task_retries=TRAIN_RESTARTS)
-class TrainActor:
-    def __init__(self, threads: int, gpus: float = 0.0) -> None:
-        import torch
+@ray.remote(max_retries=TRAIN_RESTARTS)
+def _train_task(threads: int, gpus: float, **kwargs: Any) -> list[tuple[int, str]]:
+    """A training cell in one of Ray's pooled workers, which the dataset and evaluation
+    tasks share: a worker that already imported torch trains the next cell instead of a new
+    process importing it again. If its worker dies, Ray runs the task again and it resumes
+    from the cell's last committed epoch (`remote.train_job`). `kwargs["threads"]` is the
+    job's own, as in the serial executor; the device is the one this task's GPUs give it."""
+    import torch
 
-        torch.set_num_threads(threads)
-        self.threads = threads
-        self.gpus = gpus
-
-    def train(self, **kwargs: Any) -> list[tuple[int, str]]:
-        # kwargs["threads"]: the job's own, as in the serial executor; the device is the one
-        # this actor's GPUs give it (checked here, where CUDA is or is not). On a remote
-        # store the actor resumes from, and publishes each epoch to, the store.
-        res = remote.train_job(device=usable_device(self.gpus), **kwargs)
-        return [(c.epoch, c.sha256) for c in res.checkpoints]
+    torch.set_num_threads(threads)
+    res = remote.train_job(device=usable_device(gpus), **kwargs)
+    return [(c.epoch, c.sha256) for c in res.checkpoints]
 
 
 @ray.remote(num_cpus=0)
@@ -330,9 +328,10 @@ def _run_once(
 
 
 class _Pass:
-    """The state of one pass: the jobs in flight, the training actors and their metrics
-    tails, and which checkpoints' jobs went out. Training cells run as actors; the jobs of
-    an epoch's checkpoint (evaluations, registered kinds) go out as soon as it lands."""
+    """The state of one pass: the jobs in flight, the Ray Train actors and the cells'
+    metrics tails, and which checkpoints' jobs went out. Training cells run as tasks; the
+    jobs of an epoch's checkpoint (evaluations, registered kinds) go out as soon as it
+    lands."""
 
     def __init__(
         self, loaded: LoadedMatrix, graph: JobGraph, store: Store, code: str, say: Log,
@@ -451,8 +450,8 @@ class _Pass:
             self.pending[send()] = ("evaluate", job.id, (slot, job))
 
     def start_training(self) -> None:
-        """An actor per cell still to train, longest first; a trained cell's checkpoints
-        release their jobs at once."""
+        """A task per cell still to train (an actor for a cell that spans workers), longest
+        first; a trained cell's checkpoints release their jobs at once."""
         graph, store, report = self.graph, self.store, self.report
         for tr in longest_first(graph, self.loaded.blocks):
             if any(i in report.failed for i in dataset_inputs(tr).values()):
@@ -467,24 +466,33 @@ class _Pass:
             self.trk.start_train(
                 tr.id, train_name(tr), train_params(self.loaded.blocks[tr.block], tr), train_tags()
             )
-            send = functools.partial(self._train_actor, tr, kw)
+            send = functools.partial(self._send_train, tr, kw)
             self.resend[tr.id] = send
             self.pending[send()] = ("train", tr.id, tr)
             self.tails[tr.id] = (tr, remote.metrics_tail(store, tr.id))
 
-    def _train_actor(self, tr: Job, kw: dict[str, Any]) -> ray.ObjectRef:
-        """A new actor for a cell, training it (from its last committed epoch, if any)."""
+    def _send_train(self, tr: Job, kw: dict[str, Any]) -> ray.ObjectRef:
+        """A cell's training sent out (from its last committed epoch, if any): a task, or for
+        a cell that spans workers a new actor that runs Ray Train."""
         res, workers = tr.resources, TRAIN.workers(tr.config)
         if workers > 1:
             actor = GroupTrainActor.remote()
             ref = actor.train.remote(tr.id, workers, res.cpus, res.gpus, **kw)
-        else:
-            actor = TrainActor.options(num_cpus=res.cpus, num_gpus=res.gpus).remote(
-                TRAIN.threads(tr.config), res.gpus
-            )
-            ref = actor.train.remote(**kw)
-        self.actors[tr.id] = actor
-        return ref
+            self.actors[tr.id] = actor
+            return ref
+        return _train_task.options(num_cpus=res.cpus, num_gpus=res.gpus).remote(
+            TRAIN.threads(tr.config), res.gpus, **kw
+        )
+
+    def end_group(self, train_id: str) -> bool:
+        """Kills a cell's Ray Train actor, if it has one (a single-process cell is a task,
+        and its worker goes back to Ray's pool when it returns); whether it had one."""
+        actor = self.actors.pop(train_id, None)
+        if actor is None:
+            return False
+        with contextlib.suppress(Exception):  # its node may be gone with it
+            ray.kill(actor)
+        return True
 
     def watch(self) -> None:
         """Metrics to the bar and MLflow; the jobs of every epoch checkpoint that landed."""
@@ -544,9 +552,8 @@ class _Pass:
             return False
         self.losses[job_id] = tries + 1
         pause = HOST_LOSS_PAUSE_S[min(tries, len(HOST_LOSS_PAUSE_S) - 1)]
-        if kind == "train" and job_id in self.actors:
-            with contextlib.suppress(Exception):  # its node may be gone with it
-                ray.kill(self.actors.pop(job_id))
+        if kind == "train":
+            self.end_group(job_id)
         self.say(
             f"[yellow]lost with its host[/] {kind} {job_id} ({type(exc).__name__}); sending "
             f"it again in {pause:g} s ({tries + 1} of {HOST_LOSS_RESENDS})"
@@ -582,9 +589,8 @@ class _Pass:
             self.drop(ref)
             with contextlib.suppress(Exception):
                 ray.cancel(ref, force=True)
-            if kind == "train" and job_id in self.actors:
-                with contextlib.suppress(Exception):
-                    ray.kill(self.actors.pop(job_id))
+            if kind == "train":
+                self.end_group(job_id)
             self.pending[self.resend[job_id]()] = (kind, job_id, extra)
 
     def reconcile(self) -> None:
@@ -644,11 +650,10 @@ class _Pass:
                 kind != "train" and getattr(extra[0], "train_id", None) == train_id
             ):
                 self.drop(ref)
-                if kind != "train":
-                    ray.cancel(ref, force=True)
-        if train_id in self.actors:
-            ray.kill(self.actors.pop(train_id))
-            self.trk.finish_train(train_id, "KILLED")
+                if kind == "train":
+                    self.trk.finish_train(train_id, "KILLED")
+                if not (kind == "train" and self.end_group(train_id)):
+                    ray.cancel(ref, force=True)  # its worker killed: Ray sends it no more
         self.tails.pop(train_id, None)
         for epoch in self.graph.epochs_of(train_id):
             self.submitted.add((train_id, epoch))
@@ -662,14 +667,14 @@ class _Pass:
                 for e in left
             )
             self.tails.pop(job_id, None)
-            ray.kill(self.actors.pop(job_id))
+            self.end_group(job_id)
         elif kind == "evaluate":
             self.prog.advance("evaluate")
 
     def landed(self, kind: str, job_id: str, extra: Any, result: Any) -> None:
         trk = self.trk
         if kind == "train":
-            ray.kill(self.actors.pop(job_id))  # an actor holds its CPUs until it is gone
+            self.end_group(job_id)
             self.watch()  # the last rows and checkpoints before the cell leaves the watch list
             self.tails.pop(job_id, None)
             self.prog.cell(job_id, 1.0)

@@ -34,8 +34,9 @@ def ray_environment(address: str | None) -> None:
 
 
 class RayExecutor:
-    """Training cells as Ray actors, the jobs of each checkpoint as Ray tasks sent as soon
-    as it lands; a lost node is restarted (a cluster reconnected) `node_restarts` times."""
+    """Training cells as Ray tasks (Ray Train actors for cells across workers), the jobs of
+    each checkpoint as Ray tasks sent as soon as it lands; a lost node is restarted (a
+    cluster reconnected) `node_restarts` times."""
 
     name = "ray"
     can_watch = True  # evaluations land while training runs: a pruner can stop a cell
