@@ -122,3 +122,24 @@ def test_startup():
     rows = _row_after(out, "budget s")
     assert [r.split()[0] for r in rows] == ["--version", "--help", "refusal", "plan"]
     assert not any("torch" in r or "ray" in r for r in rows), rows  # the budgets' reason
+
+
+def test_suite_cpu(tmp_path):
+    """The suite's CPU map on two tiny tests of its own: one that computes, one that sleeps."""
+    (tmp_path / "test_tiny.py").write_text(
+        "import time\n\n"
+        "def test_computes():\n    sum(i * i for i in range(12_000_000))\n\n"
+        "def test_sleeps():\n    time.sleep(0.3)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:xdist", "-p", "no:cacheprovider",
+         "-p", "benchmarks.suite_cpu", "--rootdir", str(tmp_path), str(tmp_path)],
+        cwd=ROOT, capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "machine busy during 2 tests" in done.stdout, done.stdout
+    (module,) = [r for r in _row_after(done.stdout, "module") if "test_tiny.py" in r][:1]
+    busy, wall, tests = module.split()[:3]
+    assert tests == "2" and float(wall) >= 0.3, module
+    rows = _row_after(done.stdout, "test id")
+    assert rows[0].endswith("test_tiny.py::test_computes"), rows  # the busier one first
