@@ -323,7 +323,7 @@ def _run_once(
         # (Cancelling task by task races with tasks that are finishing and can abort Ray.)
         for train_id in run.tails:
             trk.finish_train(train_id, "KILLED")
-        _shutdown(run.actors.values())
+        _shutdown(run.groups.values())
         raise
 
 
@@ -340,7 +340,7 @@ class _Pass:
         self.loaded, self.graph, self.store, self.code = loaded, graph, store, code
         self.say, self.prog, self.trk, self.report = say, prog, trk, report
         self.pending: dict[ray.ObjectRef, tuple[str, str, Any]] = {}  # ref -> (kind, id, extra)
-        self.actors: dict[str, Any] = {}
+        self.groups: dict[str, Any] = {}  # train id -> the Ray Train actor of a group cell
         self.tails: dict[str, tuple[Job, remote.MetricsTail | remote.CommittedMetrics]] = {}
         self.identity = matrix_identity(loaded)
         self.ds_dir: dict[str, Any] = {}
@@ -478,7 +478,7 @@ class _Pass:
         if workers > 1:
             actor = GroupTrainActor.remote()
             ref = actor.train.remote(tr.id, workers, res.cpus, res.gpus, **kw)
-            self.actors[tr.id] = actor
+            self.groups[tr.id] = actor
             return ref
         return _train_task.options(num_cpus=res.cpus, num_gpus=res.gpus).remote(
             TRAIN.threads(tr.config), res.gpus, **kw
@@ -487,7 +487,7 @@ class _Pass:
     def end_group(self, train_id: str) -> bool:
         """Kills a cell's Ray Train actor, if it has one (a single-process cell is a task,
         and its worker goes back to Ray's pool when it returns); whether it had one."""
-        actor = self.actors.pop(train_id, None)
+        actor = self.groups.pop(train_id, None)
         if actor is None:
             return False
         with contextlib.suppress(Exception):  # its node may be gone with it
@@ -640,8 +640,9 @@ class _Pass:
             self.pending[self.resend[job_id]()] = (kind, job_id, extra)
 
     def stop(self, train_id: str) -> None:
-        """Stops a training job on a watcher's word: its actor killed, its checkpoints'
-        jobs not sent (those in flight cancelled), counted as stopped, not failed."""
+        """Stops a training job on a watcher's word: its task cancelled (its worker killed)
+        or its Ray Train actor killed, its checkpoints' jobs not sent (those in flight
+        cancelled), counted as stopped, not failed."""
         if train_id in self.report.stopped:
             return
         self.report.stopped.append(train_id)
@@ -652,8 +653,9 @@ class _Pass:
                 self.drop(ref)
                 if kind == "train":
                     self.trk.finish_train(train_id, "KILLED")
-                if not (kind == "train" and self.end_group(train_id)):
-                    ray.cancel(ref, force=True)  # its worker killed: Ray sends it no more
+                    if self.end_group(train_id):
+                        continue
+                ray.cancel(ref, force=True)  # its worker killed: Ray sends it no more
         self.tails.pop(train_id, None)
         for epoch in self.graph.epochs_of(train_id):
             self.submitted.add((train_id, epoch))
