@@ -230,10 +230,42 @@ def test_clean_pairs_are_episode_uniform_filtered_and_end_at_the_last_valid_row(
         draw_clean_pairs(ep_len, ep_offset, seed=0, n=5, goal_offset=25, ok=lambda s, g: False)
 
 
-def test_worker_processes_write_the_same_bytes(tmp_path: Path, small: GeneratedDataset) -> None:
+def _count_spawns(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    from intact.data import collect
+
+    started: list[str] = []
+    real = collect.mp.get_context
+
+    def get_context(method: str):  # type: ignore[no-untyped-def]
+        started.append(method)
+        return real(method)
+
+    monkeypatch.setattr(collect.mp, "get_context", get_context)
+    return started
+
+
+def test_worker_processes_write_the_same_bytes(
+    tmp_path: Path, small: GeneratedDataset, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Episodes draw from their own streams and frames are collected in order, so spawning
     render/rollout workers changes nothing in the files."""
+    from intact.data import collect
+
+    monkeypatch.setattr(collect, "POOL_MIN_S", 0.0)  # the pool for any work at all
+    started = _count_spawns(monkeypatch)
     par = generate_tworoom(tmp_path / "par", **(SMALL | {"workers": 2}))
+    assert started == ["spawn"]  # one pool, started in the rollouts' pass, kept for the frames
     assert par.dataset_path.read_bytes() == small.dataset_path.read_bytes()
     assert par.manifest_path.read_bytes() == small.manifest_path.read_bytes()
     assert small.expert_success == par.expert_success and 0.0 < small.expert_success <= 1.0
+
+
+def test_a_small_dataset_spawns_no_worker(
+    tmp_path: Path, small: GeneratedDataset, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Workers that would cost more to start (torch and the simulator imported in each) than
+    the work they take are not started: the first job, timed, says the rest is small."""
+    started = _count_spawns(monkeypatch)
+    same = generate_tworoom(tmp_path / "same", **(SMALL | {"workers": 2}))
+    assert started == []
+    assert same.dataset_path.read_bytes() == small.dataset_path.read_bytes()

@@ -12,7 +12,9 @@ shared, so every task's data has the same layout, fingerprints and guarantees:
   then rendered in row batches (in parallel processes when `workers > 1`, collected in order)
   and streamed into the file, so memory stays bounded at any dataset size.
 * Worker processes are spawned, not forked: a simulator's rendering context (EGL) must be
-  created in the process that uses it, after torch was imported there.
+  created in the process that uses it, after torch was imported there. A spawned worker
+  imports torch and the simulator before its first job, so the pool starts only when the
+  first job, timed in this process, says the rest would outlast that (`POOL_MIN_S`).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
+import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -121,23 +124,46 @@ def _frames(job: tuple[np.ndarray, int]) -> np.ndarray:
     return _SOURCE.render(states, resolution)
 
 
+# The work left (in this process's seconds, extrapolated from the first job of a pass) above
+# which worker processes are spawned for it: each imports torch and the simulator first,
+# about 2 core-seconds, so a smaller dataset is quicker without them.
+POOL_MIN_S = 4.0
+
+
 class _Pool:
-    """`map` in order, in this process (workers <= 1) or in spawned worker processes."""
+    """`map` in order, in this process or in spawned worker processes (workers > 1 and the
+    work left worth their start, `POOL_MIN_S`); the results are the same either way."""
 
     def __init__(self, factory: SourceFactory, workers: int) -> None:
         self.workers = max(1, int(workers))
+        self.min_s = POOL_MIN_S
+        self._factory = factory
         self._pool = None
         _init_worker(factory)
         assert _SOURCE is not None
         self.source: DataSource = _SOURCE
-        if self.workers > 1:
-            ctx = mp.get_context("spawn")
-            self._pool = ctx.Pool(self.workers, initializer=_init_worker, initargs=(factory,))
+
+    @property
+    def spawned(self) -> bool:
+        return self._pool is not None
 
     def imap(self, fn: Callable[[Any], Any], jobs: list[Any]) -> Iterator[Any]:
-        if self._pool is None:
+        if self._pool is not None:
+            return self._pool.imap(fn, jobs)
+        if self.workers <= 1 or len(jobs) < 2:
             return map(fn, jobs)
-        return self._pool.imap(fn, jobs)
+        return self._first_then_decide(fn, jobs)
+
+    def _first_then_decide(self, fn: Callable[[Any], Any], jobs: list[Any]) -> Iterator[Any]:
+        t = time.perf_counter()
+        yield fn(jobs[0])
+        rest = jobs[1:]
+        if (time.perf_counter() - t) * len(rest) < self.min_s:
+            yield from map(fn, rest)
+            return
+        ctx = mp.get_context("spawn")
+        self._pool = ctx.Pool(self.workers, initializer=_init_worker, initargs=(self._factory,))
+        yield from self._pool.imap(fn, rest)
 
     def __enter__(self) -> _Pool:
         return self
