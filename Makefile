@@ -12,6 +12,10 @@ WHEELS ?= $(or $(PIP_FIND_LINKS),$(shell $(PY) -m pip config get global.find-lin
 ENV := MUJOCO_GL=egl RAY_USAGE_STATS_ENABLED=0 MLFLOW_DISABLE_TELEMETRY=true
 DEMO_CMD ?= run
 DEMO_MATRIX ?= matrices/laptop.yaml
+# after a run, the paired tests behind the demo's claim (`DEMO_COMPARE=` for a matrix
+# without these cells): goal-INTACT's Direct against LeWM's CEM and against the random floor
+DEMO_COMPARE ?= yes
+DEMO_DIRECT := --a objective=goal_intact --a planner=direct
 PYTEST_ARGS ?=
 # pytest-xdist: the tests on every core; `loadgroup` keeps a group (the separate hosts'
 # cluster) on one worker and hands out every other test as `load` does
@@ -40,10 +44,15 @@ $(BIN)/.installed: $(BIN)/python pyproject.toml
 	$(BIN)/uv pip install --quiet --python $(BIN)/python -e ".[dev,sim]"
 	touch $@
 
-# The laptop matrix on a local Ray (127.0.0.1): data, four training cells, 30 evaluation
-# jobs, then the success table. A second `make demo` executes nothing and prints the same table.
+# The laptop matrix on a local Ray (127.0.0.1): data, four training cells, 18 evaluation
+# jobs, the success table, then two exact McNemar tests on matched episodes. A second `make
+# demo` executes nothing and prints the same table and tests.
 demo: venv
 	$(ENV) $(BIN)/intact $(DEMO_CMD) $(DEMO_MATRIX)
+ifeq ($(DEMO_CMD)$(DEMO_COMPARE),runyes)
+	$(ENV) $(BIN)/intact results compare $(DEMO_MATRIX) $(DEMO_DIRECT) --b objective=lewm --b planner=pure_cem
+	$(ENV) $(BIN)/intact results compare $(DEMO_MATRIX) $(DEMO_DIRECT) --b objective=goal_intact --b planner=random
+endif
 
 lint: venv
 	$(BIN)/ruff check .

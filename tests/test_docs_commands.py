@@ -165,11 +165,16 @@ COMMANDS: dict[str, Run | Covered | NotHere] = {
     ),
     "make demo": Run(
         how="`make demo DEMO_MATRIX=<the laptop smoke copy>`, after the run above: the docs' "
-        "second `make demo`, which executes nothing and prints the same table",
+        "second `make demo`, which executes nothing and prints the same table and the two "
+        "paired tests behind the demo's claim",
         argv="make --no-print-directory demo DEMO_MATRIX={laptop}",
         group="laptop",
         shows=(r"ran \{\}, already done \{'dataset': 1, 'train': 4, 'evaluate': 18\}, failed 0",)
-        + TABLE_ROWS,
+        + TABLE_ROWS
+        + (
+            r"goal_intact/direct vs lewm/pure_cem: exact McNemar on 12 matched episodes",
+            r"goal_intact/direct vs goal_intact/random: exact McNemar on 12 matched episodes",
+        ),
         same_table_as=RUN_LAPTOP,
     ),
     "make test": Covered(
