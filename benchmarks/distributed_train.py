@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from benchmarks.train_step import ACTION_DIMS, _task
+from benchmarks.train_step import ACTION_DIMS, _task, matmul_peak, step_flops
 from intact.cells import resolve_objective
 from intact.presets import get_preset
 
@@ -103,49 +103,6 @@ def measure(preset: str, batch: int, steps: int, workers: int, threads: int) -> 
 
             mp.spawn(_run, args=(workers, free_port(), args, out), nprocs=workers, join=True)
         return json.loads(Path(out).read_text())
-
-
-def step_flops(preset_name: str, batch: int) -> float:
-    """FLOPs of one optimiser step's forward and backward over the four tasks' batches."""
-    from torch.utils.flop_counter import FlopCounterMode
-
-    from intact.data.windows import build_windows, gather_window
-    from intact.models.multitask import MultiTaskWorldModel, task_configs
-    from intact.objectives import compute_losses
-
-    preset, cfg, objective, datas = _config(preset_name, batch, 1)
-    model = MultiTaskWorldModel(task_configs(preset.model, ACTION_DIMS))
-    gen = torch.Generator().manual_seed(0)
-    with FlopCounterMode(display=False) as counter:
-        for d in datas:
-            head = model.head(d.name)
-            index = build_windows(d.ep_len, d.ep_offset, d.train_episodes, cfg.frames, 5)
-            frames, acts, prev = gather_window(
-                d.pixels, d.actions, index, np.arange(batch), cfg.frames, 5
-            )
-            z = head.encode(torch.from_numpy(frames))
-            a = head.normalize_block(torch.from_numpy(acts))
-            a_prev = head.normalize_block(torch.from_numpy(prev))
-            losses = compute_losses(
-                head, objective, z.float(), a, a_prev, gen, cfg.sigreg_projections
-            )
-            losses.total.backward()
-    return float(counter.get_total_flops())
-
-
-def matmul_peak(threads: int, n: int = 2048, reps: int = 5) -> float:
-    """fp32 GFLOP/s of an n x n matmul with `threads` threads (best of `reps`)."""
-    torch.set_num_threads(threads)
-    a, b = torch.randn(n, n), torch.randn(n, n)
-    torch.mm(a, b)
-    best = min(_timed(lambda: torch.mm(a, b)) for _ in range(reps))
-    return 2 * n**3 / best / 1e9
-
-
-def _timed(f: Any) -> float:
-    t0 = time.perf_counter()
-    f()
-    return time.perf_counter() - t0
 
 
 def main() -> None:

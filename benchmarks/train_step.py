@@ -1,6 +1,8 @@
 """Seconds per optimiser step of a preset's training, through the real training loop
 (`intact.train.train` / `train_multitask`) on synthetic frames at the preset's resolution
-and the four tasks' action dimensions.
+and the four tasks' action dimensions, and the step's achieved GFLOP/s against this
+machine's fp32 matmul peak at the same threads (a step's FLOPs counted by torch's
+FlopCounterMode on one forward and backward of its batches; the peak is a 2048^3 `torch.mm`).
 
 The paper's multitask preset (ViT-Tiny/14 at 224, batch 256 per task, four tasks) is built
 at full size and stepped at the per-task batches given by `--batches`; its full batch of
@@ -10,6 +12,11 @@ the measured batches, printed as such. On a GPU node, `--batches 256` measures i
 
     python -m benchmarks.train_step --preset paper-multitask --batches 2,4,8 --steps 2
     python -m benchmarks.train_step --preset laptop-multitask --batches 32 --steps 10
+    python -m benchmarks.train_step --preset laptop --batches 64 --steps 30 --threads 1
+    python -m benchmarks.train_step --preset laptop --batches 64 --steps 10 --threads 1 --profile
+
+`--profile` runs the loop once more under torch's profiler and prints where the steps' CPU
+time goes, by class of operator (each operator's own time, `OP_CLASSES`).
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ import argparse
 import resource
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -99,12 +107,159 @@ def measure(preset_name: str, batch: int, steps: int, threads: int) -> dict[str,
     }
 
 
+def step_flops(preset_name: str, batch: int) -> float:
+    """FLOPs of one optimiser step's forward and backward: every task's batch of `batch`
+    windows (one task, PushT's actions, for a single-task preset), as `measure` steps it."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    from intact.data.windows import build_windows, gather_window
+    from intact.models.multitask import MultiTaskWorldModel, task_configs
+    from intact.models.world import WorldModel
+    from intact.objectives import compute_losses
+
+    preset = get_preset(preset_name)
+    frames = preset.train.frames
+    block = preset.model.action_block
+    objective = resolve_objective("goal_intact", None, preset.objective_defaults)
+    tasks = list(ACTION_DIMS) if preset.multitask else ["pusht"]
+    if preset.multitask:
+        model = MultiTaskWorldModel(task_configs(preset.model, ACTION_DIMS))
+        heads = {t: model.head(t) for t in tasks}
+    else:
+        heads = {"pusht": WorldModel(replace(preset.model, action_dim=ACTION_DIMS["pusht"]))}
+    gen = torch.Generator().manual_seed(0)
+    with FlopCounterMode(display=False) as counter:
+        for t in tasks:
+            d = _task(t, ACTION_DIMS[t], preset.model.image_size, batch, frames, block)
+            head = heads[t]
+            index = build_windows(d.ep_len, d.ep_offset, d.train_episodes, frames, block)
+            px, acts, prev = gather_window(
+                d.pixels, d.actions, index, np.arange(batch), frames, block
+            )
+            z = head.encode(torch.from_numpy(px))
+            a = head.normalize_block(torch.from_numpy(acts))
+            a_prev = head.normalize_block(torch.from_numpy(prev))
+            losses = compute_losses(
+                head, objective, z.float(), a, a_prev, gen, preset.train.sigreg_projections
+            )
+            losses.total.backward()
+    return float(counter.get_total_flops())
+
+
+def matmul_peak(threads: int, n: int = 2048, reps: int = 5) -> float:
+    """fp32 GFLOP/s of an n x n matmul with `threads` threads (best of `reps`)."""
+    torch.set_num_threads(threads)
+    a, b = torch.randn(n, n), torch.randn(n, n)
+    torch.mm(a, b)
+    best = min(_timed(lambda: torch.mm(a, b)) for _ in range(reps))
+    return 2 * n**3 / best / 1e9
+
+
+def _timed(f: Callable[[], object]) -> float:
+    t0 = time.perf_counter()
+    f()
+    return time.perf_counter() - t0
+
+
+# Operator classes of a step's profile, by aten operator name (a name's `_`-suffixed
+# variants included, such as `_foreach_mul_`); whatever matches none is the last row.
+OP_CLASSES: dict[str, tuple[str, ...]] = {
+    "matmul (mm, addmm, bmm)": ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm"),
+    "convolution (patch embedding)": (
+        "aten::mkldnn_convolution",
+        "aten::convolution_backward",
+        "aten::_slow_conv2d_forward",
+        "aten::_slow_conv2d_backward",
+    ),
+    "optimizer (AdamW)": ("aten::_foreach",),
+    "normalisation": (
+        "aten::native_layer_norm",
+        "aten::native_layer_norm_backward",
+        "aten::native_batch_norm",
+        "aten::native_batch_norm_backward",
+    ),
+    "softmax, gelu, silu": (
+        "aten::_softmax",
+        "aten::_softmax_backward_data",
+        "aten::gelu",
+        "aten::gelu_backward",
+        "aten::silu",
+        "aten::silu_backward",
+    ),
+    "elementwise (add, mul, div, sin, cos, ...)": tuple(
+        f"aten::{n}"
+        for n in (
+            "add",
+            "mul",
+            "div",
+            "sub",
+            "pow",
+            "exp",
+            "neg",
+            "sqrt",
+            "rsqrt",
+            "cos",
+            "sin",
+            "where",
+            "masked_fill",
+            "clamp",
+            "abs",
+            "log",
+            "addcmul",
+            "addcdiv",
+            "lerp",
+        )
+    ),  # fmt: skip
+    "copies and layout (copy_, cat, fill_, index)": tuple(
+        f"aten::{n}"
+        for n in (
+            "copy_",
+            "cat",
+            "clone",
+            "contiguous",
+            "index",
+            "index_select",
+            "gather",
+            "fill_",
+            "zero_",
+            "zeros",
+            "empty",
+            "stack",
+        )
+    ),  # fmt: skip
+    "reductions (sum, mean, norm)": tuple(
+        f"aten::{n}" for n in ("sum", "mean", "linalg_vector_norm", "var", "std", "max", "min")
+    ),
+}
+OTHER = "everything else (autograd, views, Python)"
+
+
+def op_class(name: str) -> str:
+    for label, names in OP_CLASSES.items():
+        if any(name == n or name.startswith(n + "_") for n in names):
+            return label
+    return OTHER
+
+
+def profile_classes(preset_name: str, batch: int, steps: int, threads: int) -> dict[str, float]:
+    """Self CPU seconds by operator class over `measure`'s loop (its warm-up step included)."""
+    from torch.profiler import profile
+
+    with profile() as prof:
+        measure(preset_name, batch, steps, threads)
+    out = dict.fromkeys([*OP_CLASSES, OTHER], 0.0)
+    for e in prof.key_averages():
+        out[op_class(e.key)] += e.self_cpu_time_total / 1e6
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--preset", default="paper-multitask")
     ap.add_argument("--batches", default="2,4,8", help="per-task batch sizes to step")
     ap.add_argument("--steps", type=int, default=2)
     ap.add_argument("--threads", type=int, default=torch.get_num_threads())
+    ap.add_argument("--profile", action="store_true", help="where a step's time goes")
     args = ap.parse_args()
     preset = get_preset(args.preset)
     print(
@@ -113,11 +268,18 @@ def main() -> None:
         f"{args.threads} CPU threads, precision {preset.train.precision}"
     )
     rows = [measure(args.preset, int(b), args.steps, args.threads) for b in args.batches.split(",")]
-    print(f"{'batch/task':>10} {'s/step':>8} {'first step s':>12} {'max RSS GiB':>11}")
+    peak = matmul_peak(args.threads)
+    print(f"fp32 matmul peak (2048^3 torch.mm): {peak:.1f} GFLOP/s on {args.threads} thread(s)")
+    print(
+        f"{'batch/task':>10} {'s/step':>8} {'first step s':>12} {'max RSS GiB':>11} "
+        f"{'GFLOP/step':>10} {'GFLOP/s':>8} {'of peak':>7}"
+    )
     for r in rows:
+        flops = step_flops(args.preset, r["batch"])
+        rate = flops / r["s_per_step"] / 1e9
         print(
-            f"{r['batch']:>10} {r['s_per_step']:>8.2f} {r['first_step_s']:>12.2f} "
-            f"{r['max_rss_gib']:>11.1f}"
+            f"{r['batch']:>10} {r['s_per_step']:>8.3f} {r['first_step_s']:>12.2f} "
+            f"{r['max_rss_gib']:>11.1f} {flops / 1e9:>10.2f} {rate:>8.1f} {rate / peak:>7.1%}"
         )
     full = preset.train.batch_size
     if len(rows) >= 2 and all(r["batch"] != full for r in rows):
@@ -128,6 +290,14 @@ def main() -> None:
             f"straight-line fit (not a measurement): {slope:.3f} s per window per task + "
             f"{icpt:.2f} s -> {slope * full + icpt:.0f} s per step at the preset's batch {full}"
         )
+    if args.profile:
+        batch = int(args.batches.split(",")[0])
+        spent = profile_classes(args.preset, batch, args.steps, args.threads)
+        total = sum(spent.values())
+        print(f"\nwhere the CPU goes, batch {batch}, {args.steps + 1} steps (operators' own time):")
+        print(f"{'share':>6} {'CPU s':>7}  operator class")
+        for label, sec in sorted(spent.items(), key=lambda kv: -kv[1]):
+            print(f"{sec / total:>6.1%} {sec:>7.2f}  {label}")
 
 
 if __name__ == "__main__":

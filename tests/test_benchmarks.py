@@ -63,10 +63,17 @@ def _row_after(out: str, header: str) -> list[str]:
 
 def test_train_step():
     out = _run(
-        "train_step", "--preset", "smoke", "--batches", "2", "--steps", "1", "--threads", "1"
+        "train_step",
+        *("--preset", "smoke", "--batches", "2", "--steps", "1", "--threads", "1", "--profile"),
     )
     (row,) = _row_after(out, "s/step")[:1]
     assert row.split()[0] == "2"
+    assert "fp32 matmul peak" in out and "of peak" in out
+    share = row.split()[-1]  # the step's GFLOP/s as a share of the peak at the same threads
+    assert share.endswith("%") and float(share[:-1]) > 0, row
+    classes = _row_after(out, "operator class")
+    assert any(r.endswith("matmul (mm, addmm, bmm)") for r in classes), classes
+    assert abs(sum(float(r.split()[0][:-1]) for r in classes) - 100.0) < 0.5, classes
 
 
 def test_distributed_train(tmp_path):
