@@ -161,75 +161,32 @@ def _timed(f: Callable[[], object]) -> float:
     return time.perf_counter() - t0
 
 
+def _aten(names: str) -> tuple[str, ...]:
+    return tuple(f"aten::{n}" for n in names.split())
+
+
 # Operator classes of a step's profile, by aten operator name (a name's `_`-suffixed
 # variants included, such as `_foreach_mul_`); whatever matches none is the last row.
 OP_CLASSES: dict[str, tuple[str, ...]] = {
-    "matmul (mm, addmm, bmm)": ("aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm"),
-    "convolution (patch embedding)": (
-        "aten::mkldnn_convolution",
-        "aten::convolution_backward",
-        "aten::_slow_conv2d_forward",
-        "aten::_slow_conv2d_backward",
+    "matmul (mm, addmm, bmm)": _aten("mm addmm bmm baddbmm"),
+    "convolution (patch embedding)": _aten(
+        "mkldnn_convolution convolution_backward _slow_conv2d_forward _slow_conv2d_backward"
     ),
-    "optimizer (AdamW)": ("aten::_foreach",),
-    "normalisation": (
-        "aten::native_layer_norm",
-        "aten::native_layer_norm_backward",
-        "aten::native_batch_norm",
-        "aten::native_batch_norm_backward",
+    "optimizer (AdamW)": _aten("_foreach"),
+    "normalisation": _aten(
+        "native_layer_norm native_layer_norm_backward native_batch_norm native_batch_norm_backward"
     ),
-    "softmax, gelu, silu": (
-        "aten::_softmax",
-        "aten::_softmax_backward_data",
-        "aten::gelu",
-        "aten::gelu_backward",
-        "aten::silu",
-        "aten::silu_backward",
+    "softmax, gelu, silu": _aten(
+        "_softmax _softmax_backward_data gelu gelu_backward silu silu_backward"
     ),
-    "elementwise (add, mul, div, sin, cos, ...)": tuple(
-        f"aten::{n}"
-        for n in (
-            "add",
-            "mul",
-            "div",
-            "sub",
-            "pow",
-            "exp",
-            "neg",
-            "sqrt",
-            "rsqrt",
-            "cos",
-            "sin",
-            "where",
-            "masked_fill",
-            "clamp",
-            "abs",
-            "log",
-            "addcmul",
-            "addcdiv",
-            "lerp",
-        )
-    ),  # fmt: skip
-    "copies and layout (copy_, cat, fill_, index)": tuple(
-        f"aten::{n}"
-        for n in (
-            "copy_",
-            "cat",
-            "clone",
-            "contiguous",
-            "index",
-            "index_select",
-            "gather",
-            "fill_",
-            "zero_",
-            "zeros",
-            "empty",
-            "stack",
-        )
-    ),  # fmt: skip
-    "reductions (sum, mean, norm)": tuple(
-        f"aten::{n}" for n in ("sum", "mean", "linalg_vector_norm", "var", "std", "max", "min")
+    "elementwise (add, mul, div, sin, cos, ...)": _aten(
+        "add mul div sub pow exp neg sqrt rsqrt cos sin where masked_fill clamp abs log addcmul"
+        " addcdiv lerp"
     ),
+    "copies and layout (copy_, cat, fill_, index)": _aten(
+        "copy_ cat clone contiguous index index_select gather fill_ zero_ zeros empty stack"
+    ),
+    "reductions (sum, mean, norm)": _aten("sum mean linalg_vector_norm var std max min"),
 }
 OTHER = "everything else (autograd, views, Python)"
 

@@ -136,16 +136,11 @@ class _Pool:
 
     def __init__(self, factory: SourceFactory, workers: int) -> None:
         self.workers = max(1, int(workers))
-        self.min_s = POOL_MIN_S
         self._factory = factory
         self._pool = None
         _init_worker(factory)
         assert _SOURCE is not None
         self.source: DataSource = _SOURCE
-
-    @property
-    def spawned(self) -> bool:
-        return self._pool is not None
 
     def imap(self, fn: Callable[[Any], Any], jobs: list[Any]) -> Iterator[Any]:
         if self._pool is not None:
@@ -158,7 +153,7 @@ class _Pool:
         t = time.perf_counter()
         yield fn(jobs[0])
         rest = jobs[1:]
-        if (time.perf_counter() - t) * len(rest) < self.min_s:
+        if (time.perf_counter() - t) * len(rest) < POOL_MIN_S:
             yield from map(fn, rest)
             return
         ctx = mp.get_context("spawn")
