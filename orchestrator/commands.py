@@ -615,6 +615,8 @@ def run(
             f"{f', blocked {rep.blocked}' if rep.blocked else ''} "
             f"in {time.perf_counter() - t0:.1f} s"
         )
+        if rep.schedule is not None and rep.schedule.seconds:
+            console.print(rep.schedule.summary(), highlight=False)
     if hooks.after_run is not None:
         hooks.after_run(matrix, store)
     if rep.failed:

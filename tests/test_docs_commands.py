@@ -160,7 +160,11 @@ COMMANDS: dict[str, Run | Covered | NotHere] = {
         how=LAPTOP_SMOKE,
         argv="{intact} run {laptop}",
         group="laptop",
-        shows=(r"ran \{'dataset': 1, 'train': 4, 'evaluate': 18\}, already done \{\}, failed 0",)
+        shows=(
+            r"ran \{'dataset': 1, 'train': 4, 'evaluate': 18\}, already done \{\}, failed 0",
+            r"makespan [\d.]+ s against a lower bound of [\d.]+ s = [\d.]+x \(jobs' [\d,.]+ "
+            r"core-s over \d+ CPUs",
+        )
         + TABLE_ROWS,
     ),
     "make demo": Run(

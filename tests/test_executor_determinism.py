@@ -82,6 +82,9 @@ def test_local_and_ray_write_the_same_checkpoint_bytes(tmp_path, ray_session, cp
     for rep, store in ((rep_local, local), (rep_ray, remote)):
         assert not rep.failed, [store.failure(f) for f in rep.failed]
         assert rep.ran == {"dataset": 1, "train": 1, "evaluate": 1}
+    # both executors time the same jobs for the makespan's lower bound
+    assert set(rep_local.schedule.seconds) == set(rep_ray.schedule.seconds)
+    assert len(rep_ray.schedule.seconds) == 3 and rep_ray.schedule.untimed == 0
 
     graph = expand(loaded.spec, code)
     (train,) = graph.trains

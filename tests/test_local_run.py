@@ -3,6 +3,8 @@ with zero jobs, one failing job that does not stop the rest."""
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from intact.presets import PRESETS
@@ -42,6 +44,9 @@ def test_run_then_resume_with_zero_jobs(toy_matrix):
     first = run_matrix(loaded, store, code="c0")
     # 2 epochs x (goal_intact: 2 planners + lewm: 1 planner) x 2 eval seeds
     assert first.ran == {"dataset": 1, "train": 2, "evaluate": 12} and not first.failed
+    sch = first.schedule  # one job at a time, held against this machine's cores
+    assert sch.cores == (os.cpu_count() or 1) and len(sch.seconds) == 15
+    assert sch.chain_s <= sch.makespan_s and sch.spread_s * sch.cores <= sch.makespan_s
     rows = store.read_records().to_pylist()
     assert len(rows) == 12 * 3
     assert len({(r["job_id"], r["episode"]) for r in rows}) == len(rows)

@@ -1,7 +1,9 @@
-"""The Ray driver's reconciliation of evaluations whose answer never came (a link down as
-the task ended): landed from the store's committed rows, but only once the records have
-sat there unanswered past one look, so a task between its commit and its return is never
-taken for lost (a healthy run said "landed without Ray's answer" and killed the worker)."""
+"""The Ray driver's bookkeeping, on fakes. Reconciliation of evaluations whose answer never
+came (a link down as the task ended): landed from the store's committed rows, but only once
+the records have sat there unanswered past one look, so a task between its commit and its
+return is never taken for lost (a healthy run said "landed without Ray's answer" and killed
+the worker). And the order of the cores: a checkpoint's jobs wait while training cells hold
+or wait for every CPU, and then go out longest first."""
 
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ from typing import Any
 import pytest
 
 from orchestrator.executors import ray_driver
-from orchestrator.executors.base import RunReport
+from orchestrator.executors.base import RunReport, Schedule
 
 
 class _Store:
@@ -35,6 +37,7 @@ def _pass(store: _Store, pending: dict[str, tuple[str, str, Any]]) -> Any:
     p = object.__new__(ray_driver._Pass)
     p.store, p.pending, p.report = store, dict(pending), RunReport()
     p.sent, p.in_store, p.reconciled = {}, set(), 0.0
+    p.schedule = Schedule()
     p.said, p.landings = [], []
     p.say = p.said.append
     p.landed = lambda kind, job_id, extra, result: p.landings.append((job_id, result))
@@ -78,3 +81,62 @@ def test_an_answer_after_the_first_sight_of_its_records_is_the_one_counted(clock
     clock[0] += ray_driver.RECONCILE_S / 3
     p.reconcile()
     assert p.landings == [] and p.said == [] and p.in_store == set() and p.sent == {}
+
+
+def _scheduling_pass(cores: float, watcher: Any = None) -> Any:
+    p = object.__new__(ray_driver._Pass)
+    p.pending, p.deferred, p.held, p.resend, p.cpus = {}, [], [], {}, {}
+    p.schedule, p.cores_read, p.watcher = Schedule(cores=cores), 1e18, watcher
+    p.sent_order = []
+
+    def sender(job_id: str) -> Any:
+        def send() -> str:
+            p.sent_order.append(job_id)
+            return f"ref-{job_id}"
+
+        return send
+
+    p.sender = sender
+    return p
+
+
+def _slot(train_id: str) -> Any:
+    return SimpleNamespace(train_id=train_id)
+
+
+def test_a_checkpoints_jobs_wait_while_cells_fill_the_cores_then_go_longest_first():
+    p = _scheduling_pass(cores=2)
+    for cell in ("c1", "c2", "c3"):  # three cells of one CPU: two run, one waits
+        p.cpus[cell] = 1.0
+        p.pending[f"ref-{cell}"] = ("train", cell, None)
+    for job_id, cost in (("short", 1.0), ("long", 9.0), ("mid", 4.0)):
+        p.resend[job_id] = p.sender(job_id)
+        p.send("evaluate", job_id, (_slot("c1"), None), cost)
+    assert p.sent_order == [] and len(p.held) == 3  # a core freed now goes to c3
+    p.release()
+    assert p.sent_order == []
+    del p.pending["ref-c1"]  # c1 landed: c2 and c3 hold both cores
+    p.release()
+    assert p.sent_order == []
+    del p.pending["ref-c2"]  # one core is free of training
+    p.release()
+    assert p.sent_order == ["long", "mid", "short"] and p.held == []
+    assert set(p.pending) == {"ref-c3", "ref-long", "ref-mid", "ref-short"}
+    p.resend["late"] = p.sender("late")
+    p.send("evaluate", "late", (_slot("c3"), None), 2.0)  # sent at once now
+    assert p.sent_order[-1] == "late"
+
+
+def test_a_cell_sent_again_after_a_pause_still_counts_and_a_watcher_sees_every_job_at_once():
+    p = _scheduling_pass(cores=1)
+    p.cpus["c1"] = 1.0
+    p.deferred = [(0.0, "train", "c1", None)]  # lost with its host: about to be sent again
+    p.resend["e"] = p.sender("e")
+    p.send("evaluate", "e", (_slot("c0"), None), 1.0)
+    assert p.sent_order == [] and len(p.held) == 1
+    pruned = _scheduling_pass(cores=1, watcher=lambda *a: [])
+    pruned.cpus["c1"] = 1.0
+    pruned.pending["ref-c1"] = ("train", "c1", None)
+    pruned.resend["e"] = pruned.sender("e")
+    pruned.send("evaluate", "e", (_slot("c1"), None), 1.0)
+    assert pruned.sent_order == ["e"]  # a search's pruner needs evaluations while cells train

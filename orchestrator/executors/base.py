@@ -32,14 +32,75 @@ Watcher = Callable[[Any, Any, dict], list[str]]
 
 
 @dataclass
+class Schedule:
+    """How near a run came to the fastest any scheduler could have run the same jobs.
+
+    Each job reports its own seconds (measured where it ran, so time spent queued is not
+    counted) and holds its `cpus` for them. No schedule on `cores` ends before the jobs'
+    core-seconds over the cores, nor before the longest chain of jobs that wait on each
+    other (a dataset, a cell trained on it, a job of that cell's last checkpoint): the
+    larger of the two is the lower bound the makespan is held against. A job whose own
+    time was lost (an evaluation landed without Ray's answer) is counted in `untimed`."""
+
+    cores: float = 0.0
+    makespan_s: float = 0.0
+    chain_s: float = 0.0  # set by `close`
+    work: Counter = field(default_factory=Counter)  # kind -> core-seconds of the jobs run
+    seconds: dict[str, float] = field(default_factory=dict)  # job id -> its own seconds
+    tail: dict[str, float] = field(default_factory=dict)  # cell -> its longest last job
+    untimed: int = 0
+
+    def add(
+        self, kind: str, job_id: str, seconds: float, cpus: float, follows: str | None = None
+    ) -> None:
+        """A job that ran for `seconds` holding `cpus`; `follows`: the cell whose last
+        checkpoint it waited for."""
+        self.seconds[job_id] = seconds
+        self.work[kind] += seconds * cpus
+        if follows is not None:
+            self.tail[follows] = max(self.tail.get(follows, 0.0), seconds)
+
+    def close(self, graph: JobGraph, makespan_s: float) -> None:
+        """The pass's wall time (added up over a run's passes) and the longest chain of
+        jobs run that waited on each other (a part the store held already counts 0 s)."""
+        self.makespan_s += makespan_s
+        longest = max(self.seconds.values(), default=0.0)
+        for tr in graph.trains:
+            ds = max((self.seconds.get(i, 0.0) for i in dataset_inputs(tr).values()), default=0.0)
+            longest = max(longest, ds + self.seconds.get(tr.id, 0.0) + self.tail.get(tr.id, 0.0))
+        self.chain_s = longest
+
+    @property
+    def spread_s(self) -> float:
+        return sum(self.work.values()) / self.cores if self.cores else 0.0
+
+    @property
+    def bound_s(self) -> float:
+        return max(self.spread_s, self.chain_s)
+
+    def summary(self) -> str:
+        """One line for the end of a run: the makespan against its lower bound."""
+        bound = self.bound_s
+        ratio = f" = {self.makespan_s / bound:.3f}x" if bound > 0 else ""
+        untimed = f"; {self.untimed} job(s) untimed" if self.untimed else ""
+        return (
+            f"makespan {self.makespan_s:.1f} s against a lower bound of {bound:.1f} s{ratio} "
+            f"(jobs' {sum(self.work.values()):,.1f} core-s over {self.cores:g} CPUs: "
+            f"{self.spread_s:.1f} s; longest chain {self.chain_s:.1f} s{untimed})"
+        )
+
+
+@dataclass
 class RunReport:
-    """What one run did: jobs run and skipped per kind, the ids that failed."""
+    """What one run did: jobs run and skipped per kind, the ids that failed, and how its
+    jobs were laid on the cores (`schedule`, when the executor measured it)."""
 
     ran: Counter = field(default_factory=Counter)
     skipped: Counter = field(default_factory=Counter)
     failed: list[str] = field(default_factory=list)
     blocked: int = 0  # evaluations whose checkpoint could not be produced
     stopped: list[str] = field(default_factory=list)  # training jobs a watcher stopped
+    schedule: Schedule | None = None
 
 
 class NodeLost(RuntimeError):

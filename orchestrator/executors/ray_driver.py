@@ -33,6 +33,7 @@ from orchestrator.executors.base import (
     Log,
     NodeLost,
     RunReport,
+    Schedule,
     Watcher,
     dataset_kwargs,
     eval_dataset_dir,
@@ -151,26 +152,33 @@ def start_ray(address: str | None = None, num_cpus: int | None = None) -> None:
         )
 
 
+# Every task answers (its result, its own seconds): the driver holds the makespan against
+# the jobs' own time (`Schedule`), which the time a job spent queued would overstate.
+
+
 @ray.remote
-def _dataset_task(threads: int, out_dir: str | Destination, **kwargs: Any) -> str:
+def _dataset_task(threads: int, out_dir: str | Destination, **kwargs: Any) -> tuple[str, float]:
+    t0 = time.perf_counter()
     import torch
 
     torch.set_num_threads(threads)
-    return remote.dataset_job(out_dir, **kwargs).manifest_sha256
+    sha = remote.dataset_job(out_dir, **kwargs).manifest_sha256
+    return sha, time.perf_counter() - t0
 
 
 @ray.remote(max_retries=TRAIN_RESTARTS)
-def _train_task(threads: int, gpus: float, **kwargs: Any) -> list[tuple[int, str]]:
+def _train_task(threads: int, gpus: float, **kwargs: Any) -> tuple[list[tuple[int, str]], float]:
     """A training cell in one of Ray's pooled workers, which the dataset and evaluation
     tasks share: a worker that already imported torch trains the next cell instead of a new
     process importing it again. If its worker dies, Ray runs the task again and it resumes
     from the cell's last committed epoch (`remote.train_job`). `kwargs["threads"]` is the
     job's own, as in the serial executor; the device is the one this task's GPUs give it."""
+    t0 = time.perf_counter()
     import torch
 
     torch.set_num_threads(threads)
     res = remote.train_job(device=usable_device(gpus), **kwargs)
-    return [(c.epoch, c.sha256) for c in res.checkpoints]
+    return [(c.epoch, c.sha256) for c in res.checkpoints], time.perf_counter() - t0
 
 
 @ray.remote(num_cpus=0)
@@ -179,34 +187,39 @@ class GroupTrainActor:
     Ray Train's `TorchTrainer` over the cell's workers (`orchestrator.executors.train_group`), which
     restarts the group from the last epoch when a worker dies."""
 
-    def train(self, job_id: str, workers: int, cpus: float, gpus: float, **kw: Any) -> list:
+    def train(
+        self, job_id: str, workers: int, cpus: float, gpus: float, **kw: Any
+    ) -> tuple[list, float]:
         from orchestrator.executors.train_group import ray_train_group
 
+        t0 = time.perf_counter()
         ray_train_group(kw, job_id=job_id, workers=workers, cpus=cpus, gpus=gpus,
                         restarts=TRAIN_RESTARTS)  # fmt: skip
-        return []
+        return [], time.perf_counter() - t0
 
 
 @ray.remote(max_retries=EVAL_RETRIES)
 def _eval_task(
     threads: int, gpus: float, store_root: str, job_id: str, meta: dict, config: dict,
     **kwargs: Any,
-) -> dict[str, float]:  # fmt: skip
+) -> tuple[dict[str, float], float]:  # fmt: skip
+    t0 = time.perf_counter()
     import torch
 
     torch.set_num_threads(threads)
     recs = remote.evaluate_job(config, threads=threads, device=usable_device(gpus), **kwargs)
     Store(store_root, waits=True).write_records(job_id, recs, meta)
-    return EVALUATE.summarize(recs)
+    return EVALUATE.summarize(recs), time.perf_counter() - t0
 
 
 @ray.remote(max_retries=EVAL_RETRIES)
 def _kind_task(
     threads: int, gpus: float, store_root: str, kind: Any, name: str, job_id: str, meta: dict,
     axes: dict, config: dict, checkpoint: Any, inputs: dict[str, Any],
-) -> dict[str, float]:  # fmt: skip
+) -> tuple[dict[str, float], float]:  # fmt: skip
     """A job of a registered checkpoint kind; the kind object travels with it (a worker has
     no registry of its own: a kind may be registered by the driver's code only)."""
+    t0 = time.perf_counter()
     import torch
 
     torch.set_num_threads(threads)
@@ -214,7 +227,7 @@ def _kind_task(
         kind, config, checkpoint=checkpoint, **inputs, threads=threads, device=usable_device(gpus)
     )
     Store(store_root, waits=True).write_rows(name, job_id, rows, meta, axes)
-    return kind.summarize(rows)
+    return kind.summarize(rows), time.perf_counter() - t0
 
 
 TICK_S = 1.0  # how often the driver looks at metrics files and new checkpoints
@@ -248,9 +261,10 @@ def run_with_restarts(
     try:
         if _all_done(graph, store, code, total, prog):
             return total
+        schedule = total.schedule = Schedule()
         for attempt in range(node_restarts + 1):
             start_ray(address, num_cpus)
-            report = RunReport()
+            report = RunReport(schedule=schedule)
             lost: NodeLost | None = None
             try:
                 _run_once(loaded, graph, store, code, say, prog, trk, report, watcher)
@@ -310,12 +324,13 @@ def _run_once(
     shutting Ray down) when the node goes away under it."""
     run = _Pass(loaded, graph, store, code, say, prog, trk, report)
     run.watcher = watcher
-    run.datasets()  # every later job needs them
-    prog.stage("train", len(graph.trains))
-    prog.stage("evaluate", len(graph.evals))
-    run.start_training()
-    prog.advance("evaluate", report.skipped["evaluate"])
+    t0 = time.perf_counter()
     try:
+        run.datasets()  # every later job needs them
+        prog.stage("train", len(graph.trains))
+        prog.stage("evaluate", len(graph.evals))
+        run.start_training()
+        prog.advance("evaluate", report.skipped["evaluate"])
         run.drain()
     except BaseException:  # Ctrl-C, a driver crash or a lost node: stop the workers
         # Shutting Ray down ends every worker; what they had finished is already in the store
@@ -325,13 +340,19 @@ def _run_once(
             trk.finish_train(train_id, "KILLED")
         _shutdown(run.groups.values())
         raise
+    finally:
+        run.schedule.close(graph, time.perf_counter() - t0)
 
 
 class _Pass:
     """The state of one pass: the jobs in flight, the Ray Train actors and the cells'
     metrics tails, and which checkpoints' jobs went out. Training cells run as tasks; the
     jobs of an epoch's checkpoint (evaluations, registered kinds) go out as soon as it
-    lands."""
+    lands, unless training cells still hold or wait for every CPU: then they are held
+    (`held`) and sent, longest first, when a core would otherwise go to them first. Ray does
+    not order the tasks of different functions, and an evaluation that takes the core a
+    waiting cell needs delays every job of that cell (the critical path). A run with a
+    watcher (a search's pruner) sends them at once: the pruner needs them early."""
 
     def __init__(
         self, loaded: LoadedMatrix, graph: JobGraph, store: Store, code: str, say: Log,
@@ -364,6 +385,50 @@ class _Pass:
         # pending evaluations whose records the last look found in the store (`reconcile`)
         self.in_store: set[ray.ObjectRef] = set()
         self.reconciled = time.monotonic()
+        self.schedule = report.schedule if report.schedule is not None else Schedule()
+        self.schedule.cores = _cluster_cpus()
+        self.cores_read = time.monotonic()
+        self.cpus: dict[str, float] = {}  # job id -> the CPUs it holds while it runs
+        self.last_epoch = {t.id: max(graph.epochs_of(t.id), default=-1) for t in graph.trains}
+        self.held: list[tuple[float, str, str, Any]] = []  # (cost, kind, id, extra), unsent
+
+    def send(self, kind: str, job_id: str, extra: Any, cost: float = 0.0) -> None:
+        """A job of a checkpoint out to Ray (`resend[job_id]` built), or held while the
+        training cells fill the cores (see the class)."""
+        if self.watcher is None and self.cells_fill_cores():
+            self.held.append((cost, kind, job_id, extra))
+            return
+        self.pending[self.resend[job_id]()] = (kind, job_id, extra)
+
+    def cells_fill_cores(self) -> bool:
+        """Whether the training cells in flight (or about to be sent again) hold or wait for
+        every CPU of the cluster."""
+        now = time.monotonic()
+        if now - self.cores_read > PROBE_S:  # a cluster's nodes may come and go
+            self.schedule.cores = _cluster_cpus() or self.schedule.cores
+            self.cores_read = now
+        cells = [j for k, j, _ in self.pending.values() if k == "train"]
+        cells += [j for _, k, j, _ in self.deferred if k == "train"]
+        return sum(self.cpus.get(j, 1.0) for j in cells) >= self.schedule.cores > 0
+
+    def release(self) -> None:
+        """The held jobs out to Ray, longest first, once a core is free of training."""
+        if not self.held or self.cells_fill_cores():
+            return
+        for _, kind, job_id, extra in sorted(self.held, key=lambda h: -h[0]):
+            self.pending[self.resend[job_id]()] = (kind, job_id, extra)
+        self.held.clear()
+
+    def timed(self, kind: str, job_id: str, extra: Any, answer: Any) -> Any:
+        """A task's result, its own seconds entered in the schedule."""
+        result, seconds = answer
+        follows = None
+        if kind != "train":
+            slot = extra[0]
+            if slot.epoch == self.last_epoch.get(slot.train_id):
+                follows = slot.train_id
+        self.schedule.add(kind, job_id, seconds, self.cpus.get(job_id, 1.0), follows)
+        return result
 
     def drop(self, ref: ray.ObjectRef) -> tuple[str, str, Any]:
         """A ref out of the pending set, and out of what is remembered about it."""
@@ -395,7 +460,8 @@ class _Pass:
         }
         for ref, ds in refs.items():
             try:
-                ray.get(ref)
+                _, seconds = ray.get(ref)
+                self.schedule.add("dataset", ds.id, seconds, ds.resources.cpus)
                 store.clear_failure(ds.id)
                 report.ran["dataset"] += 1
             except Exception as exc:
@@ -426,7 +492,8 @@ class _Pass:
                 kind_inputs(CHECKPOINT_KINDS[slot.kind], slot, train, self.ds_dir),
             )  # fmt: skip
             self.resend[job.id] = send
-            self.pending[send()] = (slot.kind, job.id, (slot, job))
+            self.cpus[job.id] = slot.resources.cpus
+            self.send(slot.kind, job.id, (slot, job), slot.cost)
         evals = sorted(self.evals_of.get((train.id, epoch), []), key=lambda s: -s.cost)
         for slot in evals:
             ready_e = ready_evaluation(slot, store, code, self.done_evals, self.report)
@@ -447,7 +514,8 @@ class _Pass:
                 dataset_dir=remote.job_arg(eval_dataset_dir(slot, train, self.ds_dir)),
             )
             self.resend[job.id] = send
-            self.pending[send()] = ("evaluate", job.id, (slot, job))
+            self.cpus[job.id] = slot.resources.cpus
+            self.send("evaluate", job.id, (slot, job), slot.cost)
 
     def start_training(self) -> None:
         """A task per cell still to train (an actor for a cell that spans workers), longest
@@ -468,6 +536,7 @@ class _Pass:
             )
             send = functools.partial(self._send_train, tr, kw)
             self.resend[tr.id] = send
+            self.cpus[tr.id] = tr.resources.cpus * TRAIN.workers(tr.config)
             self.pending[send()] = ("train", tr.id, tr)
             self.tails[tr.id] = (tr, remote.metrics_tail(store, tr.id))
 
@@ -510,8 +579,9 @@ class _Pass:
 
     def drain(self) -> None:
         """As each job lands, count it and release what it unblocks."""
-        while self.pending or self.deferred:
+        while self.pending or self.deferred or self.held:
             self.send_deferred()
+            self.release()
             if not self.pending:
                 time.sleep(min(TICK_S, max(0.0, self.deferred[0][0] - time.monotonic())))
                 continue
@@ -536,7 +606,7 @@ class _Pass:
                 continue
             self.store.clear_failure(job_id)
             self.report.ran[kind] += 1
-            self.landed(kind, job_id, extra, result)
+            self.landed(kind, job_id, extra, self.timed(kind, job_id, extra, result))
 
     def lost_with_its_host(self, kind: str, job_id: str, extra: Any, exc: BaseException) -> bool:
         """Whether a job's failure was its host's (a system error while other nodes of the
@@ -628,6 +698,7 @@ class _Pass:
                      "are in the store")  # fmt: skip
             self.store.clear_failure(job_id)
             self.report.ran[kind] += 1
+            self.schedule.untimed += 1
             self.landed(kind, job_id, extra, EVALUATE.summarize(rows))
 
     def send_deferred(self) -> None:
@@ -657,6 +728,7 @@ class _Pass:
                         continue
                 ray.cancel(ref, force=True)  # its worker killed: Ray sends it no more
         self.tails.pop(train_id, None)
+        self.held = [h for h in self.held if h[3][0].train_id != train_id]
         for epoch in self.graph.epochs_of(train_id):
             self.submitted.add((train_id, epoch))
 
@@ -696,6 +768,13 @@ class _Pass:
             trk.log_eval(
                 slot.train_id, job_id, slot_name(slot), eval_params(slot, job), result, kind=kind
             )
+
+
+def _cluster_cpus() -> float:
+    try:
+        return float(ray.cluster_resources().get("CPU", 0.0))
+    except Exception:  # the GCS is away: the node-loss path decides
+        return 0.0
 
 
 def _shutdown(actors: Any = ()) -> None:

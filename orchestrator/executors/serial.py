@@ -12,6 +12,8 @@ built on this one (a test's) can reuse them in its own order.
 
 from __future__ import annotations
 
+import os
+import time
 import traceback
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -23,7 +25,7 @@ from intact.contract import DATASETS_DIR
 from intact.kinds import CHECKPOINT_KINDS
 from orchestrator.devices import usable_device
 from orchestrator.executors import base, remote
-from orchestrator.executors.base import DatasetDirs, Log, RunOptions, RunReport
+from orchestrator.executors.base import DatasetDirs, Log, RunOptions, RunReport, Schedule
 from orchestrator.matrix.graph import (
     EvalSlot,
     Job,
@@ -56,7 +58,7 @@ class SerialRun:
     say: Log
     trk: Tracker
     identity: dict[str, str]
-    report: RunReport = field(default_factory=RunReport)
+    report: RunReport = field(default_factory=lambda: RunReport(schedule=_machine()))
     ds_dir: DatasetDirs = field(default_factory=dict)
     trains: dict[str, Job] = field(init=False)
 
@@ -72,8 +74,14 @@ class SerialRun:
         graph = expand_matrix(loaded, code)
         return cls(loaded, store, code, graph, prog, say, trk, matrix_identity(loaded))
 
-    def attempt(self, job_id: str, kind: str, fn: Callable[[], Any]) -> bool:
-        """Runs one job: an application error fails this job only, in the ledger."""
+    def attempt(
+        self, job_id: str, kind: str, fn: Callable[[], Any], cpus: float = 1.0,
+        follows: str | None = None,
+    ) -> bool:  # fmt: skip
+        """Runs one job: an application error fails this job only, in the ledger. A job
+        that ran is timed into the report's schedule (`cpus`: the threads it was given,
+        `follows`: the cell whose last checkpoint it waited for)."""
+        t0 = time.perf_counter()
         try:
             fn()
         except Exception as exc:
@@ -82,9 +90,22 @@ class SerialRun:
             self.report.failed.append(job_id)
             self.say(f"[red]failed[/] {kind} {job_id}: {type(exc).__name__}: {exc}")
             return False
+        if self.report.schedule is not None:
+            self.report.schedule.add(kind, job_id, time.perf_counter() - t0, cpus, follows)
         self.store.clear_failure(job_id)
         self.report.ran[kind] += 1
         return True
+
+    def follows(self, slot: EvalSlot | KindSlot) -> str | None:
+        """The cell a job waited for, when it is a job of the cell's last checkpoint."""
+        last = max(self.graph.epochs_of(slot.train_id), default=-1)
+        return slot.train_id if slot.epoch == last else None
+
+
+def _machine() -> Schedule:
+    """A serial run is held against this machine's cores: the bound says what running its
+    jobs side by side (`intact run` on Ray) could save."""
+    return Schedule(cores=float(os.cpu_count() or 1))
 
 
 class SerialExecutor:
@@ -101,6 +122,7 @@ class SerialExecutor:
             raise ValueError("the serial executor cannot watch a run (can_watch is False)")
         with store.lock(wait_s=opts.lock_wait_s):
             run = SerialRun.open(loaded, store, code, opts)
+            t0 = time.perf_counter()
             try:
                 stage_all(run)
                 datasets(run)
@@ -109,6 +131,8 @@ class SerialExecutor:
                 kind_jobs(run)
             finally:
                 run.trk.close()
+                if run.report.schedule is not None:
+                    run.report.schedule.close(run.graph, time.perf_counter() - t0)
             return run.report
 
 
@@ -140,7 +164,7 @@ def datasets(run: SerialRun) -> None:
                 torch.set_num_threads(torch_threads(ds.resources))  # as a Ray task does
                 remote.dataset_job(out, **base.dataset_kwargs(ds))
 
-            run.attempt(ds.id, "dataset", generate)
+            run.attempt(ds.id, "dataset", generate, ds.resources.cpus)
         run.ds_dir[ds.id] = store.dataset_input(ds.id)
         run.prog.advance("dataset")
 
@@ -179,7 +203,7 @@ def train_one(run: SerialRun, tr: Job) -> None:
         else:
             remote.train_job(on_metrics=on_metrics, device=device, **kw)
 
-    ok = run.attempt(tr.id, "train", fit)
+    ok = run.attempt(tr.id, "train", fit, tr.resources.cpus * TRAIN.workers(tr.config))
     trk.log_metrics(tr.id, tail.poll())
     for e in run.graph.epochs_of(tr.id):
         if ck := store.checkpoint(tr.id, e):
@@ -215,7 +239,7 @@ def evaluate_one(run: SerialRun, slot: EvalSlot, job: Job, checkpoint: Path | Pu
         run.store.write_records(job.id, recs, base.records_meta(slot, job, run.identity))
         summary.update(EVALUATE.summarize(recs))
 
-    if run.attempt(job.id, "evaluate", evaluate):
+    if run.attempt(job.id, "evaluate", evaluate, slot.resources.cpus, run.follows(slot)):
         params = base.eval_params(slot, job)
         run.trk.log_eval(slot.train_id, job.id, base.eval_name(slot), params, summary)
 
@@ -246,7 +270,7 @@ def kind_one(run: SerialRun, slot: KindSlot, job: Job, checkpoint: Path | Publis
         run.store.write_rows(slot.kind, job.id, rows, meta, slot.axes)
         summary.update(kind.summarize(rows))
 
-    if run.attempt(job.id, slot.kind, compute):
+    if run.attempt(job.id, slot.kind, compute, slot.resources.cpus, run.follows(slot)):
         params = base.eval_params(slot, job)
         run.trk.log_eval(
             slot.train_id, job.id, base.slot_name(slot), params, summary, kind=slot.kind
