@@ -180,6 +180,19 @@ def main() -> None:
         ours = time.perf_counter() - t
         driver_cpu = time.process_time() - cpu
         assert rep.ran["evaluate"] == len(calls) and not rep.failed, rep
+        if args.tracking:  # every evaluation is in MLflow once, as a finished child run
+            from mlflow.tracking import MlflowClient
+
+            client = MlflowClient(tracking_uri=tracker.uri)
+            exp = client.get_experiment_by_name(spec.name)
+            children = client.search_runs(
+                [exp.experiment_id], "tags.`intact.kind` = 'evaluate'", max_results=50_000
+            )
+            ids = [r.data.tags["intact.job_id"] for r in children]
+            finished = {r.info.status for r in children}
+            warm_evals = 3  # the warm-up matrix's one setting x 3 evaluation seeds
+            assert len(ids) == len(set(ids)) == len(calls) + warm_evals, (len(ids), len(calls))
+            assert finished == {"FINISHED"}, finished
         ray.shutdown()
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

@@ -13,6 +13,15 @@ What is tracked:
                                    params (planner, protocol, seed, episodes, checkpoint sha),
                                    summary metrics, status FINISHED
 
+On the default sqlite store a new evaluation's child run is not three client calls (its
+creation, one batch, its end: about 25 ms of the driver's CPU through MLflow's ORM) but rows
+queued and inserted with the others of the last `FLUSH_S` in one transaction through
+MLflow's own table models (`_Batch`). If that insert fails (a schema this code does not
+know), those runs and every later one go through the client instead. What is queued is
+written when the tracker flushes (`flush_due` on the driver's tick, `flush`, `close`): a
+driver killed with SIGKILL loses at most that second of evaluation runs from MLflow, never
+from the store.
+
 Re-running a matrix must not duplicate anything, so runs are found-or-created by the tag
 `intact.job_id` within the experiment, params already on a run are not sent again, and the
 highest metric step logged on a run is kept in its tag `intact.metrics_step`, written in the
@@ -32,12 +41,14 @@ from __future__ import annotations
 import contextlib
 import functools
 import logging
+import math
 import numbers
 import os
 import re
 import threading
 import time
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -60,9 +71,13 @@ MAX_PARAM_VALUE = 6000
 MAX_TAG_VALUE = 8000
 MAX_KEY = 250
 INDEX_PAGE = 5000  # runs per page of the experiment's index (MLflow allows up to 50,000)
+FLUSH_S = 1.0  # the longest a queued evaluation run waits for its insert
+BATCH_RUNS = 500  # queued evaluation runs that are inserted at once, whatever their age
 
 # Row fields that index a metric row rather than measure something.
 INDEX_FIELDS = frozenset({"step", "epoch", "total_steps"})
+
+_FLOAT_MAX = 1.7976931348623157e308  # MLflow stores +-inf as the largest float
 
 _BAD_KEY = re.compile(r"[^\w.\- /]")
 
@@ -158,6 +173,8 @@ class Tracker:
         self._open: set[str] = set()  # job ids this tracker set RUNNING and did not finish
         self._finished: set[str] = set()  # run ids known to be FINISHED
         self._metric_keys: dict[str, set[str]] = {}  # run id -> metric keys present
+        self._batch: _Batch | None = None  # queued evaluation runs (sqlite stores)
+        self._artifact_root = ""  # the experiment's artifact location
 
     @property
     def uri(self) -> str:
@@ -275,6 +292,39 @@ class Tracker:
             parent = self._run(train_job_id, kind="train")
             client.set_terminated(parent, "FINISHED")
         tags = {PARENT_TAG: parent, TRAIN_TAG: train_job_id}
+        if eval_job_id not in self._runs and self._batch is not None:
+            run_id = self._batch.add(eval_job_id, name, kind, tags, params, summary)
+            self._runs[eval_job_id] = run_id
+            self._finished.add(run_id)
+            self._params[run_id] = set(flatten(params))
+            self._metric_keys[run_id] = {
+                _key(k) for k, v in summary.items() if _number(v) is not None
+            }
+            self._steps[run_id] = -1
+            if self._batch.due(BATCH_RUNS, FLUSH_S):
+                self._flush()
+            return
+        self._log_child(eval_job_id, name, kind, tags, params, summary)
+
+    @_guarded
+    def flush_due(self) -> None:
+        """Insert the queued evaluation runs if the oldest has waited FLUSH_S (the driver
+        calls this on its tick)."""
+        if self._batch is not None and self._batch.due(BATCH_RUNS, FLUSH_S):
+            self._flush()
+
+    @_guarded
+    def flush(self) -> None:
+        """Insert every queued evaluation run now."""
+        self._flush()
+
+    def _log_child(
+        self, eval_job_id: str, name: str, kind: str, tags: dict[str, str],
+        params: dict[str, Any], summary: dict[str, Any],
+    ) -> None:  # fmt: skip
+        """An evaluation's child run through the client: found-or-created, its missing
+        params and metrics, its end."""
+        client = self._connect()
         child = self._run(eval_job_id, name=name, kind=kind, tags=tags)
         if child in self._finished:
             return
@@ -311,6 +361,7 @@ class Tracker:
 
         A later call reconnects lazily. Nothing is done when nothing was ever logged.
         """
+        self._flush()
         if self._client is not None:
             for job_id in sorted(self._open):
                 run_id = self._runs.get(job_id)
@@ -324,6 +375,7 @@ class Tracker:
         self._params.clear()
         self._finished.clear()
         self._metric_keys.clear()
+        self._batch = None
 
     # -- internals ----------------------------------------------------------------------------
     def _connect(self) -> Any:
@@ -349,15 +401,38 @@ class Tracker:
 
         client = MlflowClient(tracking_uri=self._uri)
         exp = client.get_experiment_by_name(self.experiment)
-        if exp is not None:
-            self._experiment_id = exp.experiment_id
-        else:
-            self._experiment_id = client.create_experiment(
-                self.experiment, artifact_location=self._artifacts
-            )
+        if exp is None:
+            client.create_experiment(self.experiment, artifact_location=self._artifacts)
+            exp = client.get_experiment_by_name(self.experiment)
+        self._experiment_id = exp.experiment_id
+        self._artifact_root = str(exp.artifact_location or "")
         self._client = client
         self._index(client)
+        if self._uri.startswith("sqlite:///"):
+            self._batch = _Batch(self._uri, self._artifacts)
         return client
+
+    def _flush(self) -> None:
+        """The queued evaluation runs in one transaction; through the client, one by one,
+        if the insert fails (and from then on)."""
+        batch = self._batch
+        if batch is None or not batch.runs:
+            return
+        queued = batch.take()
+        try:
+            batch.insert(queued, str(self._experiment_id), self._artifact_root)
+        except Exception as exc:  # noqa: BLE001 - the client path still works
+            self._batch = None
+            first = (str(exc).splitlines() or [""])[0][:300]
+            with contextlib.suppress(Exception):
+                self._log(
+                    f"MLflow: batched evaluation runs refused ({type(exc).__name__}: {first}); "
+                    "logging them one by one"
+                )
+            for q in queued:
+                self._runs.pop(q.job_id, None)
+                self._finished.discard(q.run_id)
+                self._log_child(q.job_id, q.name, q.kind, q.tags, q.params, q.summary)
 
     def _index(self, client: Any) -> None:
         """Every run of the experiment by its job id, read once per connection (paged):
@@ -446,3 +521,122 @@ def _default_uri(store_root: str) -> str:
 def _default_artifacts(store_root: str) -> str | None:
     root = local_path(store_root)
     return (root / "mlflow-artifacts").as_uri() if root is not None else None
+
+
+@dataclass
+class _Queued:
+    """One evaluation run as queued: what `_Batch.insert` writes, and what the client path
+    needs to write it instead."""
+
+    run_id: str
+    job_id: str
+    name: str
+    kind: str
+    tags: dict[str, str]
+    params: dict[str, Any]
+    summary: dict[str, Any]
+    time_ms: int
+
+
+class _Batch:
+    """Evaluation child runs queued for one transaction of bulk inserts into a sqlite
+    tracking store, through MLflow's own table models: the runs, their tags (the job's and
+    the run name, as `MlflowClient.create_run` writes them), params, metrics and latest
+    metrics, each run FINISHED. Keys and values are cut to MLflow's limits as the client
+    path cuts them (`flatten`, `_key`), and a NaN or an infinity stored as MLflow stores it."""
+
+    def __init__(self, uri: str, artifacts: str | None) -> None:
+        self.uri, self.artifacts = uri, artifacts
+        self.runs: list[_Queued] = []
+        self.since = 0.0
+        self._store: Any = None  # the SQLAlchemy engine of the inserts
+
+    def add(
+        self, job_id: str, name: str, kind: str, tags: dict[str, str],
+        params: dict[str, Any], summary: dict[str, Any],
+    ) -> str:  # fmt: skip
+        """Queues one run; its new run id."""
+        import uuid
+
+        if not self.runs:
+            self.since = time.monotonic()
+        run_id = uuid.uuid4().hex
+        all_tags = {JOB_TAG: job_id, KIND_TAG: kind, **tags, RUN_NAME_TAG: name}
+        now = int(time.time() * 1000)
+        self.runs.append(_Queued(run_id, job_id, name, kind, all_tags, params, summary, now))
+        return run_id
+
+    def due(self, size: int, age_s: float) -> bool:
+        return bool(self.runs) and (
+            len(self.runs) >= size or time.monotonic() - self.since >= age_s
+        )
+
+    def take(self) -> list[_Queued]:
+        runs, self.runs = self.runs, []
+        return runs
+
+    def insert(self, queued: list[_Queued], experiment_id: str, artifact_root: str) -> None:
+        """The queued runs in one transaction (all of them, or none)."""
+        from mlflow.store.tracking.dbmodels.models import (
+            SqlLatestMetric,
+            SqlMetric,
+            SqlParam,
+            SqlRun,
+            SqlTag,
+        )
+        from mlflow.utils.uri import append_to_uri_path
+
+        runs: list[dict[str, Any]] = []
+        tags: list[dict[str, Any]] = []
+        params: list[dict[str, Any]] = []
+        metrics: list[dict[str, Any]] = []
+        for q in queued:
+            runs.append(
+                {
+                    "run_uuid": q.run_id,
+                    "name": q.name,
+                    "source_type": "UNKNOWN",
+                    "source_name": "",
+                    "entry_point_name": "",
+                    "user_id": "unknown",
+                    "status": "FINISHED",
+                    "start_time": q.time_ms,
+                    "end_time": q.time_ms,
+                    "deleted_time": None,
+                    "source_version": "",
+                    "lifecycle_stage": "active",
+                    "artifact_uri": append_to_uri_path(artifact_root, q.run_id, "artifacts"),
+                    "experiment_id": int(experiment_id),
+                }
+            )
+            for k, v in q.tags.items():
+                tags.append({"key": k, "value": str(v)[:MAX_TAG_VALUE], "run_uuid": q.run_id})
+            for k, v in sorted(flatten(q.params).items()):
+                params.append({"key": k, "value": v, "run_uuid": q.run_id})
+            seen: set[str] = set()
+            for k, v in q.summary.items():
+                value, key = _number(v), _key(k)
+                if value is None or key in seen:
+                    continue
+                seen.add(key)
+                nan = math.isnan(value)
+                value = 0.0 if nan else max(-_FLOAT_MAX, min(_FLOAT_MAX, value))
+                metrics.append(
+                    {"key": key, "value": value, "timestamp": q.time_ms, "step": 0,
+                     "is_nan": nan, "run_uuid": q.run_id}
+                )  # fmt: skip
+        with self._engine().begin() as conn:
+            conn.execute(SqlRun.__table__.insert(), runs)
+            for model, rows in (
+                (SqlTag, tags), (SqlParam, params), (SqlMetric, metrics), (SqlLatestMetric, metrics)
+            ):  # fmt: skip
+                if rows:
+                    conn.execute(model.__table__.insert(), rows)
+
+    def _engine(self) -> Any:
+        if self._store is None:
+            from sqlalchemy import create_engine
+            from sqlalchemy.pool import NullPool
+
+            self._store = create_engine(self.uri, poolclass=NullPool)
+        return self._store

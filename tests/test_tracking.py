@@ -191,6 +191,8 @@ def test_eval_is_a_child_of_the_cell_run(tracker, client, logged):
     tracker.log_eval("train-parent", "evaluate-child", "cem/seed=1", params, summary)
     # No training run yet: the parent is created on demand and ended.
     tracker.log_eval("train-orphan", "evaluate-orphan", "direct", {}, {"success_rate": 1.0})
+    assert runs_of(client, "evaluate-child") == []  # queued for one insert
+    tracker.flush()
 
     parent = one_run(client, "train-parent")
     child = one_run(client, "evaluate-child")
@@ -207,9 +209,9 @@ def test_eval_is_a_child_of_the_cell_run(tracker, client, logged):
     assert logged == []
 
 
-def test_an_evaluation_costs_three_calls_and_no_search(root, client, logged, monkeypatch):
-    """The experiment's runs are read once per connection (`Tracker._index`); after that an
-    evaluation is its run's creation, one batch of params and metrics, and its end, and a
+def test_evaluations_cost_no_client_call_and_no_search(root, client, logged, monkeypatch):
+    """The experiment's runs are read once per connection (`Tracker._index`); after that
+    new evaluations are queued and inserted in one transaction (no client call), and a
     second tracker (a rerun) finds the finished runs in its index and sends nothing."""
     from mlflow.tracking import MlflowClient
 
@@ -222,24 +224,89 @@ def test_an_evaluation_costs_three_calls_and_no_search(root, client, logged, mon
             return _real(self, *a, **kw)
 
         monkeypatch.setattr(MlflowClient, name, spy)
+    inserts: list[int] = []
+    real_insert = tracking._Batch.insert
+
+    def count(self, queued, *a):
+        inserts.append(len(queued))
+        return real_insert(self, queued, *a)
+
+    monkeypatch.setattr(tracking._Batch, "insert", count)
     first = Tracker(root, EXPERIMENT, log=logged.append)
     first.start_train("train-calls", "calls", {"seed": 3})
+    first.finish_train("train-calls", "FINISHED")
     calls.clear()
     for i in range(5):
         first.log_eval("train-calls", f"evaluate-calls-{i}", "ev", {"eval_seed": i}, {"success": 1})
-    assert calls.count("search_runs") == 0 and "get_run" not in calls
-    assert len(calls) == 3 * 5, calls
+    first.flush_due()  # younger than FLUSH_S: still queued
+    assert calls == [] and inserts == []
     first.close()
-    calls.clear()
+    assert calls == [] and inserts == [5]
     again = Tracker(root, EXPERIMENT, log=logged.append)
     for i in range(5):
         again.log_eval("train-calls", f"evaluate-calls-{i}", "ev", {"eval_seed": i}, {"success": 1})
-    assert set(calls) == {"search_runs"}, calls  # the index, paged; nothing written
+    again.close()
+    assert set(calls) == {"search_runs"} and inserts == [5], calls  # the index; nothing written
     for i in range(5):
         run = one_run(client, f"evaluate-calls-{i}")
         assert run.info.status == "FINISHED" and run.data.metrics == {"success": 1.0}
         assert run.data.params == {"eval_seed": str(i)}
     assert logged == []
+
+
+def _seen(client, job_id: str) -> dict:
+    """What MLflow shows of a run, without what differs between two runs of one job."""
+    run = one_run(client, job_id)
+    tags = dict(run.data.tags)
+    tags.pop(PARENT_TAG)
+    # values as repr: a NaN then equals a NaN
+    history = {
+        k: [(m.step, repr(m.value)) for m in client.get_metric_history(run.info.run_id, k)]
+        for k in run.data.metrics
+    }
+    return {
+        "info": (run.info.status, run.info.run_name, run.info.lifecycle_stage,
+                 run.info.user_id, run.info.artifact_uri.endswith("/artifacts")),
+        "tags": tags, "params": dict(run.data.params),
+        "metrics": {k: repr(v) for k, v in run.data.metrics.items()},
+        "history": history,
+    }  # fmt: skip
+
+
+def test_a_batched_run_reads_back_as_the_clients_own(tmp_path, logged, monkeypatch):
+    """The same evaluations through the client (three calls each) and through the batched
+    insert: MLflow reads back the same runs, NaN and infinity included; and when the insert
+    is refused the runs go through the client, with one line said."""
+    from mlflow.tracking import MlflowClient
+
+    summary = {"success_rate": 0.25, "nan": float("nan"), "inf": float("inf"), "n": 3,
+               "flag": True, "text": "skipped", "bad key!": 1.5}  # fmt: skip
+    params = {"planner": "pure_cem", "planner_params": {"samples": 300, "sigma0": 0.25}}
+    seen = {}
+    for way in ("client", "batch", "refused"):
+        root = tmp_path / way
+        t = Tracker(root, EXPERIMENT, log=logged.append)
+        t.start_train("train-x", "x", {"seed": 0})
+        if way == "client":
+            t._connect()
+            t._batch = None
+        elif way == "refused":
+
+            def refuse(self, *a):
+                raise RuntimeError("no such table: runs")
+
+            monkeypatch.setattr(tracking._Batch, "insert", refuse)
+        for i in range(3):
+            t.log_eval("train-x", f"eval-{i}", f"cem/{i}", params, {**summary, "i": i})
+        t.close()
+        monkeypatch.undo()
+        client = MlflowClient(tracking_uri=f"sqlite:///{root / 'mlflow.db'}")
+        seen[way] = [_seen(client, f"eval-{i}") for i in range(3)]
+        parent = one_run(client, "train-x").info.run_id
+        assert {one_run(client, f"eval-{i}").data.tags[PARENT_TAG] for i in range(3)} == {parent}
+    assert seen["batch"] == seen["client"] == seen["refused"]
+    assert seen["batch"][0]["metrics"]["inf"] == repr(1.7976931348623157e308)
+    assert len(logged) == 1 and "logging them one by one" in logged[0], logged
 
 
 def test_close_kills_unfinished_runs(tracker, client):

@@ -587,6 +587,7 @@ class _Pass:
                 continue
             ready, _ = ray.wait(list(self.pending), num_returns=1, timeout=TICK_S)
             self.watch()
+            self.trk.flush_due()  # the evaluation runs queued for MLflow
             if time.monotonic() - self.probed > PROBE_S:
                 self.store.probe()  # waits (and says so) while a bucket's endpoint is away
                 self.probed = time.monotonic()

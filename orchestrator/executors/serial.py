@@ -242,6 +242,7 @@ def evaluate_one(run: SerialRun, slot: EvalSlot, job: Job, checkpoint: Path | Pu
     if run.attempt(job.id, "evaluate", evaluate, slot.resources.cpus, run.follows(slot)):
         params = base.eval_params(slot, job)
         run.trk.log_eval(slot.train_id, job.id, base.eval_name(slot), params, summary)
+        run.trk.flush()  # one job at a time: each in MLflow as it lands
 
 
 def kind_jobs(run: SerialRun, slots: Iterable[KindSlot] | None = None) -> None:
@@ -275,3 +276,4 @@ def kind_one(run: SerialRun, slot: KindSlot, job: Job, checkpoint: Path | Publis
         run.trk.log_eval(
             slot.train_id, job.id, base.slot_name(slot), params, summary, kind=slot.kind
         )
+        run.trk.flush()
