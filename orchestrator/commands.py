@@ -322,7 +322,7 @@ def _run_decided(
     from collections import Counter
 
     from orchestrator import decide
-    from orchestrator.executors.base import RunReport
+    from orchestrator.executors.base import RunReport, Schedule
 
     if hooks.decide is None:
         raise typer.BadParameter("a decide: matrix needs the results room (run it through "
@@ -332,11 +332,14 @@ def _run_decided(
     decided_at: dict[str, int] = {}
     ran: Counter[str] = Counter()
     last = RunReport()
+    schedule = Schedule()
     rungs = decide.ladder(loaded).looks
     for k in range(1, rungs + 1):
         part, kept = decide.rung_matrix(loaded, code, k, decided_at)
         last = chosen.run(part, st, code, options)
         ran.update(last.ran)
+        if last.schedule is not None:
+            schedule = schedule.then(last.schedule)
         if last.failed:
             break
         found = hooks.decide(matrix, store, decide.ask(loaded, k))
@@ -347,7 +350,9 @@ def _run_decided(
         if len(decided_at) == len(found):
             break
     # what the last rung found done covers the rungs before it
-    return RunReport(ran=ran, skipped=last.skipped, failed=last.failed, blocked=last.blocked)
+    return RunReport(
+        ran=ran, skipped=last.skipped, failed=last.failed, blocked=last.blocked, schedule=schedule
+    )
 
 
 def _power(

@@ -84,8 +84,10 @@ def test_an_open_comparison_climbs_every_rung_and_a_rerun_recomputes_nothing(toy
                  "b_only": 0, "pairs": 8 * ask["looks"]}]  # fmt: skip
 
     monkeypatch.setattr(results.commands, "decide_looks", never)
-    assert _run(path, store).exit_code == 0
+    first = _run(path, store)
+    assert first.exit_code == 0, first.output
     assert _evals(store) == {(p, s) for p in ("direct", "random") for s in (0, 1, 42)}
+    assert "lower bound" in first.output  # the rungs' makespan, held against their bound
     again = _run(path, store)
     assert again.exit_code == 0 and "ran {}" in again.output
 

@@ -70,6 +70,19 @@ class Schedule:
             longest = max(longest, ds + self.seconds.get(tr.id, 0.0) + self.tail.get(tr.id, 0.0))
         self.chain_s = longest
 
+    def then(self, later: Schedule) -> Schedule:
+        """This run followed by `later` on the same cores (the rungs of a `decide:` run): wall
+        times, work and chains add up (a rung starts when the one before it has ended)."""
+        both = Schedule(
+            cores=max(self.cores, later.cores),
+            makespan_s=self.makespan_s + later.makespan_s,
+            chain_s=self.chain_s + later.chain_s,
+            work=self.work + later.work,
+            seconds={**self.seconds, **later.seconds},
+            untimed=self.untimed + later.untimed,
+        )
+        return both
+
     @property
     def spread_s(self) -> float:
         return sum(self.work.values()) / self.cores if self.cores else 0.0
