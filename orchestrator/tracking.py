@@ -307,6 +307,12 @@ class Tracker:
         self._log_child(eval_job_id, name, kind, tags, params, summary)
 
     @_guarded
+    def has_run(self, job_id: str) -> bool:
+        """Whether the experiment holds a run of `job_id` (None once disabled)."""
+        self._connect()
+        return job_id in self._runs
+
+    @_guarded
     def flush_due(self) -> None:
         """Insert the queued evaluation runs if the oldest has waited FLUSH_S (the driver
         calls this on its tick)."""

@@ -118,6 +118,40 @@ def test_mlflow_mirrors_the_matrix_without_duplicates(toy):
     assert len(runs("train")) == 2 and len(runs("evaluate")) == 16
 
 
+def test_a_run_with_work_fills_the_evaluation_runs_mlflow_lost(toy, tmp_path):
+    """A driver killed before its queued evaluation runs reached MLflow (here: the queue
+    dropped instead of written): the next run that has work logs them from the store's
+    records, once, beside its own."""
+    from mlflow.tracking import MlflowClient
+
+    from orchestrator import tracking
+    from orchestrator.tracking import KIND_TAG, Tracker
+
+    loaded, store = toy
+    tracker = Tracker(store.root, "toy")
+    with pytest.MonkeyPatch.context() as killed:
+        killed.setattr(tracking.Tracker, "_flush", lambda self: self._batch and self._batch.take())
+        assert not run_matrix_ray(loaded, store, code="c0", tracker=tracker).failed
+    client = MlflowClient(tracking_uri=tracker.uri)
+    exp = client.get_experiment_by_name("toy")
+
+    def evals() -> list[str]:
+        found = client.search_runs([exp.experiment_id], f"tags.`{KIND_TAG}` = 'evaluate'")
+        return sorted(r.data.tags["intact.job_id"] for r in found)
+
+    assert evals() == []  # lost with the driver
+    more = tmp_path / "more.yaml"  # the same matrix with one more evaluation seed
+    more.write_text(MATRIX.replace("eval_seed: [0, 1]", "eval_seed: [0, 1, 42]"))
+    said: list[str] = []
+    ray.shutdown()
+    rep = run_matrix_ray(load_matrix(more), store, code="c0", tracker=Tracker(store.root, "toy"),
+                         log=said.append)  # fmt: skip
+    assert rep.ran == {"evaluate": 8} and rep.skipped["evaluate"] == 16
+    assert len(evals()) == len(set(evals())) == 24
+    assert any("MLflow lacked 16 evaluation run(s)" in line for line in said), said
+    assert sorted(store.done_evals()) == evals()
+
+
 def test_gpu_jobs_land_on_gpu_nodes_and_never_fall_back_to_the_cpu(toy, tmp_path):
     """On a cluster whose second node declares a GPU (none is real here): a fractional-GPU
     task is placed there and handed `cuda`; a matrix whose cells hold a GPU has `device`

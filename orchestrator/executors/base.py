@@ -228,10 +228,12 @@ def kind_inputs(kind: Any, slot: KindSlot, train: Job, ds_dir: DatasetDirs) -> d
 
 
 def ready_evaluation(
-    slot: EvalSlot, store: Store, code: str, done: set[str], report: RunReport
-) -> tuple[Job, Path | Published] | None:
+    slot: EvalSlot, store: Store, code: str, done: set[str], report: RunReport,
+    skipped: list[tuple[EvalSlot, Job]] | None = None,
+) -> tuple[Job, Path | Published] | None:  # fmt: skip
     """The evaluation job of a slot and its checkpoint, if it is still to run; counts the
-    slot as blocked (no checkpoint) or skipped (its records are in the store) otherwise."""
+    slot as blocked (no checkpoint) or skipped (its records are in the store, and the job
+    is added to `skipped`) otherwise."""
     ck = store.checkpoint(slot.train_id, slot.epoch)
     if ck is None:
         report.blocked += 1
@@ -239,8 +241,37 @@ def ready_evaluation(
     job = slot.job(ck[1], code)
     if job.id in done:
         report.skipped["evaluate"] += 1
+        if skipped is not None:
+            skipped.append((slot, job))
         return None
     return job, ck[0]
+
+
+def backfill_tracking(
+    trk: Tracker, store: Store, skipped: list[tuple[EvalSlot, Job]], say: Log
+) -> int:
+    """Logs to MLflow, from their records, the evaluations the store holds that MLflow
+    lacks (a driver killed before its queued runs were written, or a run without
+    tracking); how many. Only a run with work to do gets here, so the tracker's connection
+    is one it makes anyway."""
+    if not skipped or not trk.enabled:
+        return 0
+    missing = [(slot, job) for slot, job in skipped if trk.has_run(job.id) is False]
+    if not missing:
+        return 0
+    rows: dict[str, list[dict[str, Any]]] = {}
+    for row in store.read_records({job.id for _, job in missing}).to_pylist():
+        rows.setdefault(row["job_id"], []).append(row)
+    from intact.builtin_kinds import EVALUATE
+
+    for slot, job in missing:
+        summary = EVALUATE.summarize(rows.get(job.id, []))
+        trk.log_eval(slot.train_id, job.id, eval_name(slot), eval_params(slot, job), summary)
+    trk.flush()
+    say(
+        f"MLflow lacked {len(missing)} evaluation run(s) the store holds: logged from their records"
+    )
+    return len(missing)
 
 
 def ready_slot(

@@ -35,6 +35,7 @@ from orchestrator.executors.base import (
     RunReport,
     Schedule,
     Watcher,
+    backfill_tracking,
     dataset_kwargs,
     eval_dataset_dir,
     eval_name,
@@ -331,6 +332,8 @@ def _run_once(
         prog.stage("evaluate", len(graph.evals))
         run.start_training()
         prog.advance("evaluate", report.skipped["evaluate"])
+        backfill_tracking(trk, store, run.done_before, say)
+        run.done_before = []
         run.drain()
     except BaseException:  # Ctrl-C, a driver crash or a lost node: stop the workers
         # Shutting Ray down ends every worker; what they had finished is already in the store
@@ -391,6 +394,7 @@ class _Pass:
         self.cpus: dict[str, float] = {}  # job id -> the CPUs it holds while it runs
         self.last_epoch = {t.id: max(graph.epochs_of(t.id), default=-1) for t in graph.trains}
         self.held: list[tuple[float, str, str, Any]] = []  # (cost, kind, id, extra), unsent
+        self.done_before: list[tuple[EvalSlot, Job]] = []  # evaluations an earlier run did
 
     def send(self, kind: str, job_id: str, extra: Any, cost: float = 0.0) -> None:
         """A job of a checkpoint out to Ray (`resend[job_id]` built), or held while the
@@ -496,7 +500,9 @@ class _Pass:
             self.send(slot.kind, job.id, (slot, job), slot.cost)
         evals = sorted(self.evals_of.get((train.id, epoch), []), key=lambda s: -s.cost)
         for slot in evals:
-            ready_e = ready_evaluation(slot, store, code, self.done_evals, self.report)
+            ready_e = ready_evaluation(
+                slot, store, code, self.done_evals, self.report, self.done_before
+            )
             if ready_e is None:
                 continue
             job, checkpoint = ready_e

@@ -216,10 +216,18 @@ def evaluations(run: SerialRun, slots: Iterable[EvalSlot] | None = None) -> None
     """Every evaluation (of `slots`, default: the graph's, in its order) whose checkpoint
     exists and whose records are not in the store."""
     done = run.store.done_evals()
+    before: list[tuple[EvalSlot, Job]] = []
+    todo = []
     for slot in run.graph.evals if slots is None else slots:
-        ready = base.ready_evaluation(slot, run.store, run.code, done, run.report)
-        if ready is not None:
-            evaluate_one(run, slot, *ready)
+        ready = base.ready_evaluation(slot, run.store, run.code, done, run.report, before)
+        if ready is None:
+            run.prog.advance("evaluate")
+        else:
+            todo.append((slot, *ready))
+    if todo or run.report.ran:  # MLflow's gaps are filled by a run that has work anyway
+        base.backfill_tracking(run.trk, run.store, before, run.say)
+    for slot, job, checkpoint in todo:
+        evaluate_one(run, slot, job, checkpoint)
         run.prog.advance("evaluate")
 
 
