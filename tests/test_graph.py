@@ -98,3 +98,25 @@ def test_training_cells_start_longest_first():
     assert sorted(order) == sorted(t.axes["task"] for t in graph.trains)
     pusht = [t for t in longest_first(graph, loaded.blocks) if t.axes["task"] == "pusht"]
     assert pusht == [t for t in graph.trains if t.axes["task"] == "pusht"]
+
+
+def test_cells_whose_evaluations_are_long_train_first(tmp_path):
+    """The demo with its objectives listed the other way round: the four cells train as
+    many steps, and LeWM's, whose pure CEM evaluations are the matrix's longest jobs, still
+    start first (the longest chain: a cell and the longest job it releases)."""
+    from pathlib import Path
+
+    from orchestrator.matrix.graph import expand_matrix, longest_first
+    from orchestrator.matrix.load import load_matrix
+
+    text = (Path(__file__).parent.parent / "matrices" / "laptop.yaml").read_text()
+    assert "objective: [lewm, goal_intact]" in text
+    path = tmp_path / "laptop.yaml"
+    path.write_text(
+        text.replace("objective: [lewm, goal_intact]", "objective: [goal_intact, lewm]")
+    )
+    loaded = load_matrix(path)
+    graph = expand_matrix(loaded, "c0")
+    assert [t.axes["objective"] for t in graph.trains][:2] == ["goal_intact"] * 2
+    order = [(t.axes["objective"], t.axes["seed"]) for t in longest_first(graph, loaded.blocks)]
+    assert order == [("lewm", 0), ("lewm", 42), ("goal_intact", 0), ("goal_intact", 42)]

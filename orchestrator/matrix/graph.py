@@ -365,12 +365,29 @@ def steps_per_epoch(m: ResolvedMatrix, train: Job) -> int:
 
 
 def longest_first(graph: JobGraph, blocks: tuple[ResolvedMatrix, ...]) -> list[Job]:
-    """The training jobs, the most optimiser steps first (stable otherwise): started in
-    this order, the longest cells do not run alone at the end while the cores idle (the
-    longest-processing-time rule; the evaluations are queued the same way)."""
+    """The training jobs, the longest chain first (stable otherwise): a cell's training and
+    the longest evaluation it releases, in estimated core-seconds (`intact.costs`), or the
+    most optimiser steps where a cost is not estimated (a GPU preset). Started in this
+    order, the cells whose evaluations are long (a CEM baseline's) train first, so that
+    their evaluations do not run alone at the end while the cores idle (the critical path;
+    each checkpoint's jobs are queued longest first the same way)."""
 
     def steps(t: Job) -> int:
         m = blocks[t.block]
         return steps_per_epoch(m, t) * m.train.epochs
 
-    return sorted(graph.trains, key=steps, reverse=True)
+    tail: dict[str, float | None] = {}
+    for slot in graph.evals:
+        m = blocks[slot.block]
+        setting = m.planners.get(slot.axes["planner"])
+        c = EVALUATE.core_s(m.preset, setting, m.spec.eval.episodes) if setting else None
+        had = tail.get(slot.train_id, 0.0)
+        tail[slot.train_id] = None if c is None or had is None else max(had, c)
+    chain: dict[str, float] = {}
+    for t in graph.trains:
+        own = TRAIN.core_s(blocks[t.block].preset.name, steps(t))
+        after = tail.get(t.id, 0.0)
+        if own is None or after is None:
+            return sorted(graph.trains, key=steps, reverse=True)
+        chain[t.id] = own + after
+    return sorted(graph.trains, key=lambda t: chain[t.id], reverse=True)
