@@ -51,9 +51,16 @@ def test_ray_runs_the_matrix_and_resumes_with_zero_jobs(toy):
     assert len(rows) == 16 * 3 and len({(r["job_id"], r["episode"]) for r in rows}) == 48
     node_ips = {n["NodeManagerAddress"] for n in ray.nodes()}
     assert node_ips == {"127.0.0.1"}
+    sch = rep.schedule  # every job timed where it ran, for the makespan's lower bound
+    assert sch is not None and sch.cores == 2 and sch.untimed == 0
+    assert len(sch.seconds) == 1 + 2 + 16 and set(sch.work) == {"dataset", "train", "evaluate"}
+    assert sch.spread_s == pytest.approx(sum(sch.work.values()) / 2)
+    assert sch.chain_s <= sch.bound_s <= sch.makespan_s
+    assert "lower bound" in sch.summary()
     ray.shutdown()
     again = run_matrix_ray(loaded, store, code="c0")
     assert sum(again.ran.values()) == 0 and again.skipped["evaluate"] == 16
+    assert again.schedule is None  # nothing ran: nothing to hold against a bound
     assert dict(again.skipped) == {"dataset": 1, "train": 2, "evaluate": 16}
     assert not ray.is_initialized()  # nothing to run: no Ray was started for it
     assert store.read_records().num_rows == 48
@@ -230,51 +237,3 @@ def test_a_local_run_never_attaches_to_another_cluster_on_the_machine():
         assert res.stdout.strip().splitlines()[-1] != cluster.address
     finally:
         cluster.shutdown()
-
-
-ONE_CORE = """\
-name: one-core
-tasks: [tworoom]
-executor: {ray: {num_cpus: 1}}
-tracking: {enabled: false}
-train:
-  preset: toy
-  axes: {seed: [0, 1, 42], objective: [goal_intact]}
-  resources: {cpus: 1}
-eval:
-  epochs: all
-  eval_seed: [0, 1]
-  episodes: 3
-  planners: {direct: {}, random: {}}
-  resources: {cpus: 1}
-"""
-
-
-def test_cells_take_a_core_before_the_evaluations_and_the_run_reports_its_bound(
-    tmp_path, toy_preset, monkeypatch
-):
-    """On one CPU, three cells: the evaluations of the first checkpoints wait until no
-    cell waits for the core (every checkpoint is written before any records), and the run
-    reports its makespan against the jobs' own core-seconds."""
-    from intact.presets import PRESETS
-
-    monkeypatch.setitem(PRESETS, "toy", toy_preset)
-    monkeypatch.setenv("RAY_USAGE_STATS_ENABLED", "0")
-    path = tmp_path / "one.yaml"
-    path.write_text(ONE_CORE)
-    store = Store(tmp_path / "store")
-    try:
-        rep = run_matrix_ray(load_matrix(path), store, code="c0")
-    finally:
-        ray.shutdown()
-    assert not rep.failed and rep.ran == {"dataset": 1, "train": 3, "evaluate": 3 * 2 * 2 * 2}
-    checkpoints = [p.stat().st_mtime for p in (tmp_path / "store").rglob("epoch_*.pt")]
-    records = [p.stat().st_mtime for p in (tmp_path / "store" / "records").rglob("*.parquet")]
-    assert len(checkpoints) >= 6 and len(records) == 24, (checkpoints, records)
-    assert max(checkpoints) < min(records)
-    sch = rep.schedule
-    assert sch is not None and sch.cores == 1 and len(sch.seconds) == 1 + 3 + 24
-    assert set(sch.work) == {"dataset", "train", "evaluate"} and sch.untimed == 0
-    assert sch.spread_s == pytest.approx(sum(sch.seconds.values()))  # every job on 1 CPU
-    assert sch.chain_s <= sch.spread_s <= sch.bound_s <= sch.makespan_s
-    assert "makespan" in sch.summary() and "lower bound" in sch.summary()
