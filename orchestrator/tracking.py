@@ -295,13 +295,8 @@ class Tracker:
         if eval_job_id not in self._runs and self._batch is not None:
             run_id = self._batch.add(eval_job_id, name, kind, tags, params, summary)
             self._runs[eval_job_id] = run_id
-            self._finished.add(run_id)
-            self._params[run_id] = set(flatten(params))
-            self._metric_keys[run_id] = {
-                _key(k) for k, v in summary.items() if _number(v) is not None
-            }
-            self._steps[run_id] = -1
-            if self._batch.due(BATCH_RUNS, FLUSH_S):
+            self._finished.add(run_id)  # a FINISHED run is never written to again
+            if self._batch.due():
                 self._flush()
             return
         self._log_child(eval_job_id, name, kind, tags, params, summary)
@@ -316,7 +311,7 @@ class Tracker:
     def flush_due(self) -> None:
         """Insert the queued evaluation runs if the oldest has waited FLUSH_S (the driver
         calls this on its tick)."""
-        if self._batch is not None and self._batch.due(BATCH_RUNS, FLUSH_S):
+        if self._batch is not None and self._batch.due():
             self._flush()
 
     @_guarded
@@ -415,7 +410,7 @@ class Tracker:
         self._client = client
         self._index(client)
         if self._uri.startswith("sqlite:///"):
-            self._batch = _Batch(self._uri, self._artifacts)
+            self._batch = _Batch(self._uri)
         return client
 
     def _flush(self) -> None:
@@ -551,11 +546,11 @@ class _Batch:
     metrics, each run FINISHED. Keys and values are cut to MLflow's limits as the client
     path cuts them (`flatten`, `_key`), and a NaN or an infinity stored as MLflow stores it."""
 
-    def __init__(self, uri: str, artifacts: str | None) -> None:
-        self.uri, self.artifacts = uri, artifacts
+    def __init__(self, uri: str) -> None:
+        self.uri = uri
         self.runs: list[_Queued] = []
-        self.since = 0.0
-        self._store: Any = None  # the SQLAlchemy engine of the inserts
+        self.since = 0.0  # when the oldest queued run was queued
+        self._engine: Any = None  # the SQLAlchemy engine of the inserts, made on first use
 
     def add(
         self, job_id: str, name: str, kind: str, tags: dict[str, str],
@@ -572,9 +567,10 @@ class _Batch:
         self.runs.append(_Queued(run_id, job_id, name, kind, all_tags, params, summary, now))
         return run_id
 
-    def due(self, size: int, age_s: float) -> bool:
+    def due(self) -> bool:
+        """Whether the queue is BATCH_RUNS long or its oldest run has waited FLUSH_S."""
         return bool(self.runs) and (
-            len(self.runs) >= size or time.monotonic() - self.since >= age_s
+            len(self.runs) >= BATCH_RUNS or time.monotonic() - self.since >= FLUSH_S
         )
 
     def take(self) -> list[_Queued]:
@@ -631,7 +627,7 @@ class _Batch:
                     {"key": key, "value": value, "timestamp": q.time_ms, "step": 0,
                      "is_nan": nan, "run_uuid": q.run_id}
                 )  # fmt: skip
-        with self._engine().begin() as conn:
+        with self.engine().begin() as conn:
             conn.execute(SqlRun.__table__.insert(), runs)
             for model, rows in (
                 (SqlTag, tags), (SqlParam, params), (SqlMetric, metrics), (SqlLatestMetric, metrics)
@@ -639,10 +635,10 @@ class _Batch:
                 if rows:
                     conn.execute(model.__table__.insert(), rows)
 
-    def _engine(self) -> Any:
-        if self._store is None:
+    def engine(self) -> Any:
+        if self._engine is None:
             from sqlalchemy import create_engine
             from sqlalchemy.pool import NullPool
 
-            self._store = create_engine(self.uri, poolclass=NullPool)
-        return self._store
+            self._engine = create_engine(self.uri, poolclass=NullPool)
+        return self._engine

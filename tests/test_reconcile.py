@@ -111,7 +111,7 @@ def test_a_checkpoints_jobs_wait_while_cells_fill_the_cores_then_go_longest_firs
         p.pending[f"ref-{cell}"] = ("train", cell, None)
     for job_id, cost in (("short", 1.0), ("long", 9.0), ("mid", 4.0)):
         p.resend[job_id] = p.sender(job_id)
-        p.send("evaluate", job_id, (_slot("c1"), None), cost)
+        p.send("evaluate", job_id, (_slot("c1"), None), cost, p.holds())
     assert p.sent_order == [] and len(p.held) == 3  # a core freed now goes to c3
     p.release()
     assert p.sent_order == []
@@ -123,7 +123,7 @@ def test_a_checkpoints_jobs_wait_while_cells_fill_the_cores_then_go_longest_firs
     assert p.sent_order == ["long", "mid", "short"] and p.held == []
     assert set(p.pending) == {"ref-c3", "ref-long", "ref-mid", "ref-short"}
     p.resend["late"] = p.sender("late")
-    p.send("evaluate", "late", (_slot("c3"), None), 2.0)  # sent at once now
+    p.send("evaluate", "late", (_slot("c3"), None), 2.0, p.holds())  # sent at once now
     assert p.sent_order[-1] == "late"
 
 
@@ -132,11 +132,11 @@ def test_a_cell_sent_again_after_a_pause_still_counts_and_a_watcher_sees_every_j
     p.cpus["c1"] = 1.0
     p.deferred = [(0.0, "train", "c1", None)]  # lost with its host: about to be sent again
     p.resend["e"] = p.sender("e")
-    p.send("evaluate", "e", (_slot("c0"), None), 1.0)
+    p.send("evaluate", "e", (_slot("c0"), None), 1.0, p.holds())
     assert p.sent_order == [] and len(p.held) == 1
     pruned = _scheduling_pass(cores=1, watcher=lambda *a: [])
     pruned.cpus["c1"] = 1.0
     pruned.pending["ref-c1"] = ("train", "c1", None)
     pruned.resend["e"] = pruned.sender("e")
-    pruned.send("evaluate", "e", (_slot("c1"), None), 1.0)
+    pruned.send("evaluate", "e", (_slot("c1"), None), 1.0, pruned.holds())
     assert pruned.sent_order == ["e"]  # a search's pruner needs evaluations while cells train

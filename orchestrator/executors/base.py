@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
+from intact.builtin_kinds import EVALUATE
 from intact.contract import CHECKPOINTS_DIR
 from orchestrator.executors import remote
 from orchestrator.matrix.graph import EvalSlot, Job, JobGraph, KindSlot, dataset_inputs
@@ -73,7 +74,7 @@ class Schedule:
     def then(self, later: Schedule) -> Schedule:
         """This run followed by `later` on the same cores (the rungs of a `decide:` run): wall
         times, work and chains add up (a rung starts when the one before it has ended)."""
-        both = Schedule(
+        return Schedule(
             cores=max(self.cores, later.cores),
             makespan_s=self.makespan_s + later.makespan_s,
             chain_s=self.chain_s + later.chain_s,
@@ -81,7 +82,6 @@ class Schedule:
             seconds={**self.seconds, **later.seconds},
             untimed=self.untimed + later.untimed,
         )
-        return both
 
     @property
     def spread_s(self) -> float:
@@ -227,6 +227,12 @@ def kind_inputs(kind: Any, slot: KindSlot, train: Job, ds_dir: DatasetDirs) -> d
     return args
 
 
+def follows(graph: JobGraph, slot: EvalSlot | KindSlot) -> str | None:
+    """The cell whose last checkpoint a job waited for (`Schedule.add`), or None for a job
+    of an earlier epoch."""
+    return slot.train_id if slot.epoch == max(graph.epochs_of(slot.train_id)) else None
+
+
 def ready_evaluation(
     slot: EvalSlot, store: Store, code: str, done: set[str], report: RunReport,
     skipped: list[tuple[EvalSlot, Job]] | None = None,
@@ -262,8 +268,6 @@ def backfill_tracking(
     rows: dict[str, list[dict[str, Any]]] = {}
     for row in store.read_records({job.id for _, job in missing}).to_pylist():
         rows.setdefault(row["job_id"], []).append(row)
-    from intact.builtin_kinds import EVALUATE
-
     for slot, job in missing:
         summary = EVALUATE.summarize(rows.get(job.id, []))
         trk.log_eval(slot.train_id, job.id, eval_name(slot), eval_params(slot, job), summary)

@@ -40,6 +40,7 @@ from orchestrator.executors.base import (
     eval_dataset_dir,
     eval_name,
     eval_params,
+    follows,
     kind_inputs,
     observers,
     ready_evaluation,
@@ -332,8 +333,8 @@ def _run_once(
         prog.stage("evaluate", len(graph.evals))
         run.start_training()
         prog.advance("evaluate", report.skipped["evaluate"])
-        backfill_tracking(trk, store, run.done_before, say)
-        run.done_before = []
+        backfill_tracking(trk, store, run.done_before or [], say)
+        run.done_before = None
         run.drain()
     except BaseException:  # Ctrl-C, a driver crash or a lost node: stop the workers
         # Shutting Ray down ends every worker; what they had finished is already in the store
@@ -392,17 +393,22 @@ class _Pass:
         self.schedule.cores = _cluster_cpus()
         self.cores_read = time.monotonic()
         self.cpus: dict[str, float] = {}  # job id -> the CPUs it holds while it runs
-        self.last_epoch = {t.id: max(graph.epochs_of(t.id), default=-1) for t in graph.trains}
         self.held: list[tuple[float, str, str, Any]] = []  # (cost, kind, id, extra), unsent
-        self.done_before: list[tuple[EvalSlot, Job]] = []  # evaluations an earlier run did
+        # evaluations an earlier run did, for MLflow's gaps (None once they are filled)
+        self.done_before: list[tuple[EvalSlot, Job]] | None = []
 
-    def send(self, kind: str, job_id: str, extra: Any, cost: float = 0.0) -> None:
-        """A job of a checkpoint out to Ray (`resend[job_id]` built), or held while the
-        training cells fill the cores (see the class)."""
-        if self.watcher is None and self.cells_fill_cores():
+    def send(self, kind: str, job_id: str, extra: Any, cost: float, hold: bool) -> None:
+        """A job of a checkpoint out to Ray (`resend[job_id]` built), or held (`hold`: the
+        training cells fill the cores, see the class)."""
+        if hold:
             self.held.append((cost, kind, job_id, extra))
             return
         self.pending[self.resend[job_id]()] = (kind, job_id, extra)
+
+    def holds(self) -> bool:
+        """Whether a checkpoint's jobs wait now: no watcher needs them and the training
+        cells fill the cores (see the class)."""
+        return self.watcher is None and self.cells_fill_cores()
 
     def cells_fill_cores(self) -> bool:
         """Whether the training cells in flight (or about to be sent again) hold or wait for
@@ -426,12 +432,8 @@ class _Pass:
     def timed(self, kind: str, job_id: str, extra: Any, answer: Any) -> Any:
         """A task's result, its own seconds entered in the schedule."""
         result, seconds = answer
-        follows = None
-        if kind != "train":
-            slot = extra[0]
-            if slot.epoch == self.last_epoch.get(slot.train_id):
-                follows = slot.train_id
-        self.schedule.add(kind, job_id, seconds, self.cpus.get(job_id, 1.0), follows)
+        after = None if kind == "train" else follows(self.graph, extra[0])
+        self.schedule.add(kind, job_id, seconds, self.cpus.get(job_id, 1.0), after)
         return result
 
     def drop(self, ref: ray.ObjectRef) -> tuple[str, str, Any]:
@@ -480,6 +482,7 @@ class _Pass:
         job running alone (the classic longest-processing-time rule)."""
         store, code = self.store, self.code
         self.submitted.add((train.id, epoch))
+        hold = self.holds()
         for slot in sorted(self.kinds_of.get((train.id, epoch), []), key=lambda s: -s.cost):
             ready = ready_slot(slot, store, code, self.done_rows, self.report)
             if ready is None:
@@ -497,7 +500,7 @@ class _Pass:
             )  # fmt: skip
             self.resend[job.id] = send
             self.cpus[job.id] = slot.resources.cpus
-            self.send(slot.kind, job.id, (slot, job), slot.cost)
+            self.send(slot.kind, job.id, (slot, job), slot.cost, hold)
         evals = sorted(self.evals_of.get((train.id, epoch), []), key=lambda s: -s.cost)
         for slot in evals:
             ready_e = ready_evaluation(
@@ -521,7 +524,7 @@ class _Pass:
             )
             self.resend[job.id] = send
             self.cpus[job.id] = slot.resources.cpus
-            self.send("evaluate", job.id, (slot, job), slot.cost)
+            self.send("evaluate", job.id, (slot, job), slot.cost, hold)
 
     def start_training(self) -> None:
         """A task per cell still to train (an actor for a cell that spans workers), longest

@@ -96,11 +96,6 @@ class SerialRun:
         self.report.ran[kind] += 1
         return True
 
-    def follows(self, slot: EvalSlot | KindSlot) -> str | None:
-        """The cell a job waited for, when it is a job of the cell's last checkpoint."""
-        last = max(self.graph.epochs_of(slot.train_id), default=-1)
-        return slot.train_id if slot.epoch == last else None
-
 
 def _machine() -> Schedule:
     """A serial run is held against this machine's cores: the bound says what running its
@@ -247,7 +242,8 @@ def evaluate_one(run: SerialRun, slot: EvalSlot, job: Job, checkpoint: Path | Pu
         run.store.write_records(job.id, recs, base.records_meta(slot, job, run.identity))
         summary.update(EVALUATE.summarize(recs))
 
-    if run.attempt(job.id, "evaluate", evaluate, slot.resources.cpus, run.follows(slot)):
+    after = base.follows(run.graph, slot)
+    if run.attempt(job.id, "evaluate", evaluate, slot.resources.cpus, after):
         params = base.eval_params(slot, job)
         run.trk.log_eval(slot.train_id, job.id, base.eval_name(slot), params, summary)
         run.trk.flush()  # one job at a time: each in MLflow as it lands
@@ -279,7 +275,8 @@ def kind_one(run: SerialRun, slot: KindSlot, job: Job, checkpoint: Path | Publis
         run.store.write_rows(slot.kind, job.id, rows, meta, slot.axes)
         summary.update(kind.summarize(rows))
 
-    if run.attempt(job.id, slot.kind, compute, slot.resources.cpus, run.follows(slot)):
+    after = base.follows(run.graph, slot)
+    if run.attempt(job.id, slot.kind, compute, slot.resources.cpus, after):
         params = base.eval_params(slot, job)
         run.trk.log_eval(
             slot.train_id, job.id, base.slot_name(slot), params, summary, kind=slot.kind

@@ -376,11 +376,17 @@ def longest_first(graph: JobGraph, blocks: tuple[ResolvedMatrix, ...]) -> list[J
         m = blocks[t.block]
         return steps_per_epoch(m, t) * m.train.epochs
 
+    per_setting: dict[tuple[int, str], float | None] = {}
     tail: dict[str, float | None] = {}
     for slot in graph.evals:
-        m = blocks[slot.block]
-        setting = m.planners.get(slot.axes["planner"])
-        c = EVALUATE.core_s(m.preset, setting, m.spec.eval.episodes) if setting else None
+        key = (slot.block, slot.axes["planner"])
+        if key not in per_setting:
+            m = blocks[slot.block]
+            setting = m.planners.get(key[1])
+            per_setting[key] = (
+                EVALUATE.core_s(m.preset, setting, m.spec.eval.episodes) if setting else None
+            )
+        c = per_setting[key]
         had = tail.get(slot.train_id, 0.0)
         tail[slot.train_id] = None if c is None or had is None else max(had, c)
     chain: dict[str, float] = {}
