@@ -54,11 +54,15 @@ def _task(name: str, action_dim: int, res: int, windows: int, frames: int, block
     )
 
 
-def measure(preset_name: str, batch: int, steps: int, threads: int) -> dict[str, float]:
-    """Median seconds per step over `steps` steps after one warm-up step."""
+def measure(
+    preset_name: str, batch: int, steps: int, threads: int, precision: str | None = None
+) -> dict[str, float]:
+    """Median seconds per step over `steps` steps after one warm-up step (in `precision`,
+    default the preset's)."""
     preset = get_preset(preset_name)
     cfg = replace(
         preset.train,
+        precision=precision or preset.train.precision,
         batch_size=batch,
         epochs=1,
         max_steps_per_epoch=steps + 1,
@@ -198,12 +202,14 @@ def op_class(name: str) -> str:
     return OTHER
 
 
-def profile_classes(preset_name: str, batch: int, steps: int, threads: int) -> dict[str, float]:
+def profile_classes(
+    preset_name: str, batch: int, steps: int, threads: int, precision: str | None = None
+) -> dict[str, float]:
     """Self CPU seconds by operator class over `measure`'s loop (its warm-up step included)."""
     from torch.profiler import profile
 
     with profile() as prof:
-        measure(preset_name, batch, steps, threads)
+        measure(preset_name, batch, steps, threads, precision)
     out = dict.fromkeys([*OP_CLASSES, OTHER], 0.0)
     for e in prof.key_averages():
         out[op_class(e.key)] += e.self_cpu_time_total / 1e6
@@ -217,14 +223,25 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=2)
     ap.add_argument("--threads", type=int, default=torch.get_num_threads())
     ap.add_argument("--profile", action="store_true", help="where a step's time goes")
+    ap.add_argument(
+        "--precision",
+        choices=("fp32", "bf16"),
+        default=None,
+        help="autocast precision (default the preset's: bf16 for the paper presets, which a "
+        "CPU without bf16 instructions computes far below its fp32 peak)",
+    )
     args = ap.parse_args()
     preset = get_preset(args.preset)
+    precision = args.precision or preset.train.precision
     print(
         f"preset {preset.name}: image {preset.model.image_size}, batch {preset.train.batch_size}"
         f" per task, {'4 tasks (shared encoder)' if preset.multitask else '1 task'}, "
-        f"{args.threads} CPU threads, precision {preset.train.precision}"
+        f"{args.threads} CPU threads, precision {precision}"
     )
-    rows = [measure(args.preset, int(b), args.steps, args.threads) for b in args.batches.split(",")]
+    rows = [
+        measure(args.preset, int(b), args.steps, args.threads, precision)
+        for b in args.batches.split(",")
+    ]
     peak = matmul_peak(args.threads)
     print(f"fp32 matmul peak (2048^3 torch.mm): {peak:.1f} GFLOP/s on {args.threads} thread(s)")
     print(
@@ -249,7 +266,7 @@ def main() -> None:
         )
     if args.profile:
         batch = int(args.batches.split(",")[0])
-        spent = profile_classes(args.preset, batch, args.steps, args.threads)
+        spent = profile_classes(args.preset, batch, args.steps, args.threads, precision)
         total = sum(spent.values())
         print(f"\nwhere the CPU goes, batch {batch}, {args.steps + 1} steps (operators' own time):")
         print(f"{'share':>6} {'CPU s':>7}  operator class")

@@ -624,11 +624,13 @@ class EvaluateKind:
         episodes: int,
         device: str | None,
         extra: dict[str, Any],
+        first_episode: int = 0,
     ) -> dict[str, Any]:
         """An evaluation's canonical config: the planner setting, the evaluation axes'
         values by their config keys (`intact.axes`: an axis's default is left out, as are
         the planner class's own parameters and the CPU), so adding an axis value or
-        spelling out a default keeps every id."""
+        spelling out a default keeps every id. A shard's `first_episode` is left out at 0,
+        so a first shard of n episodes is the evaluation of n episodes."""
         import intact.axes as axis_table
 
         cfg: dict[str, Any] = {
@@ -637,6 +639,8 @@ class EvaluateKind:
             **axis_table.config_entries(values, "evaluate"),
             "episodes": episodes,
         }
+        if first_episode:
+            cfg["first_episode"] = first_episode
         if setting.non_default:
             cfg["planner_params"] = setting.non_default
         if device is not None:

@@ -52,6 +52,9 @@ class EvalSettings:
     real past latents (the current one included) planning conditions on, 1 to the model's
     history; None takes the model's (3 for every preset: the Forward Predictor is trained on
     3-latent contexts). The official LeWM evaluation uses 1. Every record carries it.
+    `first_episode` and `episodes` cut one shard out of the seed's pair list: its
+    episodes keep their indices there (and so their sampling streams and records), so the
+    shards of an evaluation give the records of the whole one.
 
     A new evaluation axis is its declaration in `intact.axes` (with its config key) and a
     field here of the same name: `from_config` reads every axis of the evaluate kind."""
@@ -63,6 +66,7 @@ class EvalSettings:
     episodes: int | None = None
     pair_source: str = "all"
     history: int | None = None
+    first_episode: int = 0
 
     @classmethod
     def from_config(cls, config: Mapping[str, Any]) -> EvalSettings:
@@ -76,6 +80,7 @@ class EvalSettings:
             planner=planner,
             planner_params=params,
             episodes=config["episodes"],
+            first_episode=int(config.get("first_episode", 0)),
             **axes.from_config(config, "evaluate"),
         )
 
@@ -159,7 +164,7 @@ def evaluate(
         "torch_version": torch.__version__,
         "train_code_version": meta.get("code_version", ""),
     }
-    return _records(common, pairs, run)
+    return _records(common, pairs, run, settings.first_episode)
 
 
 def architecture(cfg: ModelConfig) -> str:
@@ -197,7 +202,8 @@ def architecture(cfg: ModelConfig) -> str:
 def _pairs(
     settings: EvalSettings, man: Manifest, manifest_path: Path
 ) -> tuple[list[tuple[int, int]], int]:
-    """The (start, goal) rows the job runs, in manifest order, and their step budget."""
+    """The (start, goal) rows the job runs (its shard of the seed's pairs, in manifest
+    order) and their step budget."""
     source = settings.pair_source
     try:
         pairs = [
@@ -206,14 +212,12 @@ def _pairs(
         ]
     except KeyError as exc:
         raise ValueError(str(exc.args[0])) from None
-    episodes = settings.episodes
-    if episodes is not None:
-        if episodes > len(pairs):
-            raise ValueError(
-                f"{manifest_path}: asked {episodes} episodes, manifest has {len(pairs)}"
-            )
-        pairs = pairs[:episodes]
-    return pairs, man.eval_pairs[pair_set_name(settings.protocol, source)].budget
+    first, episodes = settings.first_episode, settings.episodes
+    last = len(pairs) if episodes is None else first + episodes
+    if last > len(pairs) or first < 0 or (first and first >= last):
+        asked = f"episodes {first} to {last - 1}" if first else f"{last} episodes"
+        raise ValueError(f"{manifest_path}: asked {asked}, manifest has {len(pairs)}")
+    return pairs[first:last], man.eval_pairs[pair_set_name(settings.protocol, source)].budget
 
 
 def train_split(meta: dict[str, Any]) -> str:
@@ -285,7 +289,11 @@ def _start_episodes(
     # One sampling stream per episode, keyed by (eval seed, episode index in the pair list,
     # planner seed) and kept across its planning calls: what an episode draws does not
     # depend on the other episodes of the job (their number or which share a batch).
-    gens = [episode_generator(int(settings.eval_seed), i, planner_seed, device) for i in range(n)]
+    first = settings.first_episode
+    gens = [
+        episode_generator(int(settings.eval_seed), first + i, planner_seed, device)
+        for i in range(n)
+    ]
     with torch.no_grad():
         z_goal = model.encode(torch.from_numpy(goal_px).to(device))
     zero_block = model.zero_action_block(1)[0]
@@ -409,16 +417,17 @@ def _execute_block(
 
 
 def _records(
-    common: dict[str, Any], pairs: list[tuple[int, int]], run: _Episodes
+    common: dict[str, Any], pairs: list[tuple[int, int]], run: _Episodes, first: int
 ) -> list[dict[str, Any]]:
-    """One record per episode: the job's common fields and the episode's outcome."""
+    """One record per episode: the job's common fields and the episode's outcome, indexed
+    in the seed's pair list (a shard's first is `first`)."""
     records = []
     for i, (s, g) in enumerate(pairs):
         t = run.traces[i]
         records.append(
             {
                 **common,
-                "episode": i,
+                "episode": first + i,
                 "start_id": int(s),
                 "goal_id": int(g),
                 "success": bool(run.success[i]),

@@ -654,8 +654,13 @@ def _fresh(run: _Run) -> _Parts:
     for head, (mean, std) in zip(heads, run.stats, strict=True):
         head.set_action_stats(torch.from_numpy(mean), torch.from_numpy(std))
     model.train()
+    # `foreach`: the same per-tensor kernels as the default loop on a CPU (so the same
+    # bytes), called from one list operation instead of ~10 Python calls per parameter
     opt = torch.optim.AdamW(
-        model.parameters(), lr=run.train_cfg.lr, weight_decay=run.train_cfg.weight_decay
+        model.parameters(),
+        lr=run.train_cfg.lr,
+        weight_decay=run.train_cfg.weight_decay,
+        foreach=True,
     )
     sig_gen = torch.Generator(device=run.device).manual_seed(run.seed + 1)
     return model, opt, np.random.default_rng(run.seed), sig_gen
@@ -793,7 +798,9 @@ def _step(
     loss.backward()
     if run.ranks is not None:
         run.ranks.sum_grads(loop.groups[0])
-    norms = [torch.nn.utils.clip_grad_norm_(ps, train_cfg.grad_clip) for ps in loop.groups]
+    norms = [
+        torch.nn.utils.clip_grad_norm_(ps, train_cfg.grad_clip, foreach=True) for ps in loop.groups
+    ]
     opt.step()
     loop.step += 1
     return terms, norms

@@ -20,6 +20,7 @@ eval:
   protocol: [official]
   eval_seed: [0, 1, 42]
   episodes: 50
+  episodes_per_job: 25         # two jobs per evaluation: no CEM job alone at the end
   planners:
     direct: {}
     pure_cem: {samples: 300, iterations: 30, elites: 30}

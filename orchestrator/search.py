@@ -154,7 +154,7 @@ class Pruning:
 
     trials: dict[str, Any]  # train job id -> its optuna.Trial
     expected: dict[tuple[str, int], int]  # (train job id, epoch) -> evaluations
-    got: dict[tuple[str, int], list[tuple[str, float]]] = field(
+    got: dict[tuple[str, int], list[tuple[str, float, int]]] = field(
         default_factory=lambda: defaultdict(list)
     )
     pruned: set[int] = field(default_factory=set)
@@ -164,7 +164,9 @@ class Pruning:
         trial = self.trials.get(slot.train_id)
         if trial is None or trial.number in self.pruned:
             return []
-        self.got[(slot.train_id, slot.epoch)].append((slot.axes["task"], result["success"]))
+        self.got[(slot.train_id, slot.epoch)].append(
+            (slot.axes["task"], result["success"], int(result.get("episodes", 1)))
+        )
         mine = [t for t, tr in self.trials.items() if tr.number == trial.number]
         keys = [(t, slot.epoch) for t in mine]
         if any(len(self.got[k]) < self.expected.get(k, 0) for k in keys):
@@ -172,16 +174,26 @@ class Pruning:
         if (trial.number, slot.epoch) in self.reported:
             return []
         self.reported.add((trial.number, slot.epoch))
-        per_task: dict[str, list[float]] = defaultdict(list)
+        per_task: dict[str, list[tuple[float, int]]] = defaultdict(list)
         for k in keys:
-            for task, v in self.got[k]:
-                per_task[task].append(v)
-        value = math.fsum(math.fsum(v) / len(v) for v in per_task.values()) / len(per_task)
+            for task, v, n in self.got[k]:
+                per_task[task].append((v, n))
+        value = math.fsum(_episode_mean(v) for v in per_task.values()) / len(per_task)
         trial.report(value, slot.epoch)
         if trial.should_prune():
             self.pruned.add(trial.number)
             return mine
         return []
+
+
+def _episode_mean(jobs: list[tuple[float, int]]) -> float:
+    """The success over the episodes of a task's evaluation jobs, from each job's (success,
+    episodes): the plain mean of the jobs' means where they hold equally many episodes
+    (every evaluation unsharded, or equal shards), else weighted by their episodes (an
+    evaluation's shorter last shard)."""
+    if len({n for _, n in jobs}) == 1:
+        return math.fsum(v for v, _ in jobs) / len(jobs)
+    return math.fsum(v * n for v, n in jobs) / sum(n for _, n in jobs)
 
 
 # -- the study -----------------------------------------------------------------------------------

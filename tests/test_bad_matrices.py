@@ -128,6 +128,11 @@ CASES: list[tuple[str, str | bytes, list[str]]] = [
     ("planner-param", edit("{direct: {}}", "{pure_cem: {sample: 3}}"), ["eval.planners.pure_cem"]),
     ("epoch-never-trained", BASE + "  epochs: [99]\n", ["eval.epochs[0]: epoch 99 is never"]),
     ("episodes-over-pairs", edit("episodes: 2", "episodes: 7"), ["pairs per evaluation seed"]),
+    (
+        "episodes-per-job-0",
+        edit("episodes: 2", "episodes: 2\n  episodes_per_job: 0"),
+        ["eval.episodes_per_job: input should be greater than or equal to 1"],
+    ),
     ("history-too-long", BASE + "  history: 9\n", ["eval.history: history 9 exceeds"]),
     ("rule-axis", BASE + "  except: [{colour: red}]\n", ["eval.except[0].colour: no axis"]),
     ("rule-value", BASE + "  except: [{planner: cem}]\n", ["value 'cem' is not on the planner"]),

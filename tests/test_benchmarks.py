@@ -76,6 +76,17 @@ def test_train_step():
     assert abs(sum(float(r.split()[0][:-1]) for r in classes) - 100.0) < 0.5, classes
 
 
+def test_train_step_in_another_precision():
+    out = _run(
+        "train_step",
+        *("--preset", "smoke", "--batches", "2", "--steps", "1", "--threads", "1"),
+        *("--precision", "bf16"),
+    )
+    assert "precision bf16" in out
+    (row,) = _row_after(out, "s/step")[:1]
+    assert row.split()[0] == "2" and row.split()[-1].endswith("%")
+
+
 def test_distributed_train(tmp_path):
     args = ["--preset", "laptop-multitask", "--batch", "1", "--steps", "1", "--workers", "1,2"]
     out = _run("distributed_train", *args, "--cores", "2")

@@ -6,6 +6,8 @@ kinds."""
 from __future__ import annotations
 
 import ast
+import json
+from collections import defaultdict
 from pathlib import Path
 
 import pytest
@@ -89,17 +91,27 @@ def test_a_job_config_stands_for_exactly_the_resolved_values(path):
         assert args["objective"] == m.objectives[tr.config["objective"]].objective, tr.id
         assert args["preset"] == m.preset.name
         assert args["seed"] == tr.axes["seed"]
+    shards: dict[tuple[str, int, str], list[tuple[int, int]]] = defaultdict(list)
     for slot in graph.evals:
         m = loaded.blocks[slot.block]
         setting = m.planners[slot.axes["planner"]]
         args = EVALUATE.arguments(slot.config)
         assert args["protocol"] == slot.axes["protocol"]
         assert args["eval_seed"] == slot.axes["eval_seed"]
-        assert args["episodes"] == m.spec.eval.episodes
+        # each evaluation's episodes, once, across its shards (`eval.episodes_per_job`)
+        shards[(slot.train_id, slot.epoch, json.dumps(slot.axes, sort_keys=True))].append(
+            (args["first_episode"], args["episodes"])
+        )
+        assert args["episodes"] <= (m.spec.eval.episodes_per_job or m.spec.eval.episodes)
         from intact.planners import make_planner
 
         planner = make_planner(args["planner"], **(args["planner_params"] or {}))
         assert planner.params() == setting.params, slot.axes
+    blocks = {t.id: t.block for t in graph.trains}
+    for (train_id, _, _), spans in shards.items():
+        episodes = loaded.blocks[blocks[train_id]].spec.eval.episodes
+        covered = [e for first, n in sorted(spans) for e in range(first, first + n)]
+        assert covered == list(range(episodes)), (train_id, spans)
 
 
 def test_a_dataset_config_round_trips_its_split_and_source():

@@ -2,6 +2,7 @@ import io
 import json
 import logging
 import os
+import re
 import subprocess
 import sys
 import time
@@ -41,7 +42,7 @@ def test_click_usage_errors_are_one_line_on_stderr():
 def test_plan_counts_the_laptop_matrix():
     res = runner.invoke(app, ["plan", "matrices/laptop.yaml"])
     assert res.exit_code == 0, res.output
-    assert "evaluate" in res.output and "18" in res.output
+    assert re.search(r"│ evaluate\s+│\s+36 │", res.output), res.output  # 18 in two shards
 
 
 def test_plan_rejects_a_malformed_matrix_with_exit_2(tmp_path):
@@ -153,8 +154,9 @@ def test_plan_explain_shows_where_a_job_comes_from(tmp_path):
     assert "  objective = goal_intact  (matrices/laptop.yaml:16: train.axes.objective[1])" in lines
     train_id = lines[0].split()[1].rstrip(":")
     res = runner.invoke(app, [*args, train_id[:12]])
-    assert res.stdout.startswith(f"train {train_id}: ")  # the cell, then its 6 evaluations
-    assert res.stdout.count(f"evaluate (after {train_id} epoch 7)") == 6
+    # the cell, then its 6 evaluations of 50 episodes, each as two jobs of 25
+    assert res.stdout.startswith(f"train {train_id}: ")
+    assert res.stdout.count(f"evaluate (after {train_id} epoch 7)") == 12
     res = runner.invoke(app, [*args, "planner=nope"])
     assert res.exit_code == 0 and "no job of this matrix matches" in res.stdout
     assert not (tmp_path / "s").exists()

@@ -154,7 +154,7 @@ COMMANDS: dict[str, Run | Covered | NotHere] = {
     ".venv/bin/intact plan matrices/laptop.yaml": Run(
         how="none: the shipped file as printed (plan reads the store, writes nothing)",
         argv="{intact} plan matrices/laptop.yaml",
-        shows=(r"│ dataset\s+│\s+1 │", r"│ train\s+│\s+4 │", r"│ evaluate\s+│\s+18 │"),
+        shows=(r"│ dataset\s+│\s+1 │", r"│ train\s+│\s+4 │", r"│ evaluate\s+│\s+36 │"),
     ),
     RUN_LAPTOP: Run(
         how=LAPTOP_SMOKE,

@@ -153,3 +153,58 @@ def test_the_seed_parameter_keeps_default_job_ids(tmp_path):
         make_planner("direct", seed=1)
     with pytest.raises(ValueError, match="seed"):
         make_planner("pure_cem", seed=-1)
+
+
+@pytest.mark.parametrize("name", ["pure_cem", "direct", "random"])
+def test_shards_of_an_evaluation_give_the_whole_ones_records(toy, name):
+    """Episodes FEW..MANY-1 as a job of their own (`first_episode`) are the episodes of the
+    whole job: the same indices, pairs, outcomes and planner calls, the final distance to
+    the same 1e-6 as above; with the first FEW they make every record of the whole."""
+    entry = SMALL if name == "pure_cem" else {}
+    whole = _run(toy, name, entry, MANY)
+    head = _run(toy, name, entry, FEW)
+    tail = evaluate_job(checkpoint=toy["ckpt"], dataset_dir=toy["data"], planner=name,
+                        planner_params=entry, eval_seed=1, episodes=MANY - FEW,
+                        first_episode=FEW, threads=1)  # fmt: skip
+    shards = [*head, *tail]
+    assert [r["episode"] for r in shards] == list(range(MANY))
+    assert [(r["start_id"], r["goal_id"]) for r in shards] == [
+        (r["start_id"], r["goal_id"]) for r in whole
+    ]
+    assert _outcomes(shards) == _outcomes(whole)
+    for a, b in zip(shards, whole, strict=True):
+        assert a["final_distance"] == pytest.approx(b["final_distance"], rel=1e-6, abs=1e-9)
+
+
+def test_a_shard_past_the_pair_list_is_refused(toy):
+    with pytest.raises(ValueError, match=f"asked episodes {FEW} to {MANY}, manifest has {MANY}"):
+        evaluate_job(checkpoint=toy["ckpt"], dataset_dir=toy["data"], planner="random",
+                     eval_seed=1, episodes=MANY - FEW + 1, first_episode=FEW)  # fmt: skip
+
+
+def test_episodes_per_job_shards_the_evaluations(tmp_path):
+    """`eval.episodes_per_job` splits each evaluation of the demo's matrix into shards of
+    consecutive episodes: the first keeps the id of an evaluation of that many episodes,
+    the others name their first episode; every (evaluation, episode) is in one shard."""
+    shipped = (ROOT / "matrices" / "laptop.yaml").read_text().splitlines(keepends=True)
+    laptop = "".join(ln for ln in shipped if not ln.startswith("  episodes_per_job:"))
+    assert "  episodes: 50\n" in laptop
+
+    def evals(extra: str, episodes: int = 50) -> list:
+        p = tmp_path / "m.yaml"
+        p.write_text(laptop.replace("  episodes: 50\n", f"  episodes: {episodes}\n{extra}"))
+        return expand(load_matrix(p).spec, code="c0").evals
+
+    whole, split = evals(""), evals("  episodes_per_job: 20\n")
+    assert len(split) == 3 * len(whole)
+    spans = {}
+    for s in split:
+        key = tuple(sorted((k, str(v)) for k, v in s.axes.items())) + (s.train_id,)
+        spans.setdefault(key, []).append((s.config.get("first_episode", 0), s.config["episodes"]))
+    assert all(sorted(v) == [(0, 20), (20, 20), (40, 10)] for v in spans.values())
+    assert sum(s.cost for s in split) == sum(s.cost for s in whole)
+    ids = lambda slots: {s.job("00" * 32, "c0").id for s in slots}  # noqa: E731
+    firsts = [s for s in split if "first_episode" not in s.config]
+    assert ids(firsts) == ids(evals("", episodes=20))
+    assert ids(evals("  episodes_per_job: 50\n")) == ids(whole)
+    assert ids(evals("  episodes_per_job: 80\n")) == ids(whole)  # at most 80: one job each

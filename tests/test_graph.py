@@ -17,13 +17,22 @@ def _load(tmp_path: Path, text: str):
     return load_matrix(p).spec
 
 
-BASE = (ROOT / "matrices" / "laptop.yaml").read_text()
+LAPTOP = (ROOT / "matrices" / "laptop.yaml").read_text()
+SHARDS = "  episodes_per_job: 25 "
+# the demo's matrix with one job per evaluation (its shards are tested on their own)
+BASE = "".join(ln for ln in LAPTOP.splitlines(keepends=True) if not ln.startswith(SHARDS))
 
 
 def test_laptop_matrix_expands_to_the_expected_jobs():
     g = expand(load_matrix(ROOT / "matrices" / "laptop.yaml").spec, code="c0")
-    # goal_intact: Direct + random, LeWM: pure CEM; 2 training x 3 evaluation seeds
-    assert g.counts() == {"dataset": 1, "train": 4, "evaluate": 2 * 3 * 2 + 2 * 3 * 1}
+    # goal_intact: Direct + random, LeWM: pure CEM; 2 training x 3 evaluation seeds, each
+    # evaluation of 50 episodes as two jobs of 25
+    assert SHARDS in LAPTOP and BASE != LAPTOP
+    assert g.counts() == {"dataset": 1, "train": 4, "evaluate": (2 * 3 * 2 + 2 * 3 * 1) * 2}
+    assert sorted({(e.config.get("first_episode", 0), e.config["episodes"]) for e in g.evals}) == [
+        (0, 25),
+        (25, 25),
+    ]
     by_objective = {(e.axes["objective"], e.axes["planner"]) for e in g.evals}
     assert by_objective == {
         ("goal_intact", "direct"),

@@ -62,6 +62,30 @@ def test_run_then_resume_with_zero_jobs(toy_matrix):
     }
 
 
+def test_sharded_evaluations_give_the_same_table(toy_matrix, tmp_path):
+    """With `episodes_per_job: 2` each 3-episode evaluation runs as two jobs (2 + 1
+    episodes) in the same store: the trained cells are reused, every episode lands once,
+    and the success table is the one of the whole jobs."""
+    loaded, store = toy_matrix
+    run_matrix(loaded, store, code="c0")
+    whole = store.read_records().to_pylist()
+    path = tmp_path / "sharded.yaml"
+    path.write_text(MATRIX.replace("episodes: 3\n", "episodes: 3\n  episodes_per_job: 2\n"))
+    rep = run_matrix(load_matrix(path), store, code="c0")
+    assert rep.ran == {"evaluate": 24} and rep.skipped["train"] == 2 and not rep.failed
+    old = {r["job_id"] for r in whole}
+    shards = [r for r in store.read_records().to_pylist() if r["job_id"] not in old]
+    assert len(shards) == len(whole) == 12 * 3
+    key = lambda r: (r["objective"], r["planner"], r["epoch"], r["eval_seed"], r["episode"])  # noqa: E731
+    assert sorted(map(key, shards)) == sorted(map(key, whole))
+    assert {
+        len({r["episode"] for r in shards if r["job_id"] == j})
+        for j in {r["job_id"] for r in shards}
+    } == {1, 2}
+    a, b = success_table(shards), success_table(whole)
+    assert a.rows == b.rows and a.cells == b.cells and a.macro == b.macro
+
+
 def test_a_failing_job_is_recorded_and_the_rest_goes_on(toy_matrix, monkeypatch):
     import intact.jobs.evaluate
 

@@ -13,7 +13,7 @@ MATRICES = Path(__file__).resolve().parent.parent / "matrices"
 
 # (datasets, training cells, evaluations)
 EXPECTED = {
-    "laptop": (1, 4, 18),
+    "laptop": (1, 4, 36),  # 18 evaluations in two shards each
     "laptop-4task": (4, 16, 72),
     # PushT, inverse and goal_intact x 3 seeds on the train split, Direct on test pairs x 3
     "paper-episode-disjoint": (1, 6, 18),

@@ -58,7 +58,8 @@ def test_an_entry_without_a_planner_key_keeps_its_config(tmp_path):
     settings existed (so their ids are unchanged)."""
     g = expand(load_matrix(ROOT / "matrices" / "laptop.yaml").spec, code="c0")
     for e in g.evals:
-        assert set(e.config) <= {"planner", "protocol", "eval_seed", "episodes", "planner_params"}
+        keys = {"planner", "protocol", "eval_seed", "episodes", "planner_params", "first_episode"}
+        assert set(e.config) <= keys  # the first shard of each evaluation has no first_episode
         assert e.config["planner"] == e.axes["planner"]
 
 

@@ -233,3 +233,35 @@ def test_intact_search_confirms_and_prints_holm_adjusted_paired_tests(tmp_path):
     path.write_text(plain)
     bad = CliRunner().invoke(app, ["search", str(path)])
     assert bad.exit_code == 2 and "search: this matrix declares no search" in bad.output
+
+
+def test_a_trial_reports_its_success_over_episodes_when_shards_differ():
+    """The pruner's value at an epoch is the success over the epoch's episodes: three
+    shards of 20, 20 and 10 episodes at 50%, 100% and 0% report 30 of 50, not the mean of
+    the three means; equal jobs report the plain mean of their means."""
+    from types import SimpleNamespace
+
+    from orchestrator.search import Pruning
+
+    class Trial:
+        number = 0
+        reports: list[tuple[float, int]] = []
+
+        def report(self, value: float, step: int) -> None:
+            self.reports.append((value, step))
+
+        def should_prune(self) -> bool:
+            return False
+
+    def reported(results: list[tuple[float, int]]) -> float:
+        trial = Trial()
+        trial.reports = []
+        pruning = Pruning({"t0": trial}, {("t0", 1): len(results)})
+        slot = SimpleNamespace(train_id="t0", epoch=1, axes={"task": "tworoom"})
+        for success, episodes in results:
+            pruning(slot, None, {"success": success, "episodes": episodes})
+        assert len(trial.reports) == 1 and trial.reports[0][1] == 1
+        return trial.reports[0][0]
+
+    assert reported([(0.5, 20), (1.0, 20), (0.0, 10)]) == pytest.approx(0.6)
+    assert reported([(0.1, 30), (0.2, 30), (0.6, 30)]) == (0.1 + 0.2 + 0.6) / 3

@@ -55,11 +55,24 @@ class ViTEncoder(nn.Module):
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
+    def normalize(self, pixels: Tensor) -> Tensor:
+        """uint8 (B, H, W, 3) -> ((p / 255) - mean) / std as (B, 3, H, W), laid out as the
+        permuted view of `pixels` is (channels last).
+
+        Why the detour: each element's three operations are the same in any layout, but on
+        the permuted view every broadcast of a channel's constant covers one element, and
+        with the channels outermost it covers H * W contiguous ones (several times quicker).
+        The result is copied back into the view's own strides, so the patch convolution
+        reads what it read before and computes the same bytes."""
+        view = pixels.permute(0, 3, 1, 2)
+        x = view.contiguous().float().div(255.0)
+        x = (x - self.mean) / self.std
+        out = torch.empty_like(view, dtype=x.dtype)
+        return out.copy_(x)
+
     def forward(self, pixels: Tensor) -> Tensor:
         """pixels: uint8 (B, H, W, 3) -> CLS embedding (B, width)."""
-        x = pixels.permute(0, 3, 1, 2).float().div(255.0)
-        x = (x - self.mean) / self.std
-        x = self.patch_embed(x).flatten(2).transpose(1, 2)
+        x = self.patch_embed(self.normalize(pixels)).flatten(2).transpose(1, 2)
         x = torch.cat([self.cls.expand(x.shape[0], -1, -1), x], dim=1) + self.pos
         for block in self.blocks:
             x = block(x)

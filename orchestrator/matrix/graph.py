@@ -350,12 +350,29 @@ def _eval_slots(
         combo = axis_table.job_axes({**axes, **c})
         if not keep(spec, combo):
             continue
-        e_cfg = EVALUATE.config(setting, c, episodes=spec.eval.episodes, device=device, extra=extra)
-        cost = setting.model_calls * spec.eval.episodes
-        evals.append(
-            EvalSlot(tr.id, c["epoch"], e_cfg, spec.eval.resources, combo, cost=cost, block=block)
-        )
+        for first, count in shards(spec.eval.episodes, spec.eval.episodes_per_job):
+            e_cfg = EVALUATE.config(
+                setting, c, episodes=count, device=device, extra=extra, first_episode=first
+            )
+            cost = setting.model_calls * count
+            evals.append(
+                EvalSlot(tr.id, c["epoch"], e_cfg, spec.eval.resources, combo, cost, block)
+            )
     return evals
+
+
+def shards(episodes: int, per_job: int | None) -> list[tuple[int, int]]:
+    """(first episode, episodes) of each job of an evaluation of `episodes` episodes split
+    into jobs of at most `per_job` (one job when None): consecutive, the last the shortest."""
+    step = per_job or episodes
+    return [(first, min(step, episodes - first)) for first in range(0, episodes, step)]
+
+
+def slot_core_s(m: ResolvedMatrix, slot: EvalSlot) -> float | None:
+    """The estimated core-seconds of one evaluation job (`intact.costs`): its block's preset,
+    planner setting and episodes; None where no estimate exists."""
+    setting = m.planners.get(slot.axes["planner"])
+    return EVALUATE.core_s(m.preset, setting, int(slot.config["episodes"])) if setting else None
 
 
 def steps_per_epoch(m: ResolvedMatrix, train: Job) -> int:
@@ -376,16 +393,12 @@ def longest_first(graph: JobGraph, blocks: tuple[ResolvedMatrix, ...]) -> list[J
         m = blocks[t.block]
         return steps_per_epoch(m, t) * m.train.epochs
 
-    per_setting: dict[tuple[int, str], float | None] = {}
+    per_setting: dict[tuple[int, str, int], float | None] = {}
     tail: dict[str, float | None] = {}
     for slot in graph.evals:
-        key = (slot.block, slot.axes["planner"])
+        key = (slot.block, slot.axes["planner"], int(slot.config["episodes"]))
         if key not in per_setting:
-            m = blocks[slot.block]
-            setting = m.planners.get(key[1])
-            per_setting[key] = (
-                EVALUATE.core_s(m.preset, setting, m.spec.eval.episodes) if setting else None
-            )
+            per_setting[key] = slot_core_s(blocks[slot.block], slot)
         c = per_setting[key]
         had = tail.get(slot.train_id, 0.0)
         tail[slot.train_id] = None if c is None or had is None else max(had, c)

@@ -206,6 +206,10 @@ class _EvalSpec(_Model):
 
     epochs: list[int] | Literal["last", "all"] = "last"
     episodes: int = Field(100, ge=1)
+    # at most this many episodes per evaluation job: an evaluation of `episodes` runs as
+    # shards of the seed's pair list (the first keeps the id of an evaluation of that many
+    # episodes), whose records are those of the whole; null = one job per evaluation
+    episodes_per_job: int | None = Field(None, ge=1)
     # setting name -> constructor parameters; an optional `planner` key names the class
     # (default: the setting's name), so one class can run under several settings
     planners: dict[str, dict[str, Scalar]] = Field(min_length=1)
