@@ -44,8 +44,8 @@ $(BIN)/.installed: $(BIN)/python pyproject.toml
 	$(BIN)/uv pip install --quiet --python $(BIN)/python -e ".[dev,sim]"
 	touch $@
 
-# The laptop matrix on a local Ray (127.0.0.1): data, four training cells, 18 evaluation
-# jobs, the success table, then two exact McNemar tests on matched episodes. A second `make
+# The laptop matrix on a local Ray (127.0.0.1): data, four training cells, 18 evaluations
+# (36 jobs of 25 episodes), the success table, then two exact McNemar tests on matched episodes. A second `make
 # demo` executes nothing and prints the same table and tests.
 demo: venv
 	$(ENV) $(BIN)/intact $(DEMO_CMD) $(DEMO_MATRIX)

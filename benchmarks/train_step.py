@@ -216,6 +216,30 @@ def profile_classes(
     return out
 
 
+def against_plain(preset: str, batch: int, args: argparse.Namespace, precision: str) -> None:
+    """The step with the training code's formulas and with the plain ones (the same bytes),
+    taking turns round by round, so that a change in the machine's speed moves both."""
+    from benchmarks.plain_formulas import plain_formulas
+
+    quick: list[float] = []
+    plain: list[float] = []
+    print(f"\nagainst the plain formulas, batch {batch}, {args.steps} steps a round:")
+    print(f"{'round':>5} {'quick s/step':>12} {'plain s/step':>12} {'plain/quick':>11}")
+    for k in range(args.against_plain):
+        q = measure(preset, batch, args.steps, args.threads, precision)["s_per_step"]
+        with plain_formulas():
+            p = measure(preset, batch, args.steps, args.threads, precision)["s_per_step"]
+        quick.append(q)
+        plain.append(p)
+        print(f"{k + 1:>5} {q:>12.4f} {p:>12.4f} {p / q:>11.3f}")
+    mq, mp = float(np.median(quick)), float(np.median(plain))
+    ratios = [p / q for p, q in zip(plain, quick, strict=True)]
+    print(
+        f"median {mq:>11.4f} {mp:>12.4f} {mp / mq:>11.3f}  "
+        f"(median of the rounds' ratios {float(np.median(ratios)):.3f})"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--preset", default="paper-multitask")
@@ -229,6 +253,14 @@ def main() -> None:
         default=None,
         help="autocast precision (default the preset's: bf16 for the paper presets, which a "
         "CPU without bf16 instructions computes far below its fp32 peak)",
+    )
+    ap.add_argument(
+        "--against-plain",
+        type=int,
+        default=0,
+        metavar="ROUNDS",
+        help="time the first batch's step against the plain formulas it replaced "
+        "(benchmarks.plain_formulas), taking turns for ROUNDS rounds in this process",
     )
     args = ap.parse_args()
     preset = get_preset(args.preset)
@@ -264,6 +296,8 @@ def main() -> None:
             f"straight-line fit (not a measurement): {slope:.3f} s per window per task + "
             f"{icpt:.2f} s -> {slope * full + icpt:.0f} s per step at the preset's batch {full}"
         )
+    if args.against_plain:
+        against_plain(args.preset, int(args.batches.split(",")[0]), args, precision)
     if args.profile:
         batch = int(args.batches.split(",")[0])
         spent = profile_classes(args.preset, batch, args.steps, args.threads, precision)

@@ -65,6 +65,7 @@ def test_train_step():
     out = _run(
         "train_step",
         *("--preset", "smoke", "--batches", "2", "--steps", "1", "--threads", "1", "--profile"),
+        *("--against-plain", "1"),
     )
     (row,) = _row_after(out, "s/step")[:1]
     assert row.split()[0] == "2"
@@ -74,6 +75,8 @@ def test_train_step():
     classes = _row_after(out, "operator class")
     assert any(r.endswith("matmul (mm, addmm, bmm)") for r in classes), classes
     assert abs(sum(float(r.split()[0][:-1]) for r in classes) - 100.0) < 0.5, classes
+    (turn,) = _row_after(out, "plain/quick")[:1]  # one round: quick and plain s/step, ratio
+    assert turn.split()[0] == "1" and all(float(v) > 0 for v in turn.split()[1:]), turn
 
 
 def test_train_step_in_another_precision():

@@ -1,9 +1,10 @@
 """The training step's quicker code computes the bytes of the plain formulas it replaced.
 
-Each reference below is the formula as first written (and as autograd differentiates it):
-the pixel normalisation on the permuted view, SIGReg's characteristic means through
-autograd's own backward, AdamW's and clipping's per-parameter loops. A whole training run
-with every reference patched back in must end in the same weights, bit for bit."""
+The references are `benchmarks.plain_formulas` (the formulas as first written, and as
+autograd differentiates them): the pixel normalisation on the permuted view, SIGReg's
+characteristic means through autograd's own backward, AdamW's and clipping's
+per-parameter loops. A whole training run with every reference patched back in must end in
+the same weights, bit for bit."""
 
 from __future__ import annotations
 
@@ -11,31 +12,13 @@ import numpy as np
 import pytest
 import torch
 
+from benchmarks.plain_formulas import normalize as _reference_normalize
+from benchmarks.plain_formulas import plain_formulas
+from benchmarks.plain_formulas import sigreg as _reference_sigreg
 from intact.cells import get_objective
-from intact.models import sigreg as sigreg_module
 from intact.models.encoder import ViTEncoder
-from intact.models.sigreg import _knots_and_weights, sigreg
+from intact.models.sigreg import sigreg
 from intact.train import TrainConfig, load_checkpoint, train
-
-
-def _reference_normalize(enc: ViTEncoder, pixels: torch.Tensor) -> torch.Tensor:
-    x = pixels.permute(0, 3, 1, 2).float().div(255.0)
-    return (x - enc.mean) / enc.std
-
-
-def _reference_sigreg(z, num_projections=1024, generator=None):
-    if z.dim() == 2:
-        z = z.unsqueeze(0)
-    z = z.float()
-    _, b, d = z.shape
-    a = torch.randn(d, num_projections, generator=generator, device=z.device, dtype=torch.float32)
-    a = a / a.norm(dim=0, keepdim=True)
-    t, w = _knots_and_weights(z.device)
-    th = (z @ a).unsqueeze(-1) * t
-    cos_mean = torch.cos(th).mean(dim=1)
-    sin_mean = torch.sin(th).mean(dim=1)
-    err = (cos_mean - torch.exp(-0.5 * t.pow(2))).pow(2) + sin_mean.pow(2)
-    return (b * (err * w).sum(dim=-1)).mean()
 
 
 @pytest.mark.parametrize(
@@ -73,7 +56,7 @@ def test_sigreg_value_and_gradient_have_the_reference_bytes(shape):
     assert torch.equal(out[0][1], out[1][1])
 
 
-def test_a_training_run_ends_in_the_reference_weights(tmp_path, tiny_cfg, monkeypatch):
+def test_a_training_run_ends_in_the_reference_weights(tmp_path, tiny_cfg):
     """The smoke model trained for two epochs with the quicker code and with every
     reference patched in: the same weights and optimiser moments, bit for bit."""
     rng = np.random.default_rng(0)
@@ -93,17 +76,8 @@ def test_a_training_run_ends_in_the_reference_weights(tmp_path, tiny_cfg, monkey
     }
     quick = train(out_dir=tmp_path / "quick", **common)
 
-    adamw, clip = torch.optim.AdamW, torch.nn.utils.clip_grad_norm_
-    monkeypatch.setattr(ViTEncoder, "normalize", _reference_normalize)
-    monkeypatch.setattr(sigreg_module, "sigreg", _reference_sigreg)
-    monkeypatch.setattr("intact.objectives.sigreg", _reference_sigreg)
-    monkeypatch.setattr(
-        torch.optim, "AdamW", lambda *a, foreach=None, **k: adamw(*a, foreach=None, **k)
-    )
-    monkeypatch.setattr(
-        torch.nn.utils, "clip_grad_norm_", lambda *a, foreach=None, **k: clip(*a, foreach=None, **k)
-    )
-    plain = train(out_dir=tmp_path / "plain", **common)
+    with plain_formulas():
+        plain = train(out_dir=tmp_path / "plain", **common)
 
     for a, b in zip(quick.checkpoints, plain.checkpoints, strict=True):
         wa, _ = load_checkpoint(a.path)
