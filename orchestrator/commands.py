@@ -592,6 +592,9 @@ def run(
             f"matrix {loaded.spec.name!r} ({matrix}), store {st.root}, executor {chosen.name}",
             highlight=False,
         )
+        note = bf16_on_cpu_note(loaded)
+        if note:
+            console.print(note, highlight=False, markup=False)
     t0 = time.perf_counter()
     st.clean_temporaries()
     st.clean_folded()  # what a compaction stopped before its deletions left
@@ -625,6 +628,32 @@ def run(
     if rep.failed:
         console.print(f"failures are listed by `intact status {matrix}`")
         raise typer.Exit(1)
+
+
+def bf16_on_cpu_note(loaded: LoadedMatrix) -> str | None:
+    """A line for a matrix whose cells train under bf16 autocast without a GPU in the portable
+    mode: its oneDNN pin (AVX2) has no bf16 instructions, so each bf16 matmul is emulated,
+    at many times the seconds of fp32 (docs/benchmarks.md measures it)."""
+    from intact import numerics
+
+    if numerics.mode() != "portable":
+        return None
+    presets = sorted(
+        {
+            m.preset.name
+            for m in loaded.blocks
+            if m.train.precision == "bf16" and m.spec.train.resources.gpus == 0
+        }
+    )
+    if not presets:
+        return None
+    return (
+        f"note: the {', '.join(presets)} cells train under bf16 autocast on CPUs, which the "
+        "portable AVX2 kernels emulate (a paper-multitask step took 13x its fp32 seconds "
+        "here: docs/benchmarks.md); give them GPUs (train.resources.gpus), train in fp32 "
+        "(train.overrides: {precision: fp32}), or run with INTACT_NUMERICS=native on a CPU "
+        "with bf16"
+    )
 
 
 def plan(
@@ -691,6 +720,9 @@ def plan(
         "(per-unit costs measured on a 2-core CPU: intact/costs.py)",
         highlight=False,
     )
+    note = bf16_on_cpu_note(o.loaded)
+    if note:
+        console.print(note, highlight=False, markup=False)
     console.print(_data_table(o.loaded.blocks))
     if o.loaded.spec.tables:
         console.print("feeds: " + "; ".join(o.loaded.spec.tables), highlight=False)

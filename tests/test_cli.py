@@ -458,3 +458,28 @@ def test_schema_prints_the_matrix_json_schema():
     assert res.exit_code == 0, res.output
     assert res.stdout == json.dumps(matrix_json_schema(), indent=2, sort_keys=True) + "\n"
     assert "Print the matrix file's JSON Schema" in runner.invoke(app, ["--help"]).stdout
+
+
+def test_plan_notes_cells_that_train_bf16_on_cpus(tmp_path):
+    """bf16 autocast without a GPU, under the portable kernels (emulated bf16), gets one note
+    line saying the cost and the three ways out; fp32, a GPU or the native mode get none."""
+    base = (
+        "name: p\nstore: {store}\ntrain:\n  preset: smoke\n"
+        "  axes: {{seed: [0], objective: [lewm]}}\n"
+        "{extra}eval: {{eval_seed: [0], episodes: 2, planners: {{direct: {{}}}}}}\n"
+    )
+
+    def plan(extra: str, env: dict[str, str] | None = None) -> str:
+        path = tmp_path / f"m{abs(hash(extra))}.yaml"
+        path.write_text(base.format(store=tmp_path / "s", extra=extra))
+        res = runner.invoke(app, ["plan", str(path)], env=env)
+        assert res.exit_code == 0, res.output
+        return res.output
+
+    bf16 = "  overrides: {precision: bf16}\n"
+    note = "note: the smoke cells train under bf16 autocast on CPUs"
+    out = plan(bf16)
+    assert note in out and "INTACT_NUMERICS=native" in out and "precision: fp32" in out
+    assert note not in plan("")
+    assert note not in plan(bf16 + "  resources: {gpus: 1}\n")
+    assert note not in plan(bf16, env={"INTACT_NUMERICS": "native"})
