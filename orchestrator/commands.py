@@ -634,9 +634,9 @@ def bf16_on_cpu_note(loaded: LoadedMatrix) -> str | None:
     """A line for a matrix whose cells train under bf16 autocast without a GPU in the portable
     mode: its oneDNN pin (AVX2) has no bf16 instructions, so each bf16 matmul is emulated,
     at many times the seconds of fp32 (docs/benchmarks.md measures it)."""
-    from intact import numerics
+    from intact.numerics import mode
 
-    if numerics.mode() != "portable":
+    if mode() != "portable":
         return None
     presets = sorted(
         {
