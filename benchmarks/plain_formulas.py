@@ -18,7 +18,8 @@ import torch
 from torch import Tensor
 
 from intact.models.encoder import ViTEncoder
-from intact.models.sigreg import _knots_and_weights
+from intact.models.sigreg import _CharacteristicMeans
+from intact.models.sigreg import sigreg as quick_sigreg
 
 
 def normalize(enc: ViTEncoder, pixels: Tensor) -> Tensor:
@@ -27,21 +28,22 @@ def normalize(enc: ViTEncoder, pixels: Tensor) -> Tensor:
     return (x - enc.mean) / enc.std
 
 
+def characteristic_means(h: Tensor, t: Tensor) -> tuple[Tensor, Tensor]:
+    """SIGReg's (cos(h t).mean(1), sin(h t).mean(1)) left to autograd's own backward."""
+    th = h.unsqueeze(-1) * t
+    return torch.cos(th).mean(dim=1), torch.sin(th).mean(dim=1)
+
+
+def _autograd_means() -> Any:
+    return mock.patch.object(_CharacteristicMeans, "apply", characteristic_means)
+
+
 def sigreg(
     z: Tensor, num_projections: int = 1024, generator: torch.Generator | None = None
 ) -> Tensor:
     """SIGReg with autograd's own backward of the characteristic means."""
-    if z.dim() == 2:
-        z = z.unsqueeze(0)
-    z = z.float()
-    _, b, d = z.shape
-    a = torch.randn(d, num_projections, generator=generator, device=z.device, dtype=torch.float32)
-    a = a / a.norm(dim=0, keepdim=True)
-    t, w = _knots_and_weights(z.device)
-    th = (z @ a).unsqueeze(-1) * t
-    cos_mean, sin_mean = torch.cos(th).mean(dim=1), torch.sin(th).mean(dim=1)
-    err = (cos_mean - torch.exp(-0.5 * t.pow(2))).pow(2) + sin_mean.pow(2)
-    return (b * (err * w).sum(dim=-1)).mean()
+    with _autograd_means():
+        return quick_sigreg(z, num_projections, generator)
 
 
 def _per_parameter(fn: Any) -> Any:
@@ -58,8 +60,7 @@ def plain_formulas() -> Iterator[None]:
     """Within the block the training step computes with the plain formulas."""
     with ExitStack() as stack:
         stack.enter_context(mock.patch.object(ViTEncoder, "normalize", normalize))
-        stack.enter_context(mock.patch("intact.models.sigreg.sigreg", sigreg))
-        stack.enter_context(mock.patch("intact.objectives.sigreg", sigreg))
+        stack.enter_context(_autograd_means())
         stack.enter_context(
             mock.patch.object(torch.optim, "AdamW", _per_parameter(torch.optim.AdamW))
         )

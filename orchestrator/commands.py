@@ -248,7 +248,7 @@ def estimates(o: Opened, state: MatrixState) -> dict[str, float | None]:
     None where a job's kind has no measured cost."""
     from intact.builtin_kinds import DATASET, TRAIN
     from intact.kinds import CHECKPOINT_KINDS
-    from orchestrator.matrix.graph import slot_core_s, steps_per_epoch
+    from orchestrator.matrix.graph import eval_core_s, steps_per_epoch
 
     hours: dict[str, float | None] = {"dataset": 0.0, "train": 0.0, "evaluate": 0.0}
 
@@ -267,13 +267,9 @@ def estimates(o: Opened, state: MatrixState) -> dict[str, float | None]:
         left = m.train.epochs - (cell.epochs_done if cell else 0)
         if not (cell and cell.done) and left > 0:
             add("train", TRAIN.core_s(m.preset.name, steps_per_epoch(m, tr) * left))
-    # an evaluation's cost depends on its block's preset, planner setting and episodes only
-    per_setting: dict[tuple[int, str, int], float | None] = {}
+    eval_cost = eval_core_s(o.loaded.blocks)
     for s in state.open_evals:
-        key = (s.block, s.axes["planner"], int(s.config["episodes"]))
-        if key not in per_setting:
-            per_setting[key] = slot_core_s(o.loaded.blocks[s.block], s)
-        add("evaluate", per_setting[key])
+        add("evaluate", eval_cost(s))
     for ks in state.open_slots:  # a registered kind estimates its own jobs
         hours.setdefault(ks.kind, 0.0)
         ctx = o.loaded.blocks[ks.block].kinds[ks.kind].context

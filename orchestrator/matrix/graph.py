@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from itertools import product
@@ -368,11 +369,21 @@ def shards(episodes: int, per_job: int | None) -> list[tuple[int, int]]:
     return [(first, min(step, episodes - first)) for first in range(0, episodes, step)]
 
 
-def slot_core_s(m: ResolvedMatrix, slot: EvalSlot) -> float | None:
-    """The estimated core-seconds of one evaluation job (`intact.costs`): its block's preset,
-    planner setting and episodes; None where no estimate exists."""
-    setting = m.planners.get(slot.axes["planner"])
-    return EVALUATE.core_s(m.preset, setting, int(slot.config["episodes"])) if setting else None
+def eval_core_s(blocks: tuple[ResolvedMatrix, ...]) -> Callable[[EvalSlot], float | None]:
+    """The estimated core-seconds of an evaluation job (`intact.costs`), None where no
+    estimate exists: it depends on the job's block (its preset), planner setting and
+    episodes only, so each of those is estimated once."""
+    known: dict[tuple[int, str, int], float | None] = {}
+
+    def cost(slot: EvalSlot) -> float | None:
+        key = (slot.block, slot.axes["planner"], int(slot.config["episodes"]))
+        if key not in known:
+            m = blocks[slot.block]
+            setting = m.planners.get(key[1])
+            known[key] = EVALUATE.core_s(m.preset, setting, key[2]) if setting else None
+        return known[key]
+
+    return cost
 
 
 def steps_per_epoch(m: ResolvedMatrix, train: Job) -> int:
@@ -393,13 +404,10 @@ def longest_first(graph: JobGraph, blocks: tuple[ResolvedMatrix, ...]) -> list[J
         m = blocks[t.block]
         return steps_per_epoch(m, t) * m.train.epochs
 
-    per_setting: dict[tuple[int, str, int], float | None] = {}
+    cost = eval_core_s(blocks)
     tail: dict[str, float | None] = {}
     for slot in graph.evals:
-        key = (slot.block, slot.axes["planner"], int(slot.config["episodes"]))
-        if key not in per_setting:
-            per_setting[key] = slot_core_s(blocks[slot.block], slot)
-        c = per_setting[key]
+        c = cost(slot)
         had = tail.get(slot.train_id, 0.0)
         tail[slot.train_id] = None if c is None or had is None else max(had, c)
     chain: dict[str, float] = {}
