@@ -16,13 +16,19 @@ the measured batches, printed as such. On a GPU node, `--batches 256` measures i
     python -m benchmarks.train_step --preset laptop --batches 64 --steps 10 --threads 1 --profile
 
 `--profile` runs the loop once more under torch's profiler and prints where the steps' CPU
-time goes, by class of operator (each operator's own time, `OP_CLASSES`).
+time goes, by class of operator (each operator's own time, `OP_CLASSES`). `--against-plain
+ROUNDS` and `--against-system-heap ROUNDS` time the step against the plain formulas it
+replaced and against glibc's own heap thresholds, taking turns.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import resource
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -32,6 +38,7 @@ import numpy as np
 import torch
 
 from intact.cells import resolve_objective
+from intact.heap import HEAP_VARIABLE
 from intact.presets import get_preset
 from intact.train import TaskData, train, train_multitask
 
@@ -76,6 +83,12 @@ def measure(
     ]
     objective = resolve_objective("goal_intact", None, preset.objective_defaults)
     stamps: list[float] = []
+    faults: list[int] = []
+
+    def stamp(*_: object) -> None:
+        stamps.append(time.perf_counter())
+        faults.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt)
+
     with tempfile.TemporaryDirectory() as out:
         common = {
             "model_cfg": preset.model,
@@ -83,7 +96,7 @@ def measure(
             "objective": objective,
             "seed": 0,
             "out_dir": out,
-            "on_metrics": lambda *_: stamps.append(time.perf_counter()),
+            "on_metrics": stamp,
             "threads": threads,
         }
         t0 = time.perf_counter()
@@ -106,6 +119,8 @@ def measure(
         "tasks": len(tasks),
         "s_per_step": float(np.median(per_step)),
         "first_step_s": float(stamps[0] - t0),
+        # the kernel's page faults a step (minor: pages mapped and zeroed for the heap)
+        "faults_per_step": (faults[-1] - faults[0]) / max(1, len(faults) - 1),
         "wall_s": wall,
         "max_rss_gib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
     }
@@ -240,6 +255,33 @@ def against_plain(preset: str, batch: int, args: argparse.Namespace, precision: 
     )
 
 
+def against_system_heap(preset: str, batch: int, args: argparse.Namespace) -> None:
+    """The step with the heap kept (`intact.heap`, as jobs run) and with glibc's own
+    thresholds (`INTACT_HEAP=system`), each round one fresh process of each, taking turns
+    in order: the allocator's settings last for a process's life."""
+    cmd = [sys.executable, "-m", "benchmarks.train_step", "--preset", preset, "--batches",
+           str(batch), "--steps", str(args.steps), "--threads", str(args.threads),
+           "--step-only"]  # fmt: skip
+    if args.precision:
+        cmd += ["--precision", args.precision]
+    runs: dict[str, list[dict[str, float]]] = {"keep": [], "system": []}
+    print(f"\nagainst glibc's own heap thresholds, batch {batch}, {args.steps} steps a round:")
+    print(f"{'round':>5} {'kept s/step':>11} {'faults':>7} {'system s/step':>13} {'faults':>7} "
+          f"{'system/kept':>11}")  # fmt: skip
+    for k in range(args.against_system_heap):
+        order = ("keep", "system") if k % 2 == 0 else ("system", "keep")
+        for heap in order:
+            env = {**os.environ, HEAP_VARIABLE: heap}
+            out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True)
+            runs[heap].append(json.loads(out.stdout.strip().splitlines()[-1]))
+        kept, system = runs["keep"][-1], runs["system"][-1]
+        print(f"{k + 1:>5} {kept['s_per_step']:>11.4f} {kept['faults_per_step']:>7.0f} "
+              f"{system['s_per_step']:>13.4f} {system['faults_per_step']:>7.0f} "
+              f"{system['s_per_step'] / kept['s_per_step']:>11.3f}")  # fmt: skip
+    ratios = [s["s_per_step"] / k["s_per_step"] for k, s in zip(*runs.values(), strict=True)]
+    print(f"median of the rounds' ratios {float(np.median(ratios)):.3f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--preset", default="paper-multitask")
@@ -262,9 +304,22 @@ def main() -> None:
         help="time the first batch's step against the plain formulas it replaced "
         "(benchmarks.plain_formulas), taking turns for ROUNDS rounds in this process",
     )
+    ap.add_argument(
+        "--against-system-heap",
+        type=int,
+        default=0,
+        metavar="ROUNDS",
+        help="time the first batch's step with the heap kept (as jobs run, intact.heap) "
+        "against glibc's own thresholds, one process of each a round",
+    )
+    ap.add_argument("--step-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     preset = get_preset(args.preset)
     precision = args.precision or preset.train.precision
+    if args.step_only:  # one line of JSON for against_system_heap's rounds
+        batch = int(args.batches.split(",")[0])
+        print(json.dumps(measure(args.preset, batch, args.steps, args.threads, precision)))
+        return
     print(
         f"preset {preset.name}: image {preset.model.image_size}, batch {preset.train.batch_size}"
         f" per task, {'4 tasks (shared encoder)' if preset.multitask else '1 task'}, "
@@ -296,6 +351,8 @@ def main() -> None:
             f"straight-line fit (not a measurement): {slope:.3f} s per window per task + "
             f"{icpt:.2f} s -> {slope * full + icpt:.0f} s per step at the preset's batch {full}"
         )
+    if args.against_system_heap:
+        against_system_heap(args.preset, int(args.batches.split(",")[0]), args)
     if args.against_plain:
         against_plain(args.preset, int(args.batches.split(",")[0]), args, precision)
     if args.profile:

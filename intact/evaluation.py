@@ -20,6 +20,7 @@ import torch
 from intact import axes
 from intact.data.hdf5 import EpisodeDataset
 from intact.data.manifest import Manifest, load_manifest, pair_set_name, sha256_file
+from intact.heap import keep_freed_memory
 from intact.models.world import ModelConfig, WorldModel
 from intact.planners import (
     CLASS_KEY,
@@ -113,6 +114,7 @@ def evaluate(
     its planner calls; a mismatch raises InferenceIdentityError before any record exists."""
     if threads:
         torch.set_num_threads(threads)
+    keep_freed_memory()
     settings.check()
     ckpt_path, manifest_path = Path(checkpoint), Path(manifest)
     man = load_manifest(manifest_path)

@@ -38,6 +38,7 @@ from intact.data.manifest import sha256_file, write_text_atomic
 from intact.data.windows import action_stats, build_windows, gather_window
 from intact.diagnostics import actor_diagnostics
 from intact.distributed import TaskRanks
+from intact.heap import keep_freed_memory
 from intact.models.attention import dropout_keyed
 from intact.models.multitask import MultiTaskWorldModel, head_config, head_state_dict
 from intact.models.world import ModelConfig, WorldModel
@@ -558,6 +559,7 @@ def _train(
     threads = args.get("threads")
     if threads:
         torch.set_num_threads(threads)
+    keep_freed_memory()
     run = _set_up(datas, multitask, args, ranks)
     meta_base = _meta_base(run, args.get("provenance"))
     fingerprint = run_fingerprint(meta_base)

@@ -35,9 +35,19 @@ class Attention(nn.Module):
         self.out = nn.Linear(inner, dim)
         self.drop = maybe_dropout(dropout)
 
+    def heads_of(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Queries, keys and values of (B, n, dim) tokens, each (B, heads, n, dim_head).
+
+        Each is made contiguous: batched matmuls on the permuted views of the projection
+        take a strided path several times slower on a CPU, and give the same bytes."""
+        b, n, _ = x.shape
+        qkv = self.qkv(x).view(b, n, 3, self.heads, self.dim_head).permute(2, 0, 3, 1, 4)
+        q, k, v = qkv.contiguous().unbind(0)
+        return q, k, v
+
     def forward(self, x: Tensor, mask: Tensor | None = None) -> Tensor:
         b, n, _ = x.shape
-        q, k, v = self.qkv(x).view(b, n, 3, self.heads, self.dim_head).permute(2, 0, 3, 1, 4)
+        q, k, v = self.heads_of(x)
         scores = (q @ k.transpose(-2, -1)) * (1.0 / math.sqrt(self.dim_head))
         if mask is not None:
             scores = scores.masked_fill(~mask, float("-inf"))
@@ -50,7 +60,7 @@ class Attention(nn.Module):
 
         Under a causal mask the last query may attend to every key, so no mask is needed."""
         b, n, _ = x.shape
-        q, k, v = self.qkv(x).view(b, n, 3, self.heads, self.dim_head).permute(2, 0, 3, 1, 4)
+        q, k, v = self.heads_of(x)
         scores = (q[:, :, -1:] @ k.transpose(-2, -1)) * (1.0 / math.sqrt(self.dim_head))
         attn = self.drop(scores.softmax(dim=-1))
         y = (attn @ v).transpose(1, 2).reshape(b, 1, self.heads * self.dim_head)

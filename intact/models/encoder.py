@@ -57,18 +57,17 @@ class ViTEncoder(nn.Module):
 
     def normalize(self, pixels: Tensor) -> Tensor:
         """uint8 (B, H, W, 3) -> ((p / 255) - mean) / std as (B, 3, H, W), laid out as the
-        permuted view of `pixels` is (channels last).
+        permuted view of `pixels` is (channels last), which the patch convolution reads.
 
-        Why the detour: each element's three operations are the same in any layout, but on
-        the permuted view every broadcast of a channel's constant covers one element, and
-        with the channels outermost it covers H * W contiguous ones (several times quicker).
-        The result is copied back into the view's own strides, so the patch convolution
-        reads what it read before and computes the same bytes."""
-        view = pixels.permute(0, 3, 1, 2)
-        x = view.contiguous().float().div(255.0)
-        x = (x - self.mean) / self.std
-        out = torch.empty_like(view, dtype=x.dtype)
-        return out.copy_(x)
+        Why a table: a channel's byte has 256 possible results, so the formula runs once
+        per value and channel, the same operations in the same order, and every pixel looks
+        its result up: the same bytes for a fraction of the passes over the batch."""
+        if pixels.dtype != torch.uint8:
+            return (pixels.permute(0, 3, 1, 2).float().div(255.0) - self.mean) / self.std
+        values = torch.arange(256, dtype=torch.float32, device=pixels.device).view(1, 1, 1, 256)
+        table = ((values.div(255.0) - self.mean) / self.std).reshape(-1)  # channel-major
+        offsets = torch.arange(0, 768, 256, dtype=torch.int32, device=pixels.device)
+        return table[pixels.int() + offsets].permute(0, 3, 1, 2)
 
     def forward(self, pixels: Tensor) -> Tensor:
         """pixels: uint8 (B, H, W, 3) -> CLS embedding (B, width)."""
