@@ -1,12 +1,14 @@
 """The training step's plain formulas, as first written, to patch back in for a comparison.
 
-The training code computes some steps a quicker way with the same bytes: the pixel
-normalisation by table lookup, attention's batched matmuls on contiguous heads, SIGReg's
+The training code computes some steps a quicker way. Three give the same bytes: SIGReg's
 characteristic means with their own backward, AdamW and gradient clipping as list
-operations. `plain_formulas()` puts the plain
-versions back for the length of a block: `tests/test_step_bytes.py` checks that both give
-the same weights bit for bit, and `python -m benchmarks.train_step --against-plain 6` times
-one against the other, taking turns in one process."""
+operations. The encoder computes the same function in another order of float sums: its
+patch convolution as one matmul of the normalised patches, and only the CLS token through
+its last block. `plain_formulas()` puts the plain versions back for the length of a block:
+`tests/test_step_bytes.py` checks that the exact ones give the same weights bit for bit
+(`plain_formulas(encoder=False)`) and the encoder's output and gradients within float
+tolerance, and `python -m benchmarks.train_step --against-plain 6` times one against the
+other, taking turns in one process."""
 
 from __future__ import annotations
 
@@ -18,7 +20,6 @@ from unittest import mock
 import torch
 from torch import Tensor
 
-from intact.models.attention import Attention
 from intact.models.encoder import ViTEncoder
 from intact.models.sigreg import _CharacteristicMeans
 from intact.models.sigreg import sigreg as quick_sigreg
@@ -30,12 +31,14 @@ def normalize(enc: ViTEncoder, pixels: Tensor) -> Tensor:
     return (x - enc.mean) / enc.std
 
 
-def heads_of(attn: Attention, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-    """Queries, keys and values as the permuted views of the projection."""
-    b, n, _ = x.shape
-    qkv = attn.qkv(x).view(b, n, 3, attn.heads, attn.dim_head).permute(2, 0, 3, 1, 4)
-    q, k, v = qkv.unbind(0)
-    return q, k, v
+def encoder_forward(enc: ViTEncoder, pixels: Tensor) -> Tensor:
+    """The encoder as a ViT is written: the patch convolution over the normalised frame,
+    every token through every block, then the CLS token."""
+    x = enc.patch_embed(normalize(enc, pixels)).flatten(2).transpose(1, 2)
+    x = torch.cat([enc.cls.expand(x.shape[0], -1, -1), x], dim=1) + enc.pos
+    for block in enc.blocks:
+        x = block(x)
+    return enc.norm(x[:, 0])
 
 
 def characteristic_means(h: Tensor, t: Tensor) -> tuple[Tensor, Tensor]:
@@ -66,16 +69,12 @@ def _per_parameter(fn: Any) -> Any:
 
 
 @contextmanager
-def plain_formulas(heads: bool = True) -> Iterator[None]:
-    """Within the block the training step computes with the plain formulas; `heads=False`
-    keeps attention's contiguous heads, which give the bytes of the permuted views only where
-    ATen's own small-matrix loop computes the batched matmuls (contraction x rows x
-    columns < 400: the laptop presets' shapes); a BLAS kernel reads each layout with
-    another order of sums."""
+def plain_formulas(encoder: bool = True) -> Iterator[None]:
+    """Within the block the training step computes with the plain formulas; with
+    `encoder=False` only the exact ones (the encoder stays as the training code has it)."""
     with ExitStack() as stack:
-        stack.enter_context(mock.patch.object(ViTEncoder, "normalize", normalize))
-        if heads:
-            stack.enter_context(mock.patch.object(Attention, "heads_of", heads_of))
+        if encoder:
+            stack.enter_context(mock.patch.object(ViTEncoder, "forward", encoder_forward))
         stack.enter_context(_autograd_means())
         stack.enter_context(
             mock.patch.object(torch.optim, "AdamW", _per_parameter(torch.optim.AdamW))

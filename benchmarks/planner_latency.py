@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from benchmarks.train_step import matmul_peak
 from intact.models.world import WorldModel
 from intact.planners import Planner, PlanningContext, make_planner
 from intact.presets import get_preset
@@ -52,6 +53,7 @@ class Row:
     candidates: int
     cost_calls: int
     sampled: int
+    flops: float = 0.0  # of one solve: matmuls, as torch's FlopCounterMode counts them
 
 
 def settings(matrix: Path) -> dict[str, dict[str, Any]]:
@@ -180,15 +182,25 @@ def solve_ms(planner: Planner, ctx: PlanningContext) -> tuple[float, PlanningCon
     return (time.perf_counter() - t0) * 1000.0, c
 
 
+def solve_flops(planner: Planner, ctx: PlanningContext) -> float:
+    """The FLOPs of one solve (its matmuls), counted outside the timed solves."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        planner.plan(_fresh(ctx))
+    return float(counter.get_total_flops())
+
+
 def side_by_side(
     planners: dict[str, Planner], contexts: list[PlanningContext], warm_up: bool = True
 ) -> list[Row]:
     """Every planner once per pair, in turn; one warm-up solve each first (unless the caller
-    warmed the kernels up itself)."""
-    if warm_up:
-        for p in planners.values():
-            solve_ms(p, contexts[0])
+    warmed the kernels up itself), which also counts its FLOPs."""
     rows = {n: Row(n, [], 0, 0, 0) for n in planners}
+    for name, p in planners.items():
+        if warm_up:
+            solve_ms(p, contexts[0])
+        rows[name].flops = solve_flops(p, contexts[0])
     for ctx in contexts:
         for name, p in planners.items():
             ms, c = solve_ms(p, ctx)
@@ -206,20 +218,27 @@ def p90(xs: list[float]) -> float:
     return float(np.percentile(xs, 90))
 
 
-def print_table(rows: list[Row], label: str) -> None:
+def print_table(rows: list[Row], label: str, peak: float) -> None:
+    """One row per planner; GFLOP/s from the median solve, against the fp32 matmul peak of
+    the same threads measured in this run (`peak`, GFLOP/s)."""
     base = statistics.median(next(r for r in rows if r.name == "direct").ms)
     print(f"\n{label}")
+    print(f"fp32 matmul peak (2048^3 torch.mm): {peak:.1f} GFLOP/s on {torch.get_num_threads()}"
+          " thread(s)")  # fmt: skip
     head = (
         f"{'planner':<20} {'median ms':>10} {'p90 ms':>10} {'x Direct':>9} "
-        f"{'candidates':>10} {'cost calls':>10} {'sampled':>8} {'n':>4}"
+        f"{'candidates':>10} {'cost calls':>10} {'sampled':>8} {'n':>4} "
+        f"{'GFLOP':>8} {'GFLOP/s':>8} {'of peak':>7}"
     )
     print(head)
     print("-" * len(head))
     for r in rows:
         med = statistics.median(r.ms)
+        rate = r.flops / med / 1e6
         print(
             f"{r.name:<20} {med:>10.2f} {p90(r.ms):>10.2f} {med / base:>9.1f} "
-            f"{r.candidates:>10} {r.cost_calls:>10} {r.sampled:>8} {len(r.ms):>4}"
+            f"{r.candidates:>10} {r.cost_calls:>10} {r.sampled:>8} {len(r.ms):>4} "
+            f"{r.flops / 1e9:>8.3f} {rate:>8.1f} {rate / peak:>7.1%}"
         )
 
 
@@ -264,7 +283,8 @@ def _time_planners(args: argparse.Namespace, ckpt: Path | None, data_dir: Path |
         solve_ms(planners["direct"], contexts[0])
         solve_ms(make_planner("pure_cem", iterations=1), contexts[0])
         rows = side_by_side(planners, contexts, warm_up=False)
-        print_table(rows, "CPU, paper preset, random weights, random latents (full history)")
+        label = "CPU, paper preset, random weights, random latents (full history)"
+        print_table(rows, label, matmul_peak(torch.get_num_threads()))
     else:
         from intact.train import load_checkpoint
 
@@ -276,7 +296,7 @@ def _time_planners(args: argparse.Namespace, ckpt: Path | None, data_dir: Path |
             f"CPU, {meta.get('preset', '?')} preset, {meta['objective']['name']}, "
             f"{len(contexts)} official pairs of {data_dir}"
         )
-        print_table(rows, label)
+        print_table(rows, label, matmul_peak(torch.get_num_threads()))
         if args.scaling:
             ks = tuple(int(k) for k in args.scaling_samples.split(","))
             its = tuple(int(i) for i in args.scaling_iterations.split(","))

@@ -1,95 +1,91 @@
-"""The training step's quicker code computes the bytes of the plain formulas it replaced.
+"""The training step's quicker code against the plain formulas it replaced.
 
 The references are `benchmarks.plain_formulas` (the formulas as first written, and as
-autograd differentiates them): the pixel normalisation on the permuted view, attention's
-heads as the permuted views of the projection, SIGReg's
-characteristic means through autograd's own backward, AdamW's and clipping's
-per-parameter loops. A whole training run with every reference patched back in must end in
-the same weights, bit for bit."""
+autograd differentiates them). SIGReg's characteristic means through autograd's own
+backward and AdamW's and clipping's per-parameter loops give the same bytes: a whole
+training run with them patched back in must end in the same weights, bit for bit. The
+encoder (patches normalised as bytes, the patch convolution as a matmul, the CLS token alone
+through the last block) computes the ViT's function in another order of float sums: its
+normalised patches have the plain formula's bytes, its output and gradients agree within
+float tolerance."""
 
 from __future__ import annotations
 
-import contextlib
-from unittest import mock
+import copy
 
 import numpy as np
 import pytest
 import torch
 
-from benchmarks.plain_formulas import heads_of as _reference_heads
+from benchmarks.plain_formulas import encoder_forward as _reference_encoder
 from benchmarks.plain_formulas import normalize as _reference_normalize
 from benchmarks.plain_formulas import plain_formulas
 from benchmarks.plain_formulas import sigreg as _reference_sigreg
 from intact.cells import get_objective
-from intact.models.attention import Attention, causal_mask
 from intact.models.encoder import ViTEncoder
 from intact.models.sigreg import sigreg
 from intact.presets import get_preset
 from intact.train import TrainConfig, load_checkpoint, train
 
 
+def _patch_order(x: torch.Tensor, patch: int) -> torch.Tensor:
+    """A normalised (B, 3, H, W) frame as (B, patches, 3 * patch * patch), weight order."""
+    b, c, h, w = x.shape
+    x = x.reshape(b, c, h // patch, patch, w // patch, patch).permute(0, 2, 4, 1, 3, 5)
+    return x.reshape(b, (h // patch) * (w // patch), c * patch * patch)
+
+
 @pytest.mark.parametrize(
     ("size", "patch", "batch"), [(32, 16, 384), (32, 16, 1), (64, 8, 7), (224, 14, 2)]
 )
-def test_normalized_pixels_have_the_reference_bytes_and_strides(size, patch, batch):
+def test_patches_hold_the_normalised_bytes_in_the_convolution_weights_order(size, patch, batch):
     enc = ViTEncoder(size, patch, 48, 1, 4)
     gen = torch.Generator().manual_seed(size + batch)
     pixels = torch.randint(0, 256, (batch, size, size, 3), dtype=torch.uint8, generator=gen)
-    want, got = _reference_normalize(enc, pixels), enc.normalize(pixels)
-    assert torch.equal(got, want)
-    assert got.stride() == want.stride()  # the convolution reads the same layout
-    with torch.no_grad():
-        assert torch.equal(enc(pixels), _ref_forward(enc, pixels))
+    want = _patch_order(_reference_normalize(enc, pixels), patch)
+    assert torch.equal(enc.patches(pixels), want)
+    with torch.no_grad():  # the convolution is the matmul of each patch with its weight
+        conv = enc.patch_embed(_reference_normalize(enc, pixels)).flatten(2).transpose(1, 2)
+        mm = want @ enc.patch_embed.weight.reshape(48, -1).T + enc.patch_embed.bias
+        torch.testing.assert_close(mm, conv, rtol=1e-5, atol=1e-5)
 
 
 def test_every_byte_value_of_every_channel_normalises_as_the_formula_does():
     """All 256 values in each channel, at positions in and out of a vector's width."""
     enc = ViTEncoder(32, 16, 48, 1, 4)
-    ramp = torch.arange(5 * 17 * 19).view(5, 17, 19, 1) * 7 + torch.tensor([0, 1, 2])
+    ramp = torch.arange(5 * 32 * 32).view(5, 32, 32, 1) * 7 + torch.tensor([0, 1, 2])
     pixels = (ramp % 256).to(torch.uint8)
     assert all(len(pixels[..., c].unique()) == 256 for c in range(3))
-    assert torch.equal(enc.normalize(pixels), _reference_normalize(enc, pixels))
-    floats = pixels.float()  # a float frame takes the formula itself
-    assert torch.equal(enc.normalize(floats), _reference_normalize(enc, pixels))
+    want = _patch_order(_reference_normalize(enc, pixels), 16)
+    assert torch.equal(enc.patches(pixels), want)
 
 
 @pytest.mark.parametrize(
-    ("batch", "n", "heads", "dim_head", "exact"),
-    [(384, 5, 4, 12, True), (300, 3, 4, 16, True), (64, 5, 2, 16, False), (2, 7, 3, 64, False)],
+    ("size", "patch", "width", "depth", "heads"),
+    [(32, 16, 48, 3, 4), (32, 16, 32, 1, 2), (64, 8, 48, 2, 4), (224, 14, 192, 2, 3)],
 )
-def test_attention_on_contiguous_heads_has_the_reference_bytes(batch, n, heads, dim_head, exact):
-    """Outputs, the last query's output and the gradients, with and without the mask: the
-    same bytes at the laptop presets' shapes (encoder 5 tokens x 12, predictor 3 x 16, ATen's
-    small-matrix loop either way), within float tolerance where a BLAS kernel computes."""
-    torch.manual_seed(n)
-    attn = Attention(heads * dim_head // 2, heads, dim_head)
-    x0 = torch.randn(batch, n, heads * dim_head // 2)
-    results = []
-    for heads_of in (None, _reference_heads):
-        x = x0.clone().requires_grad_(True)
-        attn.zero_grad()
-        with (
-            mock.patch.object(Attention, "heads_of", heads_of)
-            if heads_of
-            else contextlib.nullcontext()
-        ):
-            full, masked = attn(x), attn(x, causal_mask(n))
-            last = attn.last_query(x)
-            (full.square().sum() + masked.sum() + last.sum()).backward()
-        results.append([full, masked, last, x.grad, *(p.grad for p in attn.parameters())])
-    for got, want in zip(*results, strict=True):
-        if exact:
-            assert torch.equal(got, want)
-        else:
-            torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+def test_the_encoder_computes_the_plain_vits_function(size, patch, width, depth, heads):
+    """The CLS embedding and every parameter's gradient against the ViT as written (the
+    patch convolution, every token through every block): in float64 the same to 1e-10, and
+    in float32 no further from the float64 answer than the plain formulas' own float32."""
+    torch.manual_seed(size + depth)
+    enc = ViTEncoder(size, patch, width, depth, heads)
+    pixels = torch.randint(0, 256, (6, size, size, 3), dtype=torch.uint8)
+    weights = torch.randn(6, width)
 
+    def run(model: ViTEncoder, plain: bool) -> list[torch.Tensor]:
+        model.zero_grad()
+        z = _reference_encoder(model, pixels) if plain else model(pixels)
+        (z * weights.to(z.dtype)).sum().backward()
+        return [z.detach(), *(p.grad.clone() for p in model.parameters())]
 
-def _ref_forward(enc: ViTEncoder, pixels: torch.Tensor) -> torch.Tensor:
-    x = enc.patch_embed(_reference_normalize(enc, pixels)).flatten(2).transpose(1, 2)
-    x = torch.cat([enc.cls.expand(x.shape[0], -1, -1), x], dim=1) + enc.pos
-    for block in enc.blocks:
-        x = block(x)
-    return enc.norm(x[:, 0])
+    quick, plain = run(enc, False), run(enc, True)
+    double = copy.deepcopy(enc).double()
+    truth, quick64 = run(double, True), run(double, False)
+    for q, p, t, q64 in zip(quick, plain, truth, quick64, strict=True):
+        torch.testing.assert_close(q64, t, rtol=1e-10, atol=1e-12)
+        plain_error = (p.double() - t).abs().max().item()
+        assert (q.double() - t).abs().max().item() <= 4 * plain_error + 1e-7 * t.abs().max().item()
 
 
 @pytest.mark.parametrize("shape", [(6, 64, 64), (3, 17, 32), (40, 8)])
@@ -107,10 +103,8 @@ def test_sigreg_value_and_gradient_have_the_reference_bytes(shape):
 
 @pytest.mark.parametrize("preset", ["smoke", "laptop"])
 def test_a_training_run_ends_in_the_reference_weights(tmp_path, preset):
-    """A model trained for two epochs with the quicker code and with the references patched
-    in: the same weights and optimiser moments, bit for bit. The laptop model with every
-    reference; the smoke model's encoder (2 heads of 16) computes attention in a BLAS
-    kernel, so its heads stay contiguous in both runs."""
+    """A model trained for two epochs with the quicker code and with the exact references
+    patched in (the encoder stays): the same weights and optimiser moments, bit for bit."""
     rng = np.random.default_rng(0)
     n_eps, ep = 6, 40
     pixels = rng.integers(0, 255, size=(n_eps * ep, 32, 32, 3), dtype=np.uint8)
@@ -128,7 +122,7 @@ def test_a_training_run_ends_in_the_reference_weights(tmp_path, preset):
     }
     quick = train(out_dir=tmp_path / "quick", **common)
 
-    with plain_formulas(heads=preset == "laptop"):
+    with plain_formulas(encoder=False):
         plain = train(out_dir=tmp_path / "plain", **common)
 
     for a, b in zip(quick.checkpoints, plain.checkpoints, strict=True):

@@ -35,19 +35,9 @@ class Attention(nn.Module):
         self.out = nn.Linear(inner, dim)
         self.drop = maybe_dropout(dropout)
 
-    def heads_of(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        """Queries, keys and values of (B, n, dim) tokens, each (B, heads, n, dim_head).
-
-        Each is made contiguous: batched matmuls on the permuted views of the projection
-        take a strided path several times slower on a CPU, and give the same bytes."""
-        b, n, _ = x.shape
-        qkv = self.qkv(x).view(b, n, 3, self.heads, self.dim_head).permute(2, 0, 3, 1, 4)
-        q, k, v = qkv.contiguous().unbind(0)
-        return q, k, v
-
     def forward(self, x: Tensor, mask: Tensor | None = None) -> Tensor:
         b, n, _ = x.shape
-        q, k, v = self.heads_of(x)
+        q, k, v = self.qkv(x).view(b, n, 3, self.heads, self.dim_head).permute(2, 0, 3, 1, 4)
         scores = (q @ k.transpose(-2, -1)) * (1.0 / math.sqrt(self.dim_head))
         if mask is not None:
             scores = scores.masked_fill(~mask, float("-inf"))
@@ -59,9 +49,15 @@ class Attention(nn.Module):
         """Attention output of the last position only, (B, n, dim) -> (B, 1, dim).
 
         Under a causal mask the last query may attend to every key, so no mask is needed."""
+        return self.one_query(x, -1)
+
+    def one_query(self, x: Tensor, position: int) -> Tensor:
+        """Attention output of one position that may attend to every key (the last under a
+        causal mask, any without one), (B, n, dim) -> (B, 1, dim)."""
         b, n, _ = x.shape
-        q, k, v = self.heads_of(x)
-        scores = (q[:, :, -1:] @ k.transpose(-2, -1)) * (1.0 / math.sqrt(self.dim_head))
+        q, k, v = self.qkv(x).view(b, n, 3, self.heads, self.dim_head).permute(2, 0, 3, 1, 4)
+        q = q[:, :, position:][:, :, :1]
+        scores = (q @ k.transpose(-2, -1)) * (1.0 / math.sqrt(self.dim_head))
         attn = self.drop(scores.softmax(dim=-1))
         y = (attn @ v).transpose(1, 2).reshape(b, 1, self.heads * self.dim_head)
         return self.drop(self.out(y))

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from intact.models.attention import Attention, FeedForward
@@ -27,6 +28,12 @@ class ViTBlock(nn.Module):
         x = x + self.attn(self.norm1(x))
         return x + self.mlp(self.norm2(x))
 
+    def first_token(self, x: Tensor) -> Tensor:
+        """`forward(x)[:, :1]`: the first token's output, which needs every token's keys and
+        values but the query, residual and MLP of one."""
+        c = x[:, :1] + self.attn.one_query(self.norm1(x), 0)
+        return c + self.mlp(self.norm2(c))
+
 
 class ViTEncoder(nn.Module):
     """ViT whose embedding is the final CLS token (ViT-Tiny/14 in the paper preset)."""
@@ -43,7 +50,10 @@ class ViTEncoder(nn.Module):
         super().__init__()
         if image_size % patch:
             raise ValueError(f"image_size {image_size} is not a multiple of patch {patch}")
+        if depth < 1:
+            raise ValueError(f"an encoder needs at least one block, got depth {depth}")
         self.image_size = image_size
+        self.patch = patch
         n_patches = (image_size // patch) ** 2
         self.patch_embed = nn.Conv2d(3, width, kernel_size=patch, stride=patch)
         self.cls = nn.Parameter(torch.zeros(1, 1, width))
@@ -55,27 +65,34 @@ class ViTEncoder(nn.Module):
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
 
-    def normalize(self, pixels: Tensor) -> Tensor:
-        """uint8 (B, H, W, 3) -> ((p / 255) - mean) / std as (B, 3, H, W), laid out as the
-        permuted view of `pixels` is (channels last), which the patch convolution reads.
+    def patches(self, pixels: Tensor) -> Tensor:
+        """uint8 (B, H, W, 3) -> ((p / 255) - mean) / std of every patch, (B, patches,
+        3 * patch * patch) in the order of the patch convolution's weight (channel, row,
+        column), patches row by row as the convolution's output flattens.
 
-        Why a table: a channel's byte has 256 possible results, so the formula runs once
-        per value and channel, the same operations in the same order, and every pixel looks
-        its result up: the same bytes for a fraction of the passes over the batch."""
-        if pixels.dtype != torch.uint8:
-            return (pixels.permute(0, 3, 1, 2).float().div(255.0) - self.mean) / self.std
-        values = torch.arange(256, dtype=torch.float32, device=pixels.device).view(1, 1, 1, 256)
-        table = ((values.div(255.0) - self.mean) / self.std).reshape(-1)  # channel-major
-        offsets = torch.arange(0, 768, 256, dtype=torch.int32, device=pixels.device)
-        return table[pixels.int() + offsets].permute(0, 3, 1, 2)
+        The bytes are rearranged before they become floats (a quarter of the memory), and
+        each channel's constants then cover patch * patch contiguous values."""
+        b, h, w, c = pixels.shape
+        p = self.patch
+        x = pixels.reshape(b, h // p, p, w // p, p, c).permute(0, 1, 3, 5, 2, 4)
+        x = x.reshape(b, (h // p) * (w // p), c, p * p).float().div(255.0)
+        x = (x - self.mean.view(1, 1, c, 1)) / self.std.view(1, 1, c, 1)
+        return x.reshape(b, (h // p) * (w // p), c * p * p)
 
     def forward(self, pixels: Tensor) -> Tensor:
-        """pixels: uint8 (B, H, W, 3) -> CLS embedding (B, width)."""
-        x = self.patch_embed(self.normalize(pixels)).flatten(2).transpose(1, 2)
+        """pixels: uint8 (B, H, W, 3) -> CLS embedding (B, width).
+
+        The patch convolution (kernel = stride) is the matmul of each patch with its weight,
+        computed as one; the last block computes the CLS token only, the one the embedding
+        reads. The same functions as a convolution and a full last block, in another order
+        of float sums."""
+        conv = self.patch_embed
+        x = F.linear(self.patches(pixels), conv.weight.reshape(conv.out_channels, -1), conv.bias)
         x = torch.cat([self.cls.expand(x.shape[0], -1, -1), x], dim=1) + self.pos
-        for block in self.blocks:
+        *first, last = self.blocks
+        for block in first:
             x = block(x)
-        return self.norm(x[:, 0])
+        return self.norm(last.first_token(x)[:, 0])
 
 
 class Projector(nn.Module):
