@@ -12,8 +12,9 @@ encoded frames and the executed blocks between them). Without `--checkpoint` a l
 checkpoint is built once under `--work-dir` (a small TwoRoom dataset, a short training
 run: about 15 s on 2 cores); it learns little, but a planner's cost
 does not depend on how good the weights are. Prints median and p90 milliseconds, the
-candidates, cost calls and sampled sequences per solve (from the traces), and each
-median's ratio to Direct; `--scaling` adds pure CEM's time over a K x I grid.
+candidates, cost calls and sampled sequences per solve (from the traces), each
+median's ratio to Direct, and the GFLOP of a solve with its rate against the fp32 matmul
+peak of the same threads; `--scaling` adds pure CEM's time over a K x I grid.
 
 `--preset paper` times Direct and pure CEM 300x30 on a randomly initialised paper-size
 model (ViT-Tiny/14 at 224, 6-layer predictor) from random latents: CPU figures.
@@ -25,7 +26,7 @@ import argparse
 import os
 import statistics
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -53,7 +54,7 @@ class Row:
     candidates: int
     cost_calls: int
     sampled: int
-    flops: float = 0.0  # of one solve: matmuls, as torch's FlopCounterMode counts them
+    flops: list[float] = field(default_factory=list)  # each pair's solve: its matmuls
 
 
 def settings(matrix: Path) -> dict[str, dict[str, Any]]:
@@ -194,18 +195,19 @@ def solve_flops(planner: Planner, ctx: PlanningContext) -> float:
 def side_by_side(
     planners: dict[str, Planner], contexts: list[PlanningContext], warm_up: bool = True
 ) -> list[Row]:
-    """Every planner once per pair, in turn; one warm-up solve each first (unless the caller
-    warmed the kernels up itself), which also counts its FLOPs."""
-    rows = {n: Row(n, [], 0, 0, 0) for n in planners}
-    for name, p in planners.items():
-        if warm_up:
+    """Every planner once per pair, in turn, then once more untimed to count its FLOPs (a
+    pair's history may be shorter than the model's); one warm-up solve each first (unless
+    the caller warmed the kernels up itself)."""
+    if warm_up:
+        for p in planners.values():
             solve_ms(p, contexts[0])
-        rows[name].flops = solve_flops(p, contexts[0])
+    rows = {n: Row(n, [], 0, 0, 0) for n in planners}
     for ctx in contexts:
         for name, p in planners.items():
             ms, c = solve_ms(p, ctx)
             r = rows[name]
             r.ms.append(ms)
+            r.flops.append(solve_flops(p, ctx))
             r.candidates, r.cost_calls, r.sampled = (
                 c.trace.candidates,
                 c.trace.cost_calls,
@@ -219,8 +221,9 @@ def p90(xs: list[float]) -> float:
 
 
 def print_table(rows: list[Row], label: str, peak: float) -> None:
-    """One row per planner; GFLOP/s from the median solve, against the fp32 matmul peak of
-    the same threads measured in this run (`peak`, GFLOP/s)."""
+    """One row per planner: the median GFLOP of a solve, and the median over pairs of each
+    solve's GFLOP/s, against the fp32 matmul peak of the same threads measured in this run
+    (`peak`, GFLOP/s)."""
     base = statistics.median(next(r for r in rows if r.name == "direct").ms)
     print(f"\n{label}")
     print(f"fp32 matmul peak (2048^3 torch.mm): {peak:.1f} GFLOP/s on {torch.get_num_threads()}"
@@ -234,11 +237,11 @@ def print_table(rows: list[Row], label: str, peak: float) -> None:
     print("-" * len(head))
     for r in rows:
         med = statistics.median(r.ms)
-        rate = r.flops / med / 1e6
+        rate = statistics.median(f / ms / 1e6 for f, ms in zip(r.flops, r.ms, strict=True))
         print(
             f"{r.name:<20} {med:>10.2f} {p90(r.ms):>10.2f} {med / base:>9.1f} "
             f"{r.candidates:>10} {r.cost_calls:>10} {r.sampled:>8} {len(r.ms):>4} "
-            f"{r.flops / 1e9:>8.3f} {rate:>8.1f} {rate / peak:>7.1%}"
+            f"{statistics.median(r.flops) / 1e9:>8.3f} {rate:>8.1f} {rate / peak:>7.1%}"
         )
 
 
