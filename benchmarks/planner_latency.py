@@ -195,24 +195,29 @@ def solve_flops(planner: Planner, ctx: PlanningContext) -> float:
 def side_by_side(
     planners: dict[str, Planner], contexts: list[PlanningContext], warm_up: bool = True
 ) -> list[Row]:
-    """Every planner once per pair, in turn, then once more untimed to count its FLOPs (a
-    pair's history may be shorter than the model's); one warm-up solve each first (unless
-    the caller warmed the kernels up itself)."""
+    """Every planner once per pair, in turn; one warm-up solve each first (unless the caller
+    warmed the kernels up itself). A solve's matmuls depend on the lengths of its history
+    (a pair near an episode's start has fewer frames) and on the candidates and cost calls
+    its trace counts, so one untimed solve of each such kind counts its FLOPs."""
     if warm_up:
         for p in planners.values():
             solve_ms(p, contexts[0])
     rows = {n: Row(n, [], 0, 0, 0) for n in planners}
+    counted: dict[tuple[Any, ...], float] = {}
     for ctx in contexts:
         for name, p in planners.items():
             ms, c = solve_ms(p, ctx)
             r = rows[name]
             r.ms.append(ms)
-            r.flops.append(solve_flops(p, ctx))
             r.candidates, r.cost_calls, r.sampled = (
                 c.trace.candidates,
                 c.trace.cost_calls,
                 c.trace.sampled,
             )
+            kind = (name, ctx.z_hist.shape, ctx.a_hist.shape, r.candidates, r.cost_calls)
+            if kind not in counted:
+                counted[kind] = solve_flops(p, ctx)
+            r.flops.append(counted[kind])
     return list(rows.values())
 
 

@@ -232,8 +232,9 @@ def profile_classes(
 
 
 def against_plain(preset: str, batch: int, args: argparse.Namespace, precision: str) -> None:
-    """The step with the training code's formulas and with the plain ones (the same bytes),
-    taking turns round by round, so that a change in the machine's speed moves both."""
+    """The step with the training code's formulas and with the plain ones
+    (`benchmarks.plain_formulas`: the same bytes, and the encoder's same function), taking
+    turns round by round, so that a change in the machine's speed moves both."""
     from benchmarks.plain_formulas import plain_formulas
 
     quick: list[float] = []

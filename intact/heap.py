@@ -13,8 +13,9 @@ memory in the process: where the bytes live changes, never what is computed.
 from __future__ import annotations
 
 import ctypes
-import os
 from typing import Any
+
+from intact.numerics import env_choice
 
 HEAP_VARIABLE = "INTACT_HEAP"
 HEAP_MODES = ("keep", "system")
@@ -29,11 +30,7 @@ TRIM_THRESHOLD = 2**30  # a free heap top up to 1 GiB stays in the process
 
 def heap_mode(environ: dict[str, str] | None = None) -> str:
     """`INTACT_HEAP` of `environ` (default this process's): keep (the default) or system."""
-    env = os.environ if environ is None else environ
-    value = env.get(HEAP_VARIABLE, "keep").strip().lower() or "keep"
-    if value not in HEAP_MODES:
-        raise ValueError(f"{HEAP_VARIABLE}={value!r}: allowed {', '.join(HEAP_MODES)}")
-    return value
+    return env_choice(HEAP_VARIABLE, HEAP_MODES, environ)
 
 
 def _mallopt() -> Any:

@@ -226,13 +226,21 @@ def stamp(records: list[dict[str, Any]], numerics: Numerics) -> list[dict[str, A
     return records
 
 
+def env_choice(
+    variable: str, allowed: tuple[str, ...], environ: dict[str, str] | None = None
+) -> str:
+    """`variable` of `environ` (default this process's environment), one of `allowed`, whose
+    first is the default; any other value is refused with the allowed ones."""
+    env = os.environ if environ is None else environ
+    value = env.get(variable, allowed[0]).strip().lower() or allowed[0]
+    if value not in allowed:
+        raise ValueError(f"{variable}={value!r}: allowed {', '.join(allowed)}")
+    return value
+
+
 def mode(environ: dict[str, str] | None = None) -> str:
     """The numerics mode this process runs jobs in (`INTACT_NUMERICS`, default portable)."""
-    env = os.environ if environ is None else environ
-    value = env.get(MODE_VARIABLE, "portable").strip().lower() or "portable"
-    if value not in MODES:
-        raise ValueError(f"{MODE_VARIABLE}={value!r}: allowed {', '.join(MODES)}")
-    return value
+    return env_choice(MODE_VARIABLE, MODES, environ)
 
 
 def pin_portable(environ: dict[str, str] | None = None) -> bool:

@@ -56,7 +56,7 @@ class Attention(nn.Module):
         causal mask, any without one), (B, n, dim) -> (B, 1, dim)."""
         b, n, _ = x.shape
         q, k, v = self.qkv(x).view(b, n, 3, self.heads, self.dim_head).permute(2, 0, 3, 1, 4)
-        q = q[:, :, position:][:, :, :1]
+        q = q.narrow(2, position % n, 1)
         scores = (q @ k.transpose(-2, -1)) * (1.0 / math.sqrt(self.dim_head))
         attn = self.drop(scores.softmax(dim=-1))
         y = (attn @ v).transpose(1, 2).reshape(b, 1, self.heads * self.dim_head)

@@ -53,7 +53,6 @@ class ViTEncoder(nn.Module):
         if depth < 1:
             raise ValueError(f"an encoder needs at least one block, got depth {depth}")
         self.image_size = image_size
-        self.patch = patch
         n_patches = (image_size // patch) ** 2
         self.patch_embed = nn.Conv2d(3, width, kernel_size=patch, stride=patch)
         self.cls = nn.Parameter(torch.zeros(1, 1, width))
@@ -73,7 +72,7 @@ class ViTEncoder(nn.Module):
         The bytes are rearranged before they become floats (a quarter of the memory), and
         each channel's constants then cover patch * patch contiguous values."""
         b, h, w, c = pixels.shape
-        p = self.patch
+        p = self.patch_embed.kernel_size[0]
         x = pixels.reshape(b, h // p, p, w // p, p, c).permute(0, 1, 3, 5, 2, 4)
         x = x.reshape(b, (h // p) * (w // p), c, p * p).float().div(255.0)
         x = (x - self.mean.view(1, 1, c, 1)) / self.std.view(1, 1, c, 1)
